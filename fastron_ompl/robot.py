@@ -1,0 +1,269 @@
+"""Robot kinematics: pinocchio model, batched forward kinematics of collision primitives, point Jacobians.
+
+The hot paths (FK of a batch of configurations, Jacobians of points fixed on links) are vectorised
+numpy over the batch, built from the pinocchio model's joint placements; pinocchio itself is the
+reference the tests compare against (to 1e-12).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import InputError, SceneError
+
+_AXES = {"X": np.array([1.0, 0, 0]), "Y": np.array([0, 1.0, 0]), "Z": np.array([0, 0, 1.0])}
+
+
+@dataclass
+class Primitive:
+    """One collision primitive of the robot: shape, dims, parent joint, placement in that joint."""
+
+    name: str
+    shape: str          # sphere | box | cylinder | capsule
+    dims: dict          # sphere: radius; box: size (full); cylinder/capsule: radius, length
+    joint: int          # parent joint index in the pinocchio model (0 = fixed base)
+    link: str           # parent link (frame) name
+    placement: np.ndarray  # 4x4, in the parent joint frame
+    geom_index: int     # index in the pinocchio GeometryModel
+
+
+def _primitive_of(gobj, model, index) -> Primitive:
+    import coal
+
+    g = gobj.geometry
+    if isinstance(g, coal.Sphere):
+        shape, dims = "sphere", {"radius": float(g.radius)}
+    elif isinstance(g, coal.Box):
+        shape, dims = "box", {"size": 2.0 * np.asarray(g.halfSide, dtype=float)}
+    elif isinstance(g, coal.Capsule):
+        shape, dims = "capsule", {"radius": float(g.radius), "length": 2.0 * float(g.halfLength)}
+    elif isinstance(g, coal.Cylinder):
+        shape, dims = "cylinder", {"radius": float(g.radius), "length": 2.0 * float(g.halfLength)}
+    else:
+        raise SceneError(f"robot geometry {gobj.name}: unsupported collision shape {type(g).__name__} "
+                         "(use sphere, box, cylinder or capsule primitives)")
+    return Primitive(name=gobj.name, shape=shape, dims=dims, joint=int(gobj.parentJoint),
+                     link=model.frames[gobj.parentFrame].name, placement=gobj.placement.homogeneous.copy(),
+                     geom_index=index)
+
+
+class Robot:
+    """A fixed-base serial (tree) arm with 1-DOF revolute/prismatic joints.
+
+    Attributes: ``model`` / ``geom_model`` (pinocchio, collision geometry), ``nq``, ``joint_names``,
+    ``lower`` / ``upper`` (joint limits), ``velocity_limit``, ``primitives`` (list of Primitive).
+    """
+
+    def __init__(self, model: pin.Model, geom_model: pin.GeometryModel, name: str = "robot"):
+        self.model = model
+        self.geom_model = geom_model
+        self.name = name
+        self.data = model.createData()
+        if model.nq != model.nv:
+            raise SceneError(f"robot {name}: only 1-DOF revolute/prismatic joints are supported "
+                             f"(nq={model.nq}, nv={model.nv})")
+        self.nq = model.nq
+        self.joint_names = [model.names[i] for i in range(1, model.njoints)]
+        self.lower = np.array(model.lowerPositionLimit, dtype=float)
+        self.upper = np.array(model.upperPositionLimit, dtype=float)
+        if not (np.all(np.isfinite(self.lower)) and np.all(np.isfinite(self.upper))):
+            raise SceneError(f"robot {name}: every joint needs finite position limits in the URDF")
+        self.velocity_limit = np.array(model.velocityLimit, dtype=float)
+        self.parents = [int(p) for p in model.parents]
+        self._kind = [None]          # per joint: ('R'|'P', axis)
+        self._M_R = [np.eye(3)]
+        self._M_t = [np.zeros(3)]
+        self._idx_q = [-1]
+        for i in range(1, model.njoints):
+            j = model.joints[i]
+            short = j.shortname()
+            if short.startswith("JointModelR") and short[-1] in _AXES and len(short) == len("JointModelRX"):
+                kind = ("R", _AXES[short[-1]])
+            elif short == "JointModelRevoluteUnaligned":
+                kind = ("R", np.asarray(j.extract().axis, dtype=float))
+            elif short.startswith("JointModelP") and short[-1] in _AXES and len(short) == len("JointModelPX"):
+                kind = ("P", _AXES[short[-1]])
+            elif short == "JointModelPrismaticUnaligned":
+                kind = ("P", np.asarray(j.extract().axis, dtype=float))
+            else:
+                raise SceneError(f"robot {name}: joint {model.names[i]} has unsupported type {short}")
+            self._kind.append(kind)
+            M = model.jointPlacements[i]
+            self._M_R.append(np.array(M.rotation))
+            self._M_t.append(np.array(M.translation))
+            self._idx_q.append(int(j.idx_q))
+        self.njoints = model.njoints
+        self.primitives = [_primitive_of(g, model, k) for k, g in enumerate(geom_model.geometryObjects)]
+        # ancestors[i]: joints on the path from the base to joint i (inclusive), base excluded
+        self.ancestors = []
+        for i in range(self.njoints):
+            chain, k = [], i
+            while k > 0:
+                chain.append(k)
+                k = self.parents[k]
+            self.ancestors.append(chain[::-1])
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_urdf(cls, urdf, locked_joints: dict | None = None, package_dirs=None) -> "Robot":
+        urdf = Path(urdf)
+        if not urdf.is_file():
+            raise SceneError(f"robot.urdf: file not found: {urdf}")
+        pkg = [str(p) for p in (package_dirs or [urdf.parent])]
+        model, geom = pin.buildModelsFromUrdf(str(urdf), package_dirs=pkg, geometry_types=pin.COLLISION)[:2]
+        locked_joints = dict(locked_joints or {})
+        if locked_joints:
+            q_ref = pin.neutral(model)
+            ids = []
+            for jname, value in locked_joints.items():
+                if not model.existJointName(jname):
+                    raise SceneError(f"robot.locked_joints: no joint named {jname!r} in {urdf.name} "
+                                     f"(joints: {', '.join(model.names[1:])})")
+                jid = model.getJointId(jname)
+                q_ref[model.joints[jid].idx_q] = value
+                ids.append(jid)
+            model, geom = pin.buildReducedModel(model, geom, ids, q_ref)
+        return cls(model, geom, name=urdf.stem)
+
+    # ------------------------------------------------------------------ input checks
+    def check_q(self, Q, name: str = "Q", check_limits: bool = True) -> np.ndarray:
+        """Validate a batch of configurations: shape (N, nq) (or (nq,)), finite, inside the limits."""
+        Q = np.asarray(Q, dtype=float)
+        if Q.ndim == 1:
+            Q = Q[None, :]
+        if Q.ndim != 2 or Q.shape[1] != self.nq:
+            raise InputError(f"{name}: expected configurations with {self.nq} joint values "
+                             f"({', '.join(self.joint_names)}), got shape {Q.shape}")
+        if not np.all(np.isfinite(Q)):
+            row = int(np.flatnonzero(~np.all(np.isfinite(Q), axis=1))[0])
+            raise InputError(f"{name}[{row}]: non-finite joint value")
+        if check_limits:
+            bad = (Q < self.lower - 1e-9) | (Q > self.upper + 1e-9)
+            if bad.any():
+                row, col = map(int, np.argwhere(bad)[0])
+                raise InputError(f"{name}[{row}][{col}] ({self.joint_names[col]}) = {Q[row, col]} is outside "
+                                 f"the joint limits [{self.lower[col]}, {self.upper[col]}]")
+        return Q
+
+    def normalize(self, Q) -> np.ndarray:
+        """Joint values scaled to [-1, 1] by the joint limits."""
+        return 2.0 * (np.asarray(Q, dtype=float) - self.lower) / (self.upper - self.lower) - 1.0
+
+    def denormalize(self, X) -> np.ndarray:
+        return self.lower + (np.asarray(X, dtype=float) + 1.0) * 0.5 * (self.upper - self.lower)
+
+    def sample_uniform(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        return rng.uniform(self.lower, self.upper, size=(n, self.nq))
+
+    # ------------------------------------------------------------------ batched kinematics
+    def joint_transforms(self, Q) -> tuple[np.ndarray, np.ndarray]:
+        """World rotations (N, njoints, 3, 3) and origins (N, njoints, 3) of every joint frame."""
+        Q = np.asarray(Q, dtype=float)
+        if Q.ndim == 1:
+            Q = Q[None, :]
+        n = Q.shape[0]
+        R = np.empty((n, self.njoints, 3, 3))
+        t = np.empty((n, self.njoints, 3))
+        R[:, 0] = np.eye(3)
+        t[:, 0] = 0.0
+        for i in range(1, self.njoints):
+            p = self.parents[i]
+            Rp, tp = R[:, p], t[:, p]
+            kind, axis = self._kind[i]
+            q = Q[:, self._idx_q[i]]
+            base_R = Rp @ self._M_R[i]
+            t[:, i] = tp + Rp @ self._M_t[i]
+            if kind == "R":
+                R[:, i] = base_R @ _axis_rotation(axis, q)
+            else:
+                R[:, i] = base_R
+                t[:, i] += (base_R @ axis) * q[:, None]
+        return R, t
+
+    def primitive_poses(self, Q, primitives=None) -> tuple[np.ndarray, np.ndarray]:
+        """World rotations (N, G, 3, 3) and positions (N, G, 3) of the collision primitives."""
+        prims = self.primitives if primitives is None else primitives
+        R, t = self.joint_transforms(Q)
+        joints = np.array([p.joint for p in prims])
+        PR = np.stack([p.placement[:3, :3] for p in prims])
+        Pt = np.stack([p.placement[:3, 3] for p in prims])
+        Rj, tj = R[:, joints], t[:, joints]
+        return Rj @ PR, tj + np.einsum("ngab,gb->nga", Rj, Pt)
+
+    def points(self, Q, joints, offsets) -> np.ndarray:
+        """World positions (N, P, 3) of points fixed on links: ``offsets[k]`` in frame ``joints[k]``."""
+        R, t = self.joint_transforms(Q)
+        joints = np.asarray(joints, dtype=int)
+        offsets = np.asarray(offsets, dtype=float)
+        return t[:, joints] + np.einsum("npab,pb->npa", R[:, joints], offsets)
+
+    def point_jacobians(self, Q, joints, offsets) -> np.ndarray:
+        """Translational Jacobians (N, 3, nq) of points given in their link frames (batched).
+
+        Column of an ancestor revolute joint j: (R_j a_j) x (x - o_j); prismatic: R_j a_j.
+        """
+        Q = np.asarray(Q, dtype=float)
+        if Q.ndim == 1:
+            Q = Q[None, :]
+        joints = np.broadcast_to(np.asarray(joints, dtype=int), (Q.shape[0],))
+        offsets = np.broadcast_to(np.asarray(offsets, dtype=float), (Q.shape[0], 3))
+        R, t = self.joint_transforms(Q)
+        rows = np.arange(Q.shape[0])
+        x = t[rows, joints] + np.einsum("nab,nb->na", R[rows, joints], offsets)
+        J = np.zeros((Q.shape[0], 3, self.nq))
+        for j in range(1, self.njoints):
+            kind, axis = self._kind[j]
+            # rows whose point lies on a link that joint j moves
+            mask = np.array([j in self.ancestors[k] for k in range(self.njoints)])[joints]
+            if not mask.any():
+                continue
+            a = R[mask, j] @ axis
+            col = np.cross(a, x[mask] - t[mask, j]) if kind == "R" else a
+            J[mask, :, self._idx_q[j]] = col
+        return J
+
+    # ------------------------------------------------------------------ pinocchio references
+    def point_jacobian(self, q, joint: int, offset) -> np.ndarray:
+        """Translational Jacobian (3, nq) of a point fixed on ``joint``'s frame, via pinocchio."""
+        q = self.check_q(q, "q")[0]
+        pin.computeJointJacobians(self.model, self.data, q)
+        pin.updateFramePlacements(self.model, self.data)
+        J6 = pin.getJointJacobian(self.model, self.data, joint, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        r = self.data.oMi[joint].rotation @ np.asarray(offset, dtype=float)
+        # LOCAL_WORLD_ALIGNED linear part is the velocity of the joint origin; shift it to the point
+        return J6[:3] - _skew(r) @ J6[3:]
+
+    def pin_primitive_poses(self, q) -> list[np.ndarray]:
+        """4x4 world poses of the primitives for one configuration, via pinocchio."""
+        gdata = self.geom_model.createData()
+        pin.forwardKinematics(self.model, self.data, np.asarray(q, dtype=float))
+        pin.updateGeometryPlacements(self.model, self.data, self.geom_model, gdata)
+        return [gdata.oMg[p.geom_index].homogeneous.copy() for p in self.primitives]
+
+    def moving_joints(self) -> list[int]:
+        """Joints (1..njoints-1) that carry at least one collision primitive."""
+        return sorted({p.joint for p in self.primitives if p.joint > 0})
+
+
+def _skew(v) -> np.ndarray:
+    return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+
+
+def _axis_rotation(axis: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Rotations (N, 3, 3) about a fixed unit axis by angles q (Rodrigues)."""
+    c, s = np.cos(q), np.sin(q)
+    n = q.shape[0]
+    R = np.zeros((n, 3, 3))
+    if axis[0] == 1.0 and axis[1] == 0 and axis[2] == 0:
+        R[:, 0, 0] = 1; R[:, 1, 1] = c; R[:, 1, 2] = -s; R[:, 2, 1] = s; R[:, 2, 2] = c
+    elif axis[1] == 1.0 and axis[0] == 0 and axis[2] == 0:
+        R[:, 1, 1] = 1; R[:, 0, 0] = c; R[:, 0, 2] = s; R[:, 2, 0] = -s; R[:, 2, 2] = c
+    elif axis[2] == 1.0 and axis[0] == 0 and axis[1] == 0:
+        R[:, 2, 2] = 1; R[:, 0, 0] = c; R[:, 0, 1] = -s; R[:, 1, 0] = s; R[:, 1, 1] = c
+    else:
+        K = _skew(axis)
+        R[:] = np.eye(3) + s[:, None, None] * K + (1 - c)[:, None, None] * (K @ K)
+    return R

@@ -1,0 +1,22 @@
+# A 2-link planar arm beside a rectangle (the report's Figure 3).
+name: planar_2dof
+seed: 0
+robot:
+  urdf: planar_2dof.urdf
+obstacles:
+  - name: rectangle
+    shape: box
+    size: [0.25, 0.35, 0.2]
+    position: [0.55, 0.35, 0.0]
+    motion: {type: static}
+problem:
+  start: [-0.5, 0.3]
+  goal: [2.2, -0.4]
+model:
+  kernel: rbf
+  gamma: 10.0
+  beta: 100.0
+  n_initial: 2000
+  allowance: 200
+  rounds: 5
+  sigma: 0.05
