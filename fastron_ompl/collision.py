@@ -1,0 +1,259 @@
+"""Ground-truth collision checking of a robot against obstacles: labels, signed distance, contacts.
+
+Two backends answer the same questions: ``coal`` (through pinocchio's geometry model; the default,
+about 7x faster from Python) and ``fcl`` (python-fcl). Labels follow the model's convention:
+``+1`` = in collision, ``-1`` = free. Only robot-vs-obstacle pairs are checked (self-collision off).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import coal
+import fcl
+import numpy as np
+import pinocchio as pin
+
+from .errors import InputError
+
+BACKENDS = ("coal", "fcl")
+
+
+@dataclass
+class DistanceInfo:
+    """Closest robot-obstacle pair per configuration (world frame). Negative distance = penetration."""
+
+    distance: np.ndarray        # (N,)
+    robot_point: np.ndarray     # (N, 3) on the robot primitive
+    obstacle_point: np.ndarray  # (N, 3) on the obstacle
+    primitive: np.ndarray       # (N,) index into robot.primitives
+    obstacle: np.ndarray        # (N,) index into the obstacle list
+
+
+@dataclass
+class Contact:
+    """One contact between a robot primitive and an obstacle (depth > 0 = penetration)."""
+
+    primitive: int
+    obstacle: int
+    position: np.ndarray
+    normal: np.ndarray
+    depth: float
+
+
+def _coal_shape(shape: str, dims: dict):
+    if shape == "box":
+        return coal.Box(*map(float, dims["size"]))
+    if shape == "sphere":
+        return coal.Sphere(float(dims["radius"]))
+    if shape == "cylinder":
+        return coal.Cylinder(float(dims["radius"]), float(dims["length"]))
+    if shape == "capsule":
+        return coal.Capsule(float(dims["radius"]), float(dims["length"]))
+    raise InputError(f"shape: unknown {shape!r}")
+
+
+def _fcl_shape(shape: str, dims: dict):
+    if shape == "box":
+        return fcl.Box(*map(float, dims["size"]))
+    if shape == "sphere":
+        return fcl.Sphere(float(dims["radius"]))
+    if shape == "cylinder":
+        return fcl.Cylinder(float(dims["radius"]), float(dims["length"]))
+    if shape == "capsule":
+        return fcl.Capsule(float(dims["radius"]), float(dims["length"]))
+    raise InputError(f"shape: unknown {shape!r}")
+
+
+class GroundTruthChecker:
+    """Geometric checker for a :class:`~fastron_ompl.robot.Robot` among obstacles.
+
+    ``obstacles`` are objects with ``shape``, ``dims`` and ``pose0`` (scene obstacles). Poses are
+    set for a world state with :meth:`set_poses`; ``n_checks`` counts labelled configurations.
+    """
+
+    def __init__(self, robot, obstacles, backend: str = "coal", poses=None):
+        if backend not in BACKENDS:
+            raise InputError(f"backend: expected one of {BACKENDS}, got {backend!r}")
+        self.robot = robot
+        self.obstacles = list(obstacles)
+        self.backend = backend
+        self.n_checks = 0
+        self.n_prim = len(robot.primitives)
+        self.n_obs = len(self.obstacles)
+        # per-primitive moving joint (0 = base); used for per-link labels
+        self.prim_joint = np.array([p.joint for p in robot.primitives])
+        if backend == "coal":
+            self._init_coal()
+        else:
+            self._init_fcl()
+        self.set_poses(poses if poses is not None else [o.pose0 for o in self.obstacles])
+
+    @classmethod
+    def from_scene(cls, scene, robot=None, backend: str = "coal", t: float = 0.0):
+        robot = robot if robot is not None else scene.build_robot()
+        return cls(robot, scene.obstacles, backend=backend, poses=scene.obstacle_poses(t))
+
+    # ------------------------------------------------------------------ set-up
+    def _init_coal(self):
+        # a copy of the robot's collision model (primitive k is geometry k), plus the obstacles on the universe
+        self._gm = pin.GeometryModel(self.robot.geom_model)
+        self._gm.removeAllCollisionPairs()
+        self._obs_ids = []
+        for k, o in enumerate(self.obstacles):
+            self._obs_ids.append(self._gm.addGeometryObject(
+                pin.GeometryObject(f"obstacle:{getattr(o, 'name', k)}", 0, pin.SE3.Identity(),
+                                   _coal_shape(o.shape, o.dims))))
+        # pair index = primitive * n_obs + obstacle
+        for i in range(self.n_prim):
+            for oid in self._obs_ids:
+                self._gm.addCollisionPair(pin.CollisionPair(i, oid))
+        self._gd = self._gm.createData()
+        self._model, self._data = self.robot.model, self.robot.model.createData()
+
+    def _init_fcl(self):
+        self._fr = [fcl.CollisionObject(_fcl_shape(p.shape, p.dims), fcl.Transform()) for p in self.robot.primitives]
+        self._fo = [fcl.CollisionObject(_fcl_shape(o.shape, o.dims), fcl.Transform()) for o in self.obstacles]
+        self._creq = fcl.CollisionRequest()
+        self._dreq = fcl.DistanceRequest(enable_nearest_points=True, enable_signed_distance=True)
+
+    def set_poses(self, poses) -> None:
+        """Place the obstacles (list of 4x4 world poses, one per obstacle)."""
+        poses = [np.asarray(T, dtype=float) for T in poses]
+        if len(poses) != self.n_obs or any(T.shape != (4, 4) or not np.all(np.isfinite(T)) for T in poses):
+            raise InputError(f"poses: expected {self.n_obs} finite 4x4 obstacle poses")
+        self.poses = poses
+        if self.backend == "coal":
+            for oid, T in zip(self._obs_ids, poses):
+                self._gm.geometryObjects[oid].placement = pin.SE3(T[:3, :3], T[:3, 3])
+        else:
+            for obj, T in zip(self._fo, poses):
+                obj.setTransform(fcl.Transform(T[:3, :3], T[:3, 3]))
+
+    def _fcl_place(self, R, t):
+        for obj, Rk, tk in zip(self._fr, R, t):
+            obj.setTransform(fcl.Transform(Rk, tk))
+
+    # ------------------------------------------------------------------ queries
+    def collides(self, Q) -> np.ndarray:
+        """Boolean (N,): does configuration i touch any obstacle."""
+        Q = self.robot.check_q(Q, "Q")
+        self.n_checks += len(Q)
+        out = np.zeros(len(Q), dtype=bool)
+        if self.n_obs == 0:
+            return out
+        if self.backend == "coal":
+            gm, gd, m, d = self._gm, self._gd, self._model, self._data
+            for i, q in enumerate(Q):
+                out[i] = pin.computeCollisions(m, d, gm, gd, q, True)
+        else:
+            R, t = self.robot.primitive_poses(Q)
+            for i in range(len(Q)):
+                self._fcl_place(R[i], t[i])
+                out[i] = self._fcl_any()
+        return out
+
+    def _fcl_any(self) -> bool:
+        for a in self._fr:
+            for b in self._fo:
+                if fcl.collide(a, b, self._creq, fcl.CollisionResult()):
+                    return True
+        return False
+
+    def labels(self, Q) -> np.ndarray:
+        """Labels (N,) int8: +1 in collision, -1 free."""
+        return np.where(self.collides(Q), 1, -1).astype(np.int8)
+
+    def pair_collisions(self, Q) -> np.ndarray:
+        """Boolean (N, n_primitives, n_obstacles): which primitive touches which obstacle."""
+        Q = self.robot.check_q(Q, "Q")
+        self.n_checks += len(Q)
+        out = np.zeros((len(Q), self.n_prim, self.n_obs), dtype=bool)
+        if self.n_obs == 0:
+            return out
+        if self.backend == "coal":
+            gm, gd, m, d = self._gm, self._gd, self._model, self._data
+            for i, q in enumerate(Q):
+                pin.computeCollisions(m, d, gm, gd, q, False)
+                out[i] = np.array([r.isCollision() for r in gd.collisionResults]).reshape(self.n_prim, self.n_obs)
+        else:
+            R, t = self.robot.primitive_poses(Q)
+            for i in range(len(Q)):
+                self._fcl_place(R[i], t[i])
+                for a, oa in enumerate(self._fr):
+                    for b, ob in enumerate(self._fo):
+                        out[i, a, b] = fcl.collide(oa, ob, self._creq, fcl.CollisionResult()) > 0
+        return out
+
+    def joint_collisions(self, Q, joints) -> np.ndarray:
+        """Boolean (N, len(joints)): does any primitive carried by joint k touch an obstacle."""
+        pc = self.pair_collisions(Q).any(axis=2)
+        return np.stack([pc[:, self.prim_joint == j].any(axis=1) for j in joints], axis=1)
+
+    def distances(self, Q) -> DistanceInfo:
+        """Signed distance and nearest points of the closest robot-obstacle pair, per configuration."""
+        Q = self.robot.check_q(Q, "Q")
+        n = len(Q)
+        self.n_checks += n
+        if self.n_obs == 0:
+            raise InputError("distances: the scene has no obstacles")
+        dist = np.empty(n)
+        pr = np.empty((n, 3))
+        po = np.empty((n, 3))
+        prim = np.empty(n, dtype=int)
+        obs = np.empty(n, dtype=int)
+        if self.backend == "coal":
+            gm, gd, m, d = self._gm, self._gd, self._model, self._data
+            for i, q in enumerate(Q):
+                pin.computeDistances(m, d, gm, gd, q)
+                ds = np.array([r.min_distance for r in gd.distanceResults])
+                k = int(np.argmin(ds))
+                r = gd.distanceResults[k]
+                dist[i], pr[i], po[i] = ds[k], r.getNearestPoint1(), r.getNearestPoint2()
+                prim[i], obs[i] = divmod(k, self.n_obs)
+        else:
+            R, t = self.robot.primitive_poses(Q)
+            for i in range(n):
+                self._fcl_place(R[i], t[i])
+                best = (np.inf, None, None, 0, 0)
+                for a, oa in enumerate(self._fr):
+                    for b, ob in enumerate(self._fo):
+                        res = fcl.DistanceResult()
+                        dv = fcl.distance(oa, ob, self._dreq, res)
+                        if dv < best[0]:
+                            best = (dv, res.nearest_points[0], res.nearest_points[1], a, b)
+                dist[i], pr[i], po[i], prim[i], obs[i] = best
+        return DistanceInfo(dist, pr, po, prim, obs)
+
+    def contacts(self, q, max_contacts: int = 4) -> list[Contact]:
+        """Contacts of one configuration with penetration depth (> 0)."""
+        Q = self.robot.check_q(q, "q")
+        self.n_checks += 1
+        out = []
+        if self.backend == "coal":
+            gm, gd = self._gm, self._gd
+            for req in gd.collisionRequests:
+                req.enable_contact = True
+                req.num_max_contacts = max_contacts
+            try:
+                pin.computeCollisions(self._model, self._data, gm, gd, Q[0], False)
+                for k, res in enumerate(gd.collisionResults):
+                    if not res.isCollision():
+                        continue
+                    a, b = divmod(k, self.n_obs)
+                    for c in res.getContacts():
+                        out.append(Contact(a, b, np.array(c.pos), np.array(c.normal), -float(c.penetration_depth)))
+            finally:
+                for req in gd.collisionRequests:
+                    req.enable_contact = False
+                    req.num_max_contacts = 1
+        else:
+            R, t = self.robot.primitive_poses(Q)
+            self._fcl_place(R[0], t[0])
+            req = fcl.CollisionRequest(num_max_contacts=max_contacts, enable_contact=True)
+            for a, oa in enumerate(self._fr):
+                for b, ob in enumerate(self._fo):
+                    res = fcl.CollisionResult()
+                    if fcl.collide(oa, ob, req, res):
+                        for c in res.contacts:
+                            out.append(Contact(a, b, np.array(c.pos), np.array(c.normal), float(c.penetration_depth)))
+        return out
