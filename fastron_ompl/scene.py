@@ -23,6 +23,7 @@ Schema (YAML; every key is checked, unknown keys are errors)::
       goal: [...]
     model: {...}                      # optional; keys of ModelSettings
     sensor: {...}                     # optional; keys of SensorSettings (simulated observations)
+    tracker: {...}                    # optional; keys of TrackerSettings (obstacle tracking)
 """
 from __future__ import annotations
 
@@ -101,6 +102,22 @@ class SensorSettings:
 
 
 @dataclass
+class TrackerSettings:
+    """Obstacle tracker (fastron_ompl.tracking). ``None``: taken from the obstacle's setpoint motion
+    (the report assumes the obstacle dynamics known), else the defaults in ``tracking.py``."""
+
+    rate: float = 10.0               # f_P, Hz: rate of predictions (and of horizon steps)
+    time_constant: float | None = None   # tau of G(z), s
+    speed_noise: float | None = None     # setpoint random-walk std-dev, (m/s)/sqrt(s)
+    heading_noise: float | None = None   # rad/sqrt(s)
+    altitude_noise: float | None = None  # m/sqrt(s)
+    gate: float = 0.9999             # NIS gate: chi-square quantile above which an observation is rejected
+    max_rejections: int = 5          # consecutive rejections after which the track restarts
+    init_window: float = 0.5         # s of observations fitted to start a track
+    cv_accel_noise: float = 0.5      # CV-KF baseline: white-noise acceleration std-dev, m/s^2
+
+
+@dataclass
 class Obstacle:
     name: str
     shape: str
@@ -136,6 +153,7 @@ class Scene:
     model: ModelSettings = field(default_factory=ModelSettings)
     sensor: SensorSettings = field(default_factory=SensorSettings)
     seed: int = 0
+    tracker: TrackerSettings = field(default_factory=TrackerSettings)
 
     def obstacle_poses(self, t: float) -> list[np.ndarray]:
         return [o.pose(t) for o in self.obstacles]
@@ -255,7 +273,7 @@ def scene_from_dict(data: dict, path: Path | None = None) -> Scene:
     where = str(path) if path is not None else "<scene>"
     if not isinstance(data, dict):
         raise SceneError(f"{where}: expected a mapping at the top level")
-    check_keys(data, {"name", "seed", "robot", "obstacles", "problem", "model", "sensor"}, where)
+    check_keys(data, {"name", "seed", "robot", "obstacles", "problem", "model", "sensor", "tracker"}, where)
     base_dir = path.parent if path is not None else Path.cwd()
     seed = data.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int):
@@ -283,9 +301,10 @@ def scene_from_dict(data: dict, path: Path | None = None) -> Scene:
         qs[key] = q
     model = _parse_settings(ModelSettings, data.get("model"), f"{where}: model")
     sensor = _parse_settings(SensorSettings, data.get("sensor"), f"{where}: sensor")
+    tracker = _parse_settings(TrackerSettings, data.get("tracker"), f"{where}: tracker")
     name = data.get("name", path.stem if path is not None else "scene")
     return Scene(name=str(name), path=path, robot=robot, obstacles=obstacles, start=qs["start"],
-                 goal=qs["goal"], model=model, sensor=sensor, seed=seed)
+                 goal=qs["goal"], model=model, sensor=sensor, seed=seed, tracker=tracker)
 
 
 def load_scene(path) -> Scene:
