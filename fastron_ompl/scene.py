@@ -162,9 +162,12 @@ class Scene:
         """Load the robot model (pinocchio) and check the problem against its joints."""
         from .robot import Robot
 
-        robot = Robot.from_urdf(self.robot.urdf, locked_joints=self.robot.locked_joints,
-                                package_dirs=self.robot.package_dirs)
         where = self.path or self.name
+        try:
+            robot = Robot.from_urdf(self.robot.urdf, locked_joints=self.robot.locked_joints,
+                                    package_dirs=self.robot.package_dirs)
+        except SceneError as e:
+            raise SceneError(f"{where}: {e}") from None
         for key in ("start", "goal"):
             q = getattr(self, key)
             if q.size != robot.nq:

@@ -1,0 +1,147 @@
+"""Active learning for Fastron (static baseline) and model persistence.
+
+One round: exploitation samples ``N(s_j, sigma^2 I)`` around support points (in normalised joint
+units), exploration samples uniform in the joint limits, labels from the ground-truth checker,
+then a warm-start :meth:`Fastron.update`. Support points are re-labelled when the world changed.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+from .fastron import Fastron
+from .features import FKFeatures, JointFeatures
+from .per_link import PerLinkFastron
+
+
+def reflect_into_limits(Q, lower, upper) -> np.ndarray:
+    """Fold samples that fall outside the joint limits back inside (mirror at the limit)."""
+    span = upper - lower
+    X = np.mod(Q - lower, 2 * span)
+    X = np.where(X > span, 2 * span - X, X)
+    return lower + X
+
+
+def gaussian_exploitation(robot, centres, n: int, sigma: float, rng: np.random.Generator) -> np.ndarray:
+    """``n`` samples ``N(c, sigma^2 I)`` (normalised joint units) around randomly chosen centres."""
+    if n <= 0 or len(centres) == 0:
+        return np.zeros((0, robot.nq))
+    pick = rng.integers(0, len(centres), size=n)
+    X = robot.normalize(centres[pick]) + sigma * rng.standard_normal((n, robot.nq))
+    return reflect_into_limits(robot.denormalize(X), robot.lower, robot.upper)
+
+
+def make_model(settings, robot, memory: int = 0) -> Fastron | PerLinkFastron:
+    """Build an unfitted model from a scene's :class:`~fastron_ompl.scene.ModelSettings`."""
+    kw = dict(gamma=settings.gamma, beta=settings.beta, kernel=settings.kernel, memory=memory,
+              max_updates=settings.max_updates, max_support_points=settings.max_support_points)
+    if settings.per_link:
+        return PerLinkFastron(robot, features=settings.features, **kw)
+    features = FKFeatures(robot) if settings.features == "fk" else JointFeatures(robot)
+    return Fastron(features=features, **kw)
+
+
+def label_for(model, checker, Q):
+    """Labels in the form the model trains on (per-link models need per-joint labels)."""
+    if isinstance(model, PerLinkFastron):
+        return model.labels_from_checker(checker, Q)
+    return checker.labels(Q)
+
+
+def support_configurations(model) -> np.ndarray:
+    if isinstance(model, PerLinkFastron):
+        return model.support_configurations()
+    return model.support_
+
+
+def train_model(settings, robot, checker, rng: np.random.Generator, progress=None):
+    """Fit on ``n_initial`` uniform samples, then ``rounds`` of active learning.
+
+    ``progress(done, total)`` is called after each stage with labelled-sample counts.
+    Returns the fitted model; ``model.n_labels_`` counts the ground-truth checks spent.
+    """
+    total = settings.n_initial + settings.rounds * settings.allowance
+    # static training keeps every label it paid for (bounded by the budget itself)
+    model = make_model(settings, robot, memory=total)
+    Q = robot.sample_uniform(settings.n_initial, rng)
+    model.fit(Q, label_for(model, checker, Q))
+    done = settings.n_initial
+    if progress:
+        progress(done, total)
+    for _ in range(settings.rounds):
+        Qa = active_samples(robot, support_configurations(model), settings.allowance, settings.sigma,
+                            settings.exploration, rng)
+        model.update(Qa, label_for(model, checker, Qa))
+        done += len(Qa)
+        if progress:
+            progress(done, total)
+    model.n_labels_ = done
+    return model
+
+
+def active_samples(robot, centres, allowance: int, sigma: float, exploration: float, rng) -> np.ndarray:
+    n_explore = int(round(allowance * exploration))
+    n_exploit = allowance - n_explore if len(centres) else 0
+    n_explore = allowance - n_exploit
+    return np.vstack([gaussian_exploitation(robot, centres, n_exploit, sigma, rng),
+                      robot.sample_uniform(n_explore, rng)])
+
+
+# ---------------------------------------------------------------------- persistence
+
+def save_model(model, path, settings=None) -> None:
+    """Write a fitted model to ``path`` (npz): support configurations, weights, labels, params."""
+    path = Path(path)
+    arrays = {}
+    meta = {"type": type(model).__name__}
+    parts = model.models_ if isinstance(model, PerLinkFastron) else {0: model}
+    meta["parts"] = []
+    for key, m in parts.items():
+        arrays[f"support_{key}"] = m.support_
+        arrays[f"alpha_{key}"] = m.alpha_
+        arrays[f"labels_{key}"] = m.support_labels_
+        meta["parts"].append({"key": int(key), "params": m.get_params(),
+                              "features": getattr(m.features, "name", "joint")})
+    if isinstance(model, PerLinkFastron):
+        meta["per_link"] = model.get_params()
+    arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
+    with open(path, "wb") as fh:
+        np.savez(fh, **arrays)
+
+
+def load_model(path, robot):
+    """Read a model written by :func:`save_model` for ``robot``."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"model file: not found: {path}")
+    with np.load(path) as z:
+        meta = json.loads(bytes(z["meta"]).decode())
+        data = {k: z[k] for k in z.files if k != "meta"}
+    if meta["type"] == "PerLinkFastron":
+        model = PerLinkFastron(robot, **meta["per_link"])
+        for part in meta["parts"]:
+            m = model.models_[part["key"]]
+            _restore(m, data, part["key"], robot)
+        return model
+    part = meta["parts"][0]
+    features = FKFeatures(robot) if part["features"] == "fk" else JointFeatures(robot)
+    m = Fastron(features=features, **part["params"])
+    return _restore(m, data, 0, robot)
+
+
+def _restore(m, data, key, robot):
+    Q = data[f"support_{key}"]
+    if Q.ndim != 2 or Q.shape[1] != robot.nq:
+        raise InputError(f"model file: support configurations have shape {Q.shape}, robot has {robot.nq} joints")
+    m.support_ = Q
+    m.support_features_ = m._phi(Q) if len(Q) else np.zeros((0, m.features.dim))
+    m.alpha_ = data[f"alpha_{key}"]
+    m.support_labels_ = data[f"labels_{key}"]
+    m.n_updates_ = 0
+    m._memory = (np.zeros((0, robot.nq)), np.zeros((0, m.support_features_.shape[1])), np.zeros(0))
+    m._S = m.support_features_.astype(m.dtype)
+    m._a = m.alpha_.astype(m.dtype)
+    return m

@@ -1,0 +1,41 @@
+"""``fastron-ompl`` command line: one sub-command per job; each lives in its own module."""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from .errors import InputError, SceneError
+
+# sub-command -> (module, help); modules expose add_arguments(parser) and run(args) -> int
+COMMANDS = {
+    "plan": ("planners.plan_cli", "train (or load) a model for a scene, plan with OMPL, verify the path"),
+    "train": ("fastron_ompl.train_cli", "train a Fastron model for a scene and report its accuracy"),
+    "track": ("fastron_ompl.tracking_cli", "simulate a noisy sensor and track the scene's obstacles (UKF)"),
+}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="fastron-ompl", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    runners = {}
+    for name, (module, help_text) in COMMANDS.items():
+        try:
+            mod = importlib.import_module(module)
+        except ModuleNotFoundError as e:
+            if e.name and module.startswith(e.name):
+                continue  # command not available in this build
+            raise
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        mod.add_arguments(p)
+        runners[name] = mod.run
+    args = parser.parse_args(argv)
+    try:
+        return int(runners[args.command](args) or 0)
+    except (SceneError, InputError) as e:
+        print(f"fastron-ompl {args.command}: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,222 @@
+"""The Fastron model: a sparse kernel perceptron over configurations (report section 2 and 4.1).
+
+Training follows the reference Fastron (Das & Yip): weights ``alpha``, hypothesis ``F = K alpha``
+with Gram columns computed lazily (never an N x N matrix). Each step takes the worst margin
+``i = argmin y_i F_i``; if ``y_i F_i <= 0`` the weight moves so that ``F_i`` hits its target
+(``beta`` for collisions, ``-1`` for free points: the conditional bias); otherwise the most
+redundant support point (largest ``y_j (F_j - alpha_j) > 0``) is removed; training stops when
+neither applies or after ``max_updates`` steps.
+
+Labels: ``+1`` = collision, ``-1`` = free.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import InputError
+
+KERNELS = ("rbf", "rq")
+
+
+def kernel_matrix(A: np.ndarray, B: np.ndarray, gamma: float, kind: str = "rbf") -> np.ndarray:
+    """K[i, j] = k(A_i, B_j): RBF ``exp(-gamma r^2)`` or rational quadratic ``(1 + gamma/2 r^2)^-2``."""
+    r2 = (A * A).sum(1)[:, None] + (B * B).sum(1)[None, :] - 2.0 * (A @ B.T)
+    np.maximum(r2, 0.0, out=r2)
+    if kind == "rbf":
+        np.multiply(r2, -gamma, out=r2)
+        return np.exp(r2, out=r2)
+    r2 *= 0.5 * gamma
+    r2 += 1.0
+    np.square(r2, out=r2)
+    return np.reciprocal(r2, out=r2)
+
+
+class Fastron:
+    """Sparse kernel perceptron collision model, scikit-learn style.
+
+    Parameters
+    ----------
+    gamma, kernel : kernel width and kind (``'rbf'`` or ``'rq'``).
+    beta : conditional bias; target of collision points (``> 1`` makes the model conservative).
+    max_updates, max_support_points : training budget.
+    features : callable mapping configurations (N, nq) to kernel inputs (N, D); ``None`` = identity.
+    memory : labelled non-support points kept for later updates (0 = the reference Fastron, which
+        keeps only support points; static active learning keeps them all so that adding support
+        points cannot silently break what earlier labels taught).
+    chunk : rows per block when evaluating, so memory stays bounded.
+    cache_mb : memory budget for cached Gram columns during training.
+
+    Learned attributes: ``support_`` (configurations), ``support_features_``, ``alpha_``,
+    ``support_labels_``, ``n_updates_``.
+    """
+
+    def __init__(self, gamma: float = 10.0, beta: float = 100.0, kernel: str = "rbf",
+                 max_updates: int = 5000, max_support_points: int = 3000, features=None,
+                 memory: int = 0, chunk: int = 4096, cache_mb: float = 512.0, dtype=np.float32):
+        if kernel not in KERNELS:
+            raise InputError(f"kernel: expected one of {KERNELS}, got {kernel!r}")
+        self.gamma = float(gamma)
+        self.beta = float(beta)
+        self.kernel = kernel
+        self.max_updates = int(max_updates)
+        self.max_support_points = int(max_support_points)
+        self.features = features
+        self.memory = int(memory)
+        self.chunk = int(chunk)
+        self.cache_mb = float(cache_mb)
+        self.dtype = dtype
+
+    # ------------------------------------------------------------------ helpers
+    def _phi(self, Q) -> np.ndarray:
+        Q = np.asarray(Q, dtype=float)
+        if Q.ndim == 1:
+            Q = Q[None, :]
+        if not np.all(np.isfinite(Q)):
+            raise InputError("Q: non-finite configuration value")
+        return Q if self.features is None else self.features(Q)
+
+    @staticmethod
+    def _check_labels(y, n) -> np.ndarray:
+        y = np.asarray(y).reshape(-1)
+        if y.size != n:
+            raise InputError(f"y: expected {n} labels, got {y.size}")
+        if not np.all((y == 1) | (y == -1)):
+            raise InputError("y: labels must be +1 (collision) or -1 (free)")
+        return y.astype(np.float64)
+
+    def _targets(self, y):
+        return np.where(y > 0, self.beta, -1.0)
+
+    # ------------------------------------------------------------------ training
+    def fit(self, Q, y) -> "Fastron":
+        """Train from scratch on configurations ``Q`` (N, nq) with labels ``y`` (+1/-1)."""
+        Q = np.asarray(Q, dtype=float)
+        X = self._phi(Q)
+        y = self._check_labels(y, len(X))
+        alpha = np.zeros(len(X))
+        F = np.zeros(len(X))
+        self._train(Q, X, y, alpha, F)
+        return self
+
+    def update(self, Q, y, support_labels=None) -> "Fastron":
+        """Warm-start update on new data (report: ``S_{t+1} = kernel_perceptron(S_t, ...)``).
+
+        The current support points keep their weights and join the training set with
+        ``support_labels`` (their re-labelled status; default: unchanged labels). Points that turn
+        redundant are removed, wrong ones corrected, new ones added.
+        """
+        if not hasattr(self, "alpha_"):
+            return self.fit(Q, y)
+        Q = np.asarray(Q, dtype=float)
+        Xn = self._phi(Q) if len(Q) else np.zeros((0, self.support_features_.shape[1]))
+        yn = self._check_labels(y, len(Xn)) if len(Q) else np.zeros(0)
+        ys = self.support_labels_.astype(float) if support_labels is None else \
+            self._check_labels(support_labels, len(self.alpha_))
+        Qm, Xm, ym = self._memory
+        QU = np.vstack([self.support_, Qm, Q.reshape(-1, self.support_.shape[1])])
+        XU = np.vstack([self.support_features_, Xm, Xn])
+        yU = np.concatenate([ys, ym, yn])
+        alpha = np.concatenate([self.alpha_, np.zeros(len(Xm) + len(Xn))])
+        F = self._decision_features(XU)
+        self._train(QU, XU, yU, alpha, F)
+        return self
+
+    def _train(self, Q, X, y, alpha, F):
+        n = len(X)
+        Xk = X.astype(self.dtype)
+        cache: dict[int, np.ndarray] = {}
+        budget = int(self.cache_mb * 2**20 / (n * np.dtype(self.dtype).itemsize)) if n else 0
+
+        def column(i):
+            c = cache.get(i)
+            if c is None:
+                c = kernel_matrix(Xk, Xk[i:i + 1], self.gamma, self.kernel)[:, 0]
+                if len(cache) < budget:
+                    cache[i] = c
+            return c
+
+        support = alpha != 0
+        n_support = int(support.sum())
+        targets = self._targets(y)
+        updates = 0
+        for updates in range(1, self.max_updates + 1):
+            margin = y * F
+            if n_support >= self.max_support_points:
+                margin = np.where(support, margin, np.inf)
+            i = int(np.argmin(margin))
+            if margin[i] <= 0:
+                delta = targets[i] - F[i]
+                F += delta * column(i)
+                alpha[i] += delta
+                if not support[i]:
+                    support[i] = True
+                    n_support += 1
+                continue
+            if n_support == 0:
+                break
+            sidx = np.flatnonzero(support)
+            redundancy = y[sidx] * (F[sidx] - alpha[sidx])
+            k = int(np.argmax(redundancy))
+            if redundancy[k] <= 0:
+                break
+            j = int(sidx[k])
+            F -= alpha[j] * column(j)
+            alpha[j] = 0.0
+            support[j] = False
+            n_support -= 1
+            cache.pop(j, None)
+        keep = np.flatnonzero(support)
+        rest = np.flatnonzero(~support)[-self.memory:] if self.memory > 0 else np.zeros(0, dtype=int)
+        self._memory = (Q[rest].copy(), X[rest].copy(), y[rest].copy())
+        self.support_ = Q[keep].copy()
+        self.support_features_ = X[keep].copy()
+        self.alpha_ = alpha[keep].copy()
+        self.support_labels_ = y[keep].astype(np.int8)
+        self.n_updates_ = updates
+        # training-set fit, useful for diagnostics
+        self.train_accuracy_ = float(np.mean(np.sign(F + 1e-300) == y)) if n else float("nan")
+        self._S = self.support_features_.astype(self.dtype)
+        self._a = self.alpha_.astype(self.dtype)
+        return self
+
+    # ------------------------------------------------------------------ queries
+    @property
+    def n_support_(self) -> int:
+        return len(self.alpha_)
+
+    def _decision_features(self, X) -> np.ndarray:
+        out = np.empty(len(X))
+        S, a = self._S, self._a
+        if len(a) == 0:
+            out[:] = 0.0
+            return out
+        for s in range(0, len(X), self.chunk):
+            Xb = X[s:s + self.chunk].astype(self.dtype)
+            out[s:s + self.chunk] = kernel_matrix(Xb, S, self.gamma, self.kernel) @ a
+        return out
+
+    def decision_function(self, Q) -> np.ndarray:
+        """F(q) = sum_j alpha_j k(q, s_j), batched over rows of Q; > 0 means collision."""
+        self._check_fitted()
+        return self._decision_features(self._phi(Q))
+
+    def predict(self, Q) -> np.ndarray:
+        """Labels (N,) int8: +1 collision, -1 free."""
+        return np.where(self.decision_function(Q) > 0, 1, -1).astype(np.int8)
+
+    def predict_proba(self, Q) -> np.ndarray:
+        """(N, 2) [P(free), P(collision)]; this deterministic model answers 0 or 1."""
+        p = self.collision_probability(Q)
+        return np.stack([1.0 - p, p], axis=1)
+
+    def collision_probability(self, Q) -> np.ndarray:
+        """The OMPL adapters' protocol: P(collision) per configuration."""
+        return (self.decision_function(Q) > 0).astype(float)
+
+    def _check_fitted(self):
+        if not hasattr(self, "alpha_"):
+            raise InputError("model: not fitted yet (call fit first)")
+
+    def get_params(self) -> dict:
+        return {"gamma": self.gamma, "beta": self.beta, "kernel": self.kernel, "memory": self.memory,
+                "max_updates": self.max_updates, "max_support_points": self.max_support_points}

@@ -1,0 +1,78 @@
+"""Feature maps from joint configurations to the space the Fastron kernel works in.
+
+- :class:`JointFeatures`: joint values scaled to [-1, 1] by the joint limits.
+- :class:`FKFeatures`: the forward-kinematics kernel's input (Das & Yip, RA-L 2020): stacked
+  workspace positions of a few points along the arm, computed with the batched FK of
+  :class:`~fastron_ompl.robot.Robot`, divided by a length scale so ``gamma`` stays O(1..10).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+class JointFeatures:
+    name = "joint"
+
+    def __init__(self, robot, joints_used=None):
+        self.robot = robot
+        # joints_used: indices of the configuration columns that matter (per-link models use 1..k)
+        self.columns = np.arange(robot.nq) if joints_used is None else np.asarray(joints_used, dtype=int)
+
+    def __call__(self, Q) -> np.ndarray:
+        return self.robot.normalize(Q)[:, self.columns]
+
+    @property
+    def dim(self) -> int:
+        return len(self.columns)
+
+
+class FKFeatures:
+    """Stacked world positions of points fixed on links (joint origins plus link tips by default)."""
+
+    name = "fk"
+
+    def __init__(self, robot, joints=None, offsets=None, scale: float | None = None):
+        self.robot = robot
+        if joints is None:
+            joints, offsets = default_fk_points(robot)
+        self.joints = np.asarray(joints, dtype=int)
+        self.offsets = np.asarray(offsets, dtype=float).reshape(len(self.joints), 3)
+        # length scale: the arm's reach, so that features are O(1)
+        self.scale = float(scale) if scale is not None else robot_reach(robot)
+
+    def __call__(self, Q) -> np.ndarray:
+        P = self.robot.points(Q, self.joints, self.offsets)
+        return P.reshape(P.shape[0], -1) / self.scale
+
+    @property
+    def dim(self) -> int:
+        return 3 * len(self.joints)
+
+
+def robot_reach(robot) -> float:
+    """A length scale of the arm: the largest distance from the base of any primitive centre at q=0."""
+    R, t = robot.primitive_poses(np.zeros((1, robot.nq)))
+    r = np.linalg.norm(t[0], axis=1)
+    return max(float(r.max()), 1e-3)
+
+
+def default_fk_points(robot, up_to_joint: int | None = None):
+    """Points that pin down the arm's pose: for each moving joint with geometry, the centres of its
+    primitives that lie furthest apart along the link (at most two per link)."""
+    joints, offsets = [], []
+    for j in robot.moving_joints():
+        if up_to_joint is not None and j > up_to_joint:
+            continue
+        centres = np.array([p.placement[:3, 3] for p in robot.primitives if p.joint == j])
+        # the two centres furthest apart (or the single one)
+        if len(centres) == 1:
+            pick = [centres[0]]
+        else:
+            d = np.linalg.norm(centres[:, None] - centres[None], axis=2)
+            a, b = np.unravel_index(np.argmax(d), d.shape)
+            pick = [centres[a]] if d[a, b] < 1e-9 else [centres[a], centres[b]]
+            # a point at the joint origin is the same for every q of this joint: skip it
+        for c in pick:
+            joints.append(j)
+            offsets.append(c)
+    return joints, offsets

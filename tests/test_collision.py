@@ -1,0 +1,65 @@
+import numpy as np
+import pytest
+
+from fastron_ompl.collision import GroundTruthChecker
+
+
+@pytest.mark.slow
+def test_coal_and_fcl_agree_on_2000_panda_configurations(panda):
+    scene, robot, coal_checker = panda
+    fcl_checker = GroundTruthChecker.from_scene(scene, robot, backend="fcl")
+    Q = robot.sample_uniform(2000, np.random.default_rng(7))
+    a, b = coal_checker.labels(Q), fcl_checker.labels(Q)
+    assert 0.2 < (a == 1).mean() < 0.8
+    assert np.array_equal(a, b), f"{np.sum(a != b)} disagreements"
+
+
+def test_backends_agree_planar_and_pairs(planar4, rng):
+    scene, robot, coal_checker = planar4
+    fcl_checker = GroundTruthChecker.from_scene(scene, robot, backend="fcl")
+    Q = robot.sample_uniform(300, rng)
+    assert np.array_equal(coal_checker.pair_collisions(Q), fcl_checker.pair_collisions(Q))
+
+
+def test_signed_distance_sign_matches_labels(planar2, rng):
+    scene, robot, checker = planar2
+    Q = robot.sample_uniform(400, rng)
+    labels = checker.labels(Q)
+    info = checker.distances(Q)
+    assert np.all((info.distance <= 1e-9) == (labels == 1))
+    free = info.distance > 0
+    gap = np.linalg.norm(info.robot_point - info.obstacle_point, axis=1)
+    np.testing.assert_allclose(gap[free], info.distance[free], atol=1e-6)
+
+
+def test_contacts_have_positive_depth(panda, rng):
+    scene, robot, checker = panda
+    Q = robot.sample_uniform(200, rng)
+    hit = Q[checker.labels(Q) == 1][:10]
+    for backend in ("coal", "fcl"):
+        c = checker if backend == "coal" else GroundTruthChecker.from_scene(scene, robot, backend="fcl")
+        for q in hit:
+            contacts = c.contacts(q)
+            assert contacts and all(k.depth > 0 for k in contacts)
+    # a free configuration has none, and the request flags are restored afterwards
+    q_free = Q[checker.labels(Q) == -1][0]
+    assert checker.contacts(q_free) == []
+    assert checker.labels(hit).tolist() == [1] * len(hit)
+
+
+def test_moving_an_obstacle_changes_labels(planar2):
+    scene, robot, checker = planar2
+    c = GroundTruthChecker.from_scene(scene, robot)
+    q = np.array([0.6, 0.0])  # link 1 points into the rectangle
+    assert c.labels(q)[0] == 1
+    T = scene.obstacles[0].pose0.copy()
+    T[:3, 3] += [0.0, 2.0, 0.0]
+    c.set_poses([T])
+    assert c.labels(q)[0] == -1
+
+
+def test_per_joint_labels_or_to_labels(panda, rng):
+    scene, robot, checker = panda
+    Q = robot.sample_uniform(300, rng)
+    per = checker.joint_collisions(Q, range(robot.njoints))
+    assert np.array_equal(per.any(axis=1), checker.labels(Q) == 1)
