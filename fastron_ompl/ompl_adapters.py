@@ -1,0 +1,257 @@
+"""OMPL adapters: a probabilistic state-validity checker and a batched motion validator.
+
+Both reach the collision model only through the protocol of :class:`CollisionModel`::
+
+    collision_probability(Q) -> (N,) array in [0, 1]     # Q: (N, nq) raw joint values
+
+and, optionally, ``clearance(Q)`` (a distance, > 0 when free) or ``decision_function(Q)`` (a
+classifier margin, > 0 on the collision side) for :meth:`ProbabilisticValidityChecker.clearance`.
+A state is valid when its collision probability is at most ``p_max``. A deterministic model (Fastron
+without the weight posterior) answers 0.0 / 1.0, so any ``p_max`` in ``[0, 1)`` gives the classifier's
+verdict; the probabilistic models plug in real probabilities with no change here.
+
+Use in your own ``SimpleSetup``::
+
+    ss = og.SimpleSetup(space)
+    si = ss.getSpaceInformation()
+    ss.setStateValidityChecker(ProbabilisticValidityChecker(si, model, p_max=0.05))
+    si.setMotionValidator(BatchedMotionValidator(si, model, p_max=0.05))
+
+Notes on the ompl 2.0.1 nanobind bindings (measured):
+
+* The adapters never store ``si``: a Python subclass holding its ``SpaceInformation`` forms a
+  reference cycle through the C++ shared pointer, which nanobind reports as dozens of "leaked"
+  objects at exit. The motion validator keeps the *state space* instead (the space does not point
+  back at the validator, so there is no cycle) and asks it for the valid-segment count.
+* A state is read once per call (``[s[i] for i in range(nq)]``); each read from Python costs
+  about 1-3 microseconds.
+* **lastValid.** C++ callers of the three-argument ``checkMotion(s1, s2, lastValid)`` (KPIECE1,
+  BKPIECE1, LBKPIECE1, SBL, ...) cannot reach a Python override in ompl 2.0.1: the binding's
+  trampoline forwards that overload to the two-argument ``checkMotion(s1, s2)`` and leaves
+  ``lastValid`` exactly as the caller initialised it. The verdict is therefore the same (never an
+  unsafe acceptance); OMPL's planners initialise ``lastValid.second`` to 0, so they simply discard
+  the valid prefix of a rejected motion instead of keeping it (all-or-nothing extension — safe,
+  somewhat less efficient). Python callers who need the last valid state use
+  :meth:`BatchedMotionValidator.check_motion_last_valid`, which returns
+  ``(valid, last_valid_q, fraction)`` from the same single batched model call.
+"""
+from __future__ import annotations
+
+import math
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+from ompl import base as ob
+
+from .errors import InputError
+
+__all__ = [
+    "CollisionModel",
+    "GroundTruthModel",
+    "ProbabilisticValidityChecker",
+    "BatchedMotionValidator",
+    "check_p_max",
+    "state_to_array",
+    "array_to_state",
+    "segment_states",
+    "dense_path",
+    "path_risk",
+]
+
+
+@runtime_checkable
+class CollisionModel(Protocol):
+    """What the adapters need from a collision model."""
+
+    def collision_probability(self, Q) -> np.ndarray:  # (N, nq) -> (N,) in [0, 1]
+        ...
+
+
+class GroundTruthModel:
+    """The collision-model protocol answered by the geometric checker (coal or fcl).
+
+    ``collision_probability`` is 1.0 where the configuration collides and 0.0 elsewhere;
+    ``clearance`` is the signed distance to the closest obstacle. Use it as the exact (slow)
+    reference in benchmarks, or build it from a checker that omits obstacles to get a model that is
+    deliberately wrong (see the tests of path verification and repair).
+    """
+
+    def __init__(self, checker):
+        self.checker = checker
+
+    def collision_probability(self, Q) -> np.ndarray:
+        return self.checker.collides(Q).astype(float)
+
+    def clearance(self, Q) -> np.ndarray:
+        return self.checker.distances(Q).distance
+
+    @property
+    def n_checks(self) -> int:
+        return self.checker.n_checks
+
+
+def check_p_max(p_max) -> float:
+    """Validate a safety threshold: a number in [0, 1]."""
+    try:
+        p = float(p_max)
+    except (TypeError, ValueError):
+        raise InputError(f"p_max: expected a probability in [0, 1], got {p_max!r}") from None
+    if not (0.0 <= p <= 1.0):
+        raise InputError(f"p_max: expected a probability in [0, 1], got {p_max!r}")
+    return p
+
+
+def _check_model(model):
+    if not callable(getattr(model, "collision_probability", None)):
+        raise InputError(f"model: expected an object with collision_probability(Q), got {type(model).__name__}")
+    return model
+
+
+def state_to_array(state, nq: int) -> np.ndarray:
+    """Joint values (nq,) of a RealVector OMPL state."""
+    return np.array([state[i] for i in range(nq)], dtype=float)
+
+
+def array_to_state(space, q) -> "ob.State":
+    """A freshly allocated OMPL state holding ``q``."""
+    s = space.allocState()
+    for i, v in enumerate(np.asarray(q, dtype=float).reshape(-1)):
+        s[i] = float(v)
+    return s
+
+
+def segment_states(qa: np.ndarray, qb: np.ndarray, n_segments: int) -> np.ndarray:
+    """States j / n, j = 1..n, of the straight segment qa -> qb (qa itself excluded, qb included).
+
+    That is the set OMPL's ``DiscreteMotionValidator`` checks (the start of a motion is known valid).
+    """
+    n = max(int(n_segments), 1)
+    t = np.arange(1, n + 1, dtype=float) / n
+    return qa[None, :] + t[:, None] * (qb - qa)[None, :]
+
+
+class ProbabilisticValidityChecker(ob.StateValidityChecker):
+    """Valid when ``model.collision_probability(q) <= p_max``.
+
+    Counters: ``n_calls`` (isValid calls = model calls = states evaluated). ``clearance(state)``
+    returns, in order of preference: the model's ``clearance`` (a distance), minus its
+    ``decision_function`` (classifier margin, positive on the free side), or ``p_max - p``.
+    """
+
+    def __init__(self, si, model, p_max: float = 0.05):
+        super().__init__(si)
+        self.model = _check_model(model)
+        self.p_max = check_p_max(p_max)
+        self.nq = int(si.getStateDimension())
+        self.n_calls = 0
+
+    def probability(self, state) -> float:
+        q = [state[i] for i in range(self.nq)]
+        return float(self.model.collision_probability(np.array([q]))[0])
+
+    # *rest: the trampoline also forwards isValid(state, dist) / isValid(state, dist, validState, ...)
+    # to this method; the by-reference outputs cannot be written from Python, so they are ignored.
+    def isValid(self, state, *rest) -> bool:
+        self.n_calls += 1
+        q = [state[i] for i in range(self.nq)]
+        return bool(self.model.collision_probability(np.array([q]))[0] <= self.p_max)
+
+    def clearance(self, state, *rest) -> float:
+        Q = np.array([[state[i] for i in range(self.nq)]])
+        f = getattr(self.model, "clearance", None)
+        if callable(f):
+            return float(np.asarray(f(Q)).reshape(-1)[0])
+        f = getattr(self.model, "decision_function", None)
+        if callable(f):
+            return float(-np.asarray(f(Q)).reshape(-1)[0])
+        return float(self.p_max - self.model.collision_probability(Q)[0])
+
+
+class BatchedMotionValidator(ob.MotionValidator):
+    """Checks a straight motion with ONE batched model call.
+
+    The segment is discretised like OMPL's ``DiscreteMotionValidator``: ``n =
+    space.validSegmentCount(s1, s2)`` pieces (the space's longest-valid-segment fraction times its
+    maximum extent, i.e. the resolution set by ``si.setStateValidityCheckingResolution``); the states
+    ``j / n``, ``j = 1..n`` (``s1`` is known valid) go to the model in one ``(n, nq)`` batch and the
+    motion is rejected when any of them is above ``p_max`` (the first such state is the failure
+    point reported by :meth:`check_motion_last_valid`).
+
+    Counters: ``n_motions``, ``n_invalid``, ``n_states`` (states evaluated), ``n_model_calls``.
+    """
+
+    def __init__(self, si, model, p_max: float = 0.05):
+        super().__init__(si)
+        self.model = _check_model(model)
+        self.p_max = check_p_max(p_max)
+        self._space = si.getStateSpace()  # not si: see the module notes (reference cycle)
+        self.nq = int(si.getStateDimension())
+        self.n_motions = 0
+        self.n_invalid = 0
+        self.n_states = 0
+        self.n_model_calls = 0
+
+    def reset_counters(self) -> None:
+        self.n_motions = self.n_invalid = self.n_states = self.n_model_calls = 0
+
+    def _segment(self, s1, s2):
+        nq = self.nq
+        qa = np.array([s1[i] for i in range(nq)])
+        qb = np.array([s2[i] for i in range(nq)])
+        return qa, qb, segment_states(qa, qb, self._space.validSegmentCount(s1, s2))
+
+    def _probabilities(self, Q) -> np.ndarray:
+        self.n_model_calls += 1
+        self.n_states += len(Q)
+        return np.asarray(self.model.collision_probability(Q), dtype=float)
+
+    def checkMotion(self, s1, s2, *rest) -> bool:
+        self.n_motions += 1
+        _, _, Q = self._segment(s1, s2)
+        ok = bool(np.all(self._probabilities(Q) <= self.p_max))
+        if not ok:
+            self.n_invalid += 1
+        return ok
+
+    def check_motion_last_valid(self, s1, s2):
+        """``(valid, last_valid_q, fraction)``: the Python form of the 3-argument ``checkMotion``.
+
+        ``last_valid_q`` is the last checked state before the first rejected one (``s1`` if the
+        first is rejected) and ``fraction`` its position along the segment, in [0, 1].
+        """
+        self.n_motions += 1
+        qa, qb, Q = self._segment(s1, s2)
+        bad = np.flatnonzero(self._probabilities(Q) > self.p_max)
+        if bad.size == 0:
+            return True, qb, 1.0
+        self.n_invalid += 1
+        k = int(bad[0])
+        n = len(Q)
+        return False, (qa if k == 0 else Q[k - 1]), k / n
+
+    def segment_risk(self, s1, s2) -> float:
+        """Union bound on the probability that the motion collides: ``min(1, sum_j p_j)``."""
+        _, _, Q = self._segment(s1, s2)
+        return float(min(1.0, self._probabilities(Q).sum()))
+
+
+def path_risk(model, Q_path: np.ndarray, resolution: float, extent: float) -> float:
+    """Union-bound collision risk of a piecewise-linear path of joint waypoints ``Q_path`` (M, nq).
+
+    Each segment is discretised at ``resolution * extent`` like the motion validator; all states
+    of the whole path go to the model in one call.
+    """
+    Q = dense_path(Q_path, resolution * extent)
+    return float(min(1.0, np.asarray(model.collision_probability(Q), dtype=float).sum()))
+
+
+def dense_path(Q_path, step: float) -> np.ndarray:
+    """Waypoints (M, nq) interpolated so no two consecutive states are more than ``step`` apart."""
+    Q_path = np.asarray(Q_path, dtype=float)
+    if step <= 0:
+        raise InputError(f"step: expected a positive interpolation step, got {step}")
+    out = [Q_path[:1]]
+    for a, b in zip(Q_path[:-1], Q_path[1:]):
+        n = max(1, int(math.ceil(np.linalg.norm(b - a) / step)))
+        out.append(segment_states(a, b, n))
+    return np.concatenate(out, axis=0)
