@@ -1,0 +1,141 @@
+"""``fastron-ompl plan SCENE``: train (or load) a model, plan with OMPL through the adapters, verify, write the path.
+
+Example::
+
+    fastron-ompl plan scenes/planar_4dof.yaml --planner RRTConnect --p-max 0.05 --time 5 --seed 0 \\
+        --model-file planar_4dof.npz --out path.json
+
+With ``--model-file`` naming an existing file the model is loaded from it; otherwise it is trained
+from the scene's ``model:`` settings (with a progress bar) and, if ``--model-file`` was given, saved
+there for the next run.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from fastron_ompl.errors import InputError
+from fastron_ompl.scene import load_scene, scenes_dir
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("scene", help="scene YAML file (or the name of a shipped scene, e.g. planar_4dof)")
+    parser.add_argument("--planner", default="RRTConnect",
+                        help="OMPL planner: RRT, RRTConnect, PRM, RRTstar, BITstar, ... (default RRTConnect)")
+    parser.add_argument("--p-max", type=float, default=0.05, dest="p_max",
+                        help="safety threshold: a state is valid when P(collision) <= p_max (default 0.05)")
+    parser.add_argument("--time", type=float, default=5.0, help="planning time limit in seconds (default 5)")
+    parser.add_argument("--seed", type=int, default=0, help="seed for training and OMPL (default 0)")
+    parser.add_argument("--resolution", type=float, default=None,
+                        help="motion-check resolution as a fraction of the space extent (default 0.01)")
+    parser.add_argument("--out", default=None, help="write the path and summary as JSON here")
+    parser.add_argument("--model-file", default=None, dest="model_file",
+                        help="load the model from this .npz if it exists, else train and save it there")
+    parser.add_argument("--no-repair", action="store_true", help="verify the path but do not repair it")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def resolve_scene(name: str) -> Path:
+    p = Path(name)
+    if p.is_file():
+        return p
+    for cand in (scenes_dir() / name, scenes_dir() / f"{name}.yaml"):
+        if cand.is_file():
+            return cand
+    return p  # load_scene reports the missing file
+
+
+def get_model(scene, robot, gt, model_file, seed: int, quiet: bool = False, stream=None):
+    """``(model, source, gt_checks_for_training)``: load from ``model_file`` or train (tqdm bar)."""
+    from fastron_ompl.active_learning import load_model, save_model, train_model
+
+    if model_file is not None and Path(model_file).is_file():
+        return load_model(model_file, robot), f"loaded {model_file}", 0
+    settings = scene.model
+    total = settings.n_initial + settings.rounds * settings.allowance
+    n0 = gt.n_checks
+    bar = None
+    if not quiet:
+        from tqdm import tqdm
+        bar = tqdm(total=total, desc="training Fastron", unit="label", file=stream or sys.stderr, leave=False)
+
+    def progress(done, _total):
+        if bar is not None:
+            bar.update(done - bar.n)
+
+    try:
+        model = train_model(settings, robot, gt, np.random.default_rng(seed), progress=progress)
+    finally:
+        if bar is not None:
+            bar.close()
+    source = "trained"
+    if model_file is not None:
+        Path(model_file).parent.mkdir(parents=True, exist_ok=True)
+        save_model(model, model_file, settings)
+        source = f"trained, saved to {model_file}"
+    return model, source, gt.n_checks - n0
+
+
+def model_size(model) -> int:
+    """Support points of a model (per-link models: summed over links); 0 if unknown."""
+    if hasattr(model, "models_"):
+        return int(sum(len(m.alpha_) for m in model.models_.values()))
+    return int(len(getattr(model, "alpha_", [])))
+
+
+def run(args) -> int:
+    from ompl import util as ou
+
+    from fastron_ompl.collision import GroundTruthChecker
+
+    from .setup import DEFAULT_RESOLUTION, plan, planner_name
+
+    ou.setLogLevel(ou.LOG_WARN)
+    name = planner_name(args.planner)           # fail fast on a bad name, before training
+    if not (args.time > 0):
+        raise InputError(f"--time: expected a positive number of seconds, got {args.time}")
+    scene = load_scene(resolve_scene(args.scene))
+    robot = scene.build_robot()
+    gt = GroundTruthChecker.from_scene(scene, robot)
+    t0 = time.perf_counter()
+    model, source, n_train = get_model(scene, robot, gt, args.model_file, args.seed, quiet=args.quiet)
+    t_model = time.perf_counter() - t0
+    res = plan(robot, model, scene.start, scene.goal, planner=name, p_max=args.p_max, time_limit=args.time,
+               seed=args.seed, resolution=args.resolution or DEFAULT_RESOLUTION, gt_checker=gt,
+               repair=not args.no_repair)
+    first = res.first_verification
+    if not res.solved:
+        verdict = "not verified (no exact solution)"
+    elif res.verified and not res.repaired:
+        verdict = "collision-free (ground truth)"
+    elif res.verified:
+        verdict = f"collision-free after repairing {len(res.repairs)} stretch(es)"
+    else:
+        verdict = "IN COLLISION" + (" (repair failed)" if res.repairs else " (repair disabled)")
+    print(f"scene      {scene.name} ({robot.nq} joints, {len(scene.obstacles)} obstacles)")
+    print(f"model      {type(model).__name__}, {model_size(model)} support points, {source} in {t_model:.2f} s")
+    print(f"planner    {res.planner}, p_max {args.p_max:g}, seed {args.seed}")
+    print(f"solved     {res.solved} ({res.status}) in {res.solve_time * 1e3:.1f} ms"
+          f" + simplify {res.simplify_time * 1e3:.1f} ms")
+    if res.solved:
+        print(f"path       {len(res.path)} waypoints, length {res.path_length:.3f}")
+    print(f"checks     model {res.model_checks} states in {res.model_calls} calls; ground truth {res.gt_checks} "
+          f"(verification + repair)" + (f", {n_train} for training" if n_train else ""))
+    if first is not None:
+        print(f"verified   {verdict}; {first.n_states} states at step {first.step:.4f}, "
+              f"{len(first.invalid_stretches)} invalid stretch(es) before repair")
+    else:
+        print(f"verified   {verdict}")
+    if args.out:
+        out = res.to_json(robot=robot, scene=scene)
+        out.update({"p_max": args.p_max, "seed": args.seed, "model": {"type": type(model).__name__,
+                    "support_points": model_size(model), "source": source}})
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps(out, indent=1))
+        print(f"wrote      {args.out}")
+    return 0 if (res.solved and res.verified) else 1
