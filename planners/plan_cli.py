@@ -120,8 +120,9 @@ def run(args) -> int:
     print(f"scene      {scene.name} ({robot.nq} joints, {len(scene.obstacles)} obstacles)")
     print(f"model      {type(model).__name__}, {model_size(model)} support points, {source} in {t_model:.2f} s")
     print(f"planner    {res.planner}, p_max {args.p_max:g}, seed {args.seed}")
-    print(f"solved     {res.solved} ({res.status}) in {res.solve_time * 1e3:.1f} ms"
-          f" + simplify {res.simplify_time * 1e3:.1f} ms")
+    print(f"solved     {res.solved} ({res.status})")
+    print(f"time       solve {res.solve_time * 1e3:.1f} ms, simplify {res.simplify_time * 1e3:.1f} ms, "
+          f"repair {res.repair_time * 1e3:.1f} ms")
     if res.solved:
         print(f"path       {len(res.path)} waypoints, length {res.path_length:.3f}")
     print(f"checks     model {res.model_checks} states in {res.model_calls} calls; ground truth {res.gt_checks} "
