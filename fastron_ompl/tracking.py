@@ -190,7 +190,8 @@ def track_config(obstacle, sensor, tracker=None, **overrides) -> TrackConfig:
     """Resolve a :class:`TrackConfig` for ``obstacle`` from scene ``sensor`` and ``tracker`` settings.
 
     Unset tracker values come from the obstacle's setpoint motion (the report assumes the
-    obstacle's dynamics ``G(z)`` known), else from the module defaults.
+    obstacle's dynamics ``G(z)`` and the setpoint random walks known; a zero random-walk noise is
+    taken as is), else from the module defaults (other motion types).
     """
     m = obstacle.motion
     tau = getattr(tracker, "time_constant", None)
@@ -201,7 +202,7 @@ def track_config(obstacle, sensor, tracker=None, **overrides) -> TrackConfig:
     for j, key in enumerate(("speed_noise", "heading_noise", "altitude_noise")):
         v = getattr(tracker, key, None)
         if v is None:
-            v = float(motion_noise[j]) if motion_noise is not None and motion_noise[j] > 0 else DEFAULT_NOISE[j]
+            v = float(motion_noise[j]) if motion_noise is not None else DEFAULT_NOISE[j]
         noise.append(float(v))
     kw = dict(obs_rate=sensor.rate, time_constant=float(tau), noise=tuple(noise),
               position_noise=sensor.position_noise, heading_noise=sensor.heading_noise,
@@ -418,16 +419,16 @@ class _Track:
         keep = np.ones(len(ts), bool)
         s2 = self.R[0, 0]
         thr = chi2.ppf(self.config.gate, 3)
-        for _ in range(3):
+        while True:  # drop the worst point while it fails the gate (one at a time: outliers have leverage)
             A = np.column_stack([np.ones(keep.sum()), ts[keep] - ts[-1]])
             coef, *_ = np.linalg.lstsq(A, Z[keep, :3], rcond=None)
             pred = np.column_stack([np.ones(len(ts)), ts - ts[-1]]) @ coef
             res = np.sum((Z[:, :3] - pred) ** 2, axis=1) / s2
-            new_keep = res <= thr
-            if new_keep.sum() < 3 or np.array_equal(new_keep, keep):
+            worst = int(np.argmax(np.where(keep, res, -np.inf)))
+            if res[worst] <= thr or keep.sum() <= 3:
                 break
-            keep = new_keep
-        if keep.sum() < 3:
+            keep[worst] = False
+        if keep.sum() < 3 or ts[keep][-1] - ts[keep][0] < self.config.init_window / 2:
             return
         for i in np.flatnonzero(~keep):
             self.rejected.append(Rejection(float(ts[i]), Z[i].copy(), float(res[i]), float(thr)))
@@ -789,3 +790,101 @@ class SceneTracker:
             m = np.array([p[0, 3], p[1, 3], p[2, 3], yaw_of(p)])
             out[o.name] = Horizon(np.array(times), np.tile(m, (len(times), 1)), np.zeros((len(times), 4, 4)))
         return out
+
+
+# ----------------------------------------------------------------------------- scoring (CLI, bench)
+
+@dataclass
+class TrackScore:
+    """Errors and consistency figures of one obstacle's track over one simulated run."""
+
+    name: str
+    method: str
+    dim_x: int
+    dim_z: int
+    track: _Track
+    tick_sq_err: np.ndarray                  # squared position error at the f_P ticks (after warm-up)
+    horizon_sq_err: dict                     # horizon h -> squared position errors of h-ahead predictions
+    nis: dict                                # round(t, 6) -> NIS of accepted updates
+    nees: dict                               # round(t, 6) -> NEES of the filter state (when truth known)
+    outliers: int = 0                        # outliers the sensor injected
+    rejected_outliers: int = 0               # ... of which the gate rejected
+    rejected: int = 0                        # all rejected observations
+
+    @property
+    def tick_rmse(self) -> float:
+        return float(np.sqrt(np.mean(self.tick_sq_err))) if self.tick_sq_err.size else float("nan")
+
+    def horizon_rmse(self, h) -> float:
+        e = self.horizon_sq_err.get(h, np.array([]))
+        return float(np.sqrt(np.mean(e))) if len(e) else float("nan")
+
+
+def _truth_state(obstacle, t, method):
+    """True filter state of ``obstacle`` at ``t`` for NEES, or ``None`` if the motion has no state."""
+    m = obstacle.motion
+    if not hasattr(m, "state"):
+        return None
+    s = m.state(t)
+    if method == "ukf":
+        return s
+    eps = 1e-4
+    v = (m.state(t + eps) - s)[[6, 7, 5]] / eps
+    return np.array([s[6], v[0], s[7], v[1], s[5], v[2]])
+
+
+def score_run(scene, frames, method="ukf", horizons=(0.1, 0.5, 1.0), warmup=1.0, query_every=None,
+              rate=None, obs_rate=None, **overrides) -> dict:
+    """Track ``frames`` online with one ``method`` filter per moving obstacle and score the tracks.
+
+    After each frame (once a track is ``warmup`` seconds old, every ``query_every`` seconds,
+    default every frame) the horizon is predicted to ``max(horizons)`` at ``1/f_P`` and compared with
+    the true positions at ``t + h``. Tick errors compare :meth:`_Track.estimate` at the f_P ticks
+    with the truth. NEES (state) is computed at every filter step where the motion exposes its true
+    state (setpoint motions); NIS at every accepted update. Returns name -> :class:`TrackScore`.
+    """
+    st = SceneTracker(scene, method=method, rate=rate, obs_rate=obs_rate, overrides=overrides)
+    obstacles = {o.name: o for o in scene.obstacles}
+    hmax = max(horizons)
+    h_err = {name: {h: [] for h in horizons} for name in st.tracks}
+    last_query = {name: -np.inf for name in st.tracks}
+    for f in frames:
+        st.process(f)
+        for name, tr in st.tracks.items():
+            if not tr.initialized or f.t < tr.times[0] + warmup - 1e-9:
+                continue
+            if query_every is not None and f.t < last_query[name] + query_every - 1e-9:
+                continue
+            last_query[name] = f.t
+            hz = tr.predict_horizon(hmax)
+            for h in horizons:
+                mu, _ = hz.at(tr.t + h)
+                true = obstacles[name].pose(tr.t + h)[:3, 3]
+                h_err[name][h].append(float(np.sum((mu[:3] - true) ** 2)))
+    out = {}
+    for name, tr in st.tracks.items():
+        o = obstacles[name]
+        tick_err = []
+        if tr.times:
+            rate_p = tr.config.rate
+            k0 = int(np.ceil((tr.times[0] + warmup) * rate_p - 1e-9))
+            for k in range(k0, int(np.floor(tr.t * rate_p + 1e-9)) + 1):
+                t = k / rate_p
+                mu, _ = tr.estimate(t)
+                tick_err.append(float(np.sum((mu[:3] - o.pose(t)[:3, 3]) ** 2)))
+        nees_d = {}
+        if hasattr(o.motion, "state"):
+            for t, x, P in zip(tr.times, tr.means, tr.covs):
+                xt = _truth_state(o, t, tr.method)
+                angles = ANGLES if tr.method == "ukf" else ()
+                nees_d[round(t, 6)] = nees(xt, x, P, angles)
+        outl = sum(1 for fr in frames if (ob := fr.observations.get(name)) is not None and ob.outlier)
+        rej_t = {round(r.t, 6) for r in tr.rejected}
+        rej_out = sum(1 for fr in frames if (ob := fr.observations.get(name)) is not None and ob.outlier
+                      and round(fr.t, 6) in rej_t)
+        out[name] = TrackScore(name=name, method=tr.method, dim_x=tr.dim_x, dim_z=tr.dim_z, track=tr,
+                               tick_sq_err=np.array(tick_err),
+                               horizon_sq_err={h: np.array(v) for h, v in h_err[name].items()},
+                               nis={round(t, 6): v for t, v in tr.nis_log}, nees=nees_d,
+                               outliers=outl, rejected_outliers=rej_out, rejected=len(tr.rejected))
+    return out
