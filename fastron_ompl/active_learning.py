@@ -142,6 +142,5 @@ def _restore(m, data, key, robot):
     m.support_labels_ = data[f"labels_{key}"]
     m.n_updates_ = 0
     m._memory = (np.zeros((0, robot.nq)), np.zeros((0, m.support_features_.shape[1])), np.zeros(0))
-    m._S = m.support_features_.astype(m.dtype)
-    m._a = m.alpha_.astype(m.dtype)
+    m._set_query_arrays()
     return m

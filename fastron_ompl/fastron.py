@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import kernels
 from .errors import InputError
 
 KERNELS = ("rbf", "rq")
@@ -88,17 +89,20 @@ class Fastron:
         return np.where(y > 0, self.beta, -1.0)
 
     # ------------------------------------------------------------------ training
-    def fit(self, Q, y) -> "Fastron":
-        """Train from scratch on configurations ``Q`` (N, nq) with labels ``y`` (+1/-1)."""
+    def fit(self, Q, y, X=None) -> "Fastron":
+        """Train from scratch on configurations ``Q`` (N, nq) with labels ``y`` (+1/-1).
+
+        ``X``: the features of ``Q`` when the caller already has them (skips the feature map).
+        """
         Q = np.asarray(Q, dtype=float)
-        X = self._phi(Q)
+        X = self._phi(Q) if X is None else np.asarray(X, dtype=float)
         y = self._check_labels(y, len(X))
         alpha = np.zeros(len(X))
         F = np.zeros(len(X))
         self._train(Q, X, y, alpha, F)
         return self
 
-    def update(self, Q, y, support_labels=None) -> "Fastron":
+    def update(self, Q, y, support_labels=None, X=None) -> "Fastron":
         """Warm-start update on new data (report: ``S_{t+1} = kernel_perceptron(S_t, ...)``).
 
         The current support points keep their weights and join the training set with
@@ -106,9 +110,12 @@ class Fastron:
         redundant are removed, wrong ones corrected, new ones added.
         """
         if not hasattr(self, "alpha_"):
-            return self.fit(Q, y)
+            return self.fit(Q, y, X=X)
         Q = np.asarray(Q, dtype=float)
-        Xn = self._phi(Q) if len(Q) else np.zeros((0, self.support_features_.shape[1]))
+        if X is not None:
+            Xn = np.asarray(X, dtype=float)
+        else:
+            Xn = self._phi(Q) if len(Q) else np.zeros((0, self.support_features_.shape[1]))
         yn = self._check_labels(y, len(Xn)) if len(Q) else np.zeros(0)
         ys = self.support_labels_.astype(float) if support_labels is None else \
             self._check_labels(support_labels, len(self.alpha_))
@@ -175,9 +182,14 @@ class Fastron:
         self.n_updates_ = updates
         # training-set fit, useful for diagnostics
         self.train_accuracy_ = float(np.mean(np.sign(F + 1e-300) == y)) if n else float("nan")
-        self._S = self.support_features_.astype(self.dtype)
-        self._a = self.alpha_.astype(self.dtype)
+        self._set_query_arrays()
         return self
+
+    def _set_query_arrays(self):
+        """Query-time copies of the support set: float32, support points column-wise."""
+        self._S = self.support_features_.astype(self.dtype)
+        self._ST = np.ascontiguousarray(self._S.T, dtype=np.float32)
+        self._a = self.alpha_.astype(self.dtype)
 
     # ------------------------------------------------------------------ queries
     @property
@@ -185,6 +197,8 @@ class Fastron:
         return len(self.alpha_)
 
     def _decision_features(self, X) -> np.ndarray:
+        if kernels.COMPILED and self.dtype == np.float32:
+            return kernels.decision(X, self._ST, self._a, self.gamma, self.kernel)
         out = np.empty(len(X))
         S, a = self._S, self._a
         if len(a) == 0:
@@ -195,10 +209,10 @@ class Fastron:
             out[s:s + self.chunk] = kernel_matrix(Xb, S, self.gamma, self.kernel) @ a
         return out
 
-    def decision_function(self, Q) -> np.ndarray:
+    def decision_function(self, Q, X=None) -> np.ndarray:
         """F(q) = sum_j alpha_j k(q, s_j), batched over rows of Q; > 0 means collision."""
         self._check_fitted()
-        return self._decision_features(self._phi(Q))
+        return self._decision_features(self._phi(Q) if X is None else X)
 
     def predict(self, Q) -> np.ndarray:
         """Labels (N,) int8: +1 collision, -1 free."""

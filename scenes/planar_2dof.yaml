@@ -14,7 +14,8 @@ problem:
   goal: [2.2, -0.4]
 model:
   kernel: rbf
-  gamma: 10.0
+  features: fk
+  gamma: 30.0
   beta: 100.0
   n_initial: 2000
   allowance: 200

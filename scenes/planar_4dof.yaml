@@ -22,7 +22,9 @@ problem:
   goal: [2.6, 0.5, -0.5, 0.3]
 model:
   kernel: rbf
-  gamma: 10.0
+  features: fk
+  per_link: true
+  gamma: 30.0
   beta: 100.0
   n_initial: 6000
   allowance: 500

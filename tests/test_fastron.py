@@ -117,8 +117,8 @@ def test_per_link_model_and_persistence(planar4, tmp_path, rng):
     back = load_model(path, robot)
     Qt = robot.sample_uniform(500, rng)
     np.testing.assert_allclose(back.decision_function(Qt), model.decision_function(Qt), rtol=1e-6)
-    # a link's model only sees the joints that move it
-    assert model.models_[model.joints[0]].features.dim < model.models_[model.joints[-1]].features.dim
+    # with FK features a link's model sees only points on that link
+    assert all(m.features.dim <= 9 for m in model.models_.values())
 
 
 def test_active_learning_improves_on_uniform(planar4):
