@@ -117,7 +117,8 @@ def run_benchmark(scene, robot, model, gt, planners=("RRT", "RRTConnect", "PRM")
 
         bench.setPreRunEvent(pre_run)
         bench.setPostRunEvent(post_run)
-        req = ot.Request(float(time_limit), 4096.0, int(runs), 0.05, bool(display_progress), True, bool(simplify))
+        # saveConsoleOutput=False: otherwise OMPL drops a "<host>_<date>.console" file in the working directory
+        req = ot.Request(float(time_limit), 4096.0, int(runs), 0.05, bool(display_progress), False, bool(simplify))
         seed_ompl(seed)
         bench.benchmark(req)
         if log_path is not None:

@@ -196,9 +196,11 @@ class PlanResult:
 # ---------------------------------------------------------------------- set-up and solve
 
 def make_setup(robot, model, start, goal, p_max: float = 0.05, resolution: float = DEFAULT_RESOLUTION,
-               planner: str = "RRTConnect", planner_range: float | None = None):
+               planner: str = "RRTConnect", planner_range: float | None = None, batched_motion: bool = True):
     """``(SimpleSetup, checker, validator)`` for ``model`` with the adapters plugged in.
 
+    With ``batched_motion=False`` OMPL's own ``DiscreteMotionValidator`` checks motions state by
+    state through the Python checker (the baseline of the benchmarks); ``validator`` is then None.
     Call it inside a function and drop the objects when done (see the module notes on leaks).
     """
     p_max = check_p_max(p_max)
@@ -210,9 +212,11 @@ def make_setup(robot, model, start, goal, p_max: float = 0.05, resolution: float
     ss = og.SimpleSetup(space)
     si = ss.getSpaceInformation()
     checker = ProbabilisticValidityChecker(si, model, p_max=p_max)
-    validator = BatchedMotionValidator(si, model, p_max=p_max)
     ss.setStateValidityChecker(checker)
-    si.setMotionValidator(validator)
+    validator = None
+    if batched_motion:
+        validator = BatchedMotionValidator(si, model, p_max=p_max)
+        si.setMotionValidator(validator)
     si.setStateValidityCheckingResolution(float(resolution))
     ss.setStartAndGoalStates(array_to_state(space, start), array_to_state(space, goal))
     pl = make_planner(planner, si)
@@ -247,7 +251,7 @@ def solve_setup(ss, time_limit: float, simplify: bool = True) -> tuple[str, bool
 def plan(robot, model, start, goal, *, planner: str = "RRTConnect", p_max: float = 0.05, time_limit: float = 5.0,
          seed: int = 0, resolution: float = DEFAULT_RESOLUTION, simplify: bool = True, gt_checker=None,
          verify_factor: int = DEFAULT_VERIFY_FACTOR, repair: bool = True, repair_time: float | None = None,
-         max_repair_rounds: int = 3) -> PlanResult:
+         max_repair_rounds: int = 3, batched_motion: bool = True) -> PlanResult:
     """Plan from ``start`` to ``goal`` with ``model`` behind the OMPL adapters.
 
     With ``gt_checker`` (a :class:`~fastron_ompl.collision.GroundTruthChecker`) the returned path is
@@ -260,14 +264,19 @@ def plan(robot, model, start, goal, *, planner: str = "RRTConnect", p_max: float
     if int(verify_factor) < 1:
         raise InputError(f"verify_factor: expected an integer >= 1, got {verify_factor!r}")
     seed_ompl(seed)
-    ss, checker, validator = make_setup(robot, model, start, goal, p_max=p_max, resolution=resolution, planner=name)
+    ss, checker, validator = make_setup(robot, model, start, goal, p_max=p_max, resolution=resolution, planner=name,
+                                        batched_motion=batched_motion)
     status, exact, t_solve, t_simp = solve_setup(ss, time_limit, simplify=simplify)
     Q = path_to_array(ss.getSolutionPath(), robot.nq) if exact else np.zeros((0, robot.nq))
+    if validator is None:  # DiscreteMotionValidator: every state went through isValid
+        checks, calls = checker.n_calls, checker.n_calls
+        motions = int(ss.getSpaceInformation().getMotionValidator().getCheckedMotionCount())
+    else:
+        checks, calls = checker.n_calls + validator.n_states, checker.n_calls + validator.n_model_calls
+        motions = validator.n_motions
     result = PlanResult(planner=name, status=status, solved=exact, solve_time=t_solve, simplify_time=t_simp,
-                        path=Q, path_length=path_length(Q),
-                        model_checks=checker.n_calls + validator.n_states,
-                        model_calls=checker.n_calls + validator.n_model_calls,
-                        motions=validator.n_motions, gt_checks=0, verification=None, first_verification=None)
+                        path=Q, path_length=path_length(Q), model_checks=checks, model_calls=calls,
+                        motions=motions, gt_checks=0, verification=None, first_verification=None)
     del ss, checker, validator
     if gt_checker is None or not exact:
         return result

@@ -1,0 +1,176 @@
+"""Planning benchmark on panda_shelf: Fastron checker + batched validator vs a Python checker on coal.
+
+Same run, same seeded start/goal pairs, same planner, same interpolation resolution:
+
+* ``fastron``       -- the scene's Fastron model behind ProbabilisticValidityChecker + BatchedMotionValidator;
+* ``coal``          -- the baseline: a Python StateValidityChecker on coal (the ground-truth checker) with
+                       OMPL's default DiscreteMotionValidator (one Python call per interpolated state);
+* ``coal_batched``  -- coal behind the batched motion validator (separates batching from the model).
+
+Every path returned with the Fastron model is verified by the ground truth at 5x the planning
+resolution and repaired where needed; the repair rate and the verified rate are reported. The
+baseline paths are verified the same way (they were checked at the planning resolution only).
+
+    .venv/bin/python bench/bench_planning.py --pairs 50 --planners RRTConnect RRT PRM
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from ompl import util as ou  # noqa: E402
+
+from fastron_ompl.collision import GroundTruthChecker  # noqa: E402
+from fastron_ompl.ompl_adapters import GroundTruthModel, segment_states  # noqa: E402
+from fastron_ompl.scene import load_scene, scenes_dir  # noqa: E402
+from planners.plan_cli import get_model, model_size  # noqa: E402
+from planners.setup import DEFAULT_RESOLUTION, max_extent, plan  # noqa: E402
+
+
+def make_pairs(scene, robot, gt, model, p_max, n: int, rng: np.random.Generator):
+    """Start/goal pairs free for the ground truth AND the model (a planner cannot start from a state
+    its checker rejects), whose straight line collides: the scene's own problem first if it
+    qualifies, then random ones. Returns ``(pairs, n_rejected_by_model)``."""
+    free = lambda Q: ~gt.collides(Q) & (model.collision_probability(Q) <= p_max)  # noqa: E731
+    pairs = []
+    if free(np.array([scene.start, scene.goal])).all():
+        pairs.append((scene.start.copy(), scene.goal.copy()))
+    step = 0.002 * max_extent(robot)
+    rejected = 0
+    while len(pairs) < n:
+        Q = robot.sample_uniform(64, rng)
+        Q = Q[~gt.collides(Q)]
+        ok = model.collision_probability(Q) <= p_max
+        rejected += int((~ok).sum())
+        Q = Q[ok]
+        for a, b in zip(Q[0::2], Q[1::2]):
+            if len(pairs) >= n:
+                break
+            k = int(np.ceil(np.linalg.norm(b - a) / step))
+            if gt.collides(segment_states(a, b, k)).any():
+                pairs.append((a, b))
+    return pairs, rejected
+
+
+def stats(x) -> dict:
+    x = np.asarray(x, dtype=float)
+    return {"median": float(np.median(x)), "p95": float(np.percentile(x, 95)), "mean": float(np.mean(x))}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--scene", default=str(scenes_dir() / "panda_shelf.yaml"))
+    ap.add_argument("--pairs", type=int, default=50)
+    ap.add_argument("--planners", nargs="+", default=["RRTConnect", "RRT", "PRM"])
+    ap.add_argument("--variants", nargs="+", default=["fastron", "coal", "coal_batched"])
+    ap.add_argument("--time", type=float, default=10.0, help="per-solve time limit, s (unsolved runs count as this)")
+    ap.add_argument("--p-max", type=float, default=0.05, dest="p_max")
+    ap.add_argument("--resolution", type=float, default=DEFAULT_RESOLUTION)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--model-file", default=str(ROOT / "bench" / ".cache" / "panda_shelf_model.npz"), dest="model_file")
+    ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "planning.json"))
+    args = ap.parse_args(argv)
+
+    ou.setLogLevel(ou.LOG_ERROR)
+    scene = load_scene(args.scene)
+    robot = scene.build_robot()
+    gt = GroundTruthChecker.from_scene(scene, robot)
+    t0 = time.perf_counter()
+    model, source, n_train = get_model(scene, robot, gt, args.model_file, args.seed, quiet=False)
+    t_model = time.perf_counter() - t0
+    print(f"model: {type(model).__name__}, {model_size(model)} support points, {source} ({t_model:.1f} s)", flush=True)
+    pairs, rejected = make_pairs(scene, robot, gt, model, args.p_max, args.pairs, np.random.default_rng(args.seed))
+    scene_pair = bool(np.array_equal(pairs[0][0], scene.start) and np.array_equal(pairs[0][1], scene.goal))
+    print(f"pairs: {len(pairs)} (scene problem included: {scene_pair}); {rejected} ground-truth-free candidate "
+          f"states rejected because the model predicts a collision", flush=True)
+    models = {"fastron": (model, True), "coal": (GroundTruthModel(gt), False),
+              "coal_batched": (GroundTruthModel(gt), True)}
+
+    # per-state model cost, same run (batch of 20 ~ one motion)
+    Qp = robot.sample_uniform(200, np.random.default_rng(args.seed + 1))
+    cost = {}
+    for v in ("fastron", "coal"):
+        m = models[v][0]
+        t0 = time.perf_counter()
+        for k in range(0, 200, 20):
+            m.collision_probability(Qp[k:k + 20])
+        cost[v] = (time.perf_counter() - t0) / 200
+    print(f"per-state cost in batches of 20: fastron {cost['fastron'] * 1e6:.1f} us, coal {cost['coal'] * 1e6:.1f} us",
+          flush=True)
+
+    runs = []
+    for planner in args.planners:
+        for i, (qa, qb) in enumerate(pairs):
+            for v in args.variants:
+                m, batched = models[v]
+                r = plan(robot, m, qa, qb, planner=planner, p_max=args.p_max, time_limit=args.time,
+                         seed=args.seed * 100003 + i, resolution=args.resolution, gt_checker=gt,
+                         batched_motion=batched)
+                fv = r.first_verification
+                runs.append({"planner": planner, "pair": i, "variant": v, "solved": r.solved,
+                             "time": r.solve_time if r.solved else args.time, "raw_time": r.solve_time,
+                             "status": r.status, "verified_before_repair": bool(fv and fv.valid),
+                             "repaired": r.repaired, "verified": r.verified, "model_checks": r.model_checks,
+                             "model_calls": r.model_calls, "gt_checks": r.gt_checks, "length": r.path_length,
+                             "repair_time": r.repair_time})
+            done = [x for x in runs if x["planner"] == planner and x["pair"] == i]
+            print(f"{planner:<10} pair {i:>2}: " + "  ".join(
+                f"{x['variant']} {x['time'] * 1e3:7.1f} ms{'' if x['solved'] else ' (unsolved)'}"
+                f"{' R' if x['repaired'] else ''}{'' if x['verified'] or not x['solved'] else ' X'}" for x in done),
+                flush=True)
+
+    summary = {}
+    for planner in args.planners:
+        summary[planner] = {}
+        for v in args.variants:
+            rs = [x for x in runs if x["planner"] == planner and x["variant"] == v]
+            solved = [x for x in rs if x["solved"]]
+            summary[planner][v] = {
+                "runs": len(rs), "solved": len(solved), "time": stats([x["time"] for x in rs]),
+                "verified": sum(x["verified"] for x in solved),
+                "verified_before_repair": sum(x["verified_before_repair"] for x in solved),
+                "repaired": sum(x["repaired"] for x in solved),
+                "repair_rate": (sum(x["repaired"] for x in solved) / len(solved)) if solved else None,
+                "model_checks": stats([x["model_checks"] for x in rs]),
+                "model_calls": stats([x["model_calls"] for x in rs])}
+        if "fastron" in args.variants and "coal" in args.variants:
+            f, c = summary[planner]["fastron"]["time"], summary[planner]["coal"]["time"]
+            summary[planner]["speedup_median"] = c["median"] / f["median"]
+            summary[planner]["speedup_p95"] = c["p95"] / f["p95"]
+            both = [(a["time"], b["time"]) for a in runs for b in runs
+                    if a["planner"] == b["planner"] == planner and a["pair"] == b["pair"]
+                    and a["variant"] == "fastron" and b["variant"] == "coal"]
+            summary[planner]["speedup_median_paired"] = float(np.median([b / a for a, b in both]))
+
+    print("\nplanner    variant       solved  median ms   p95 ms  repaired  verified")
+    for planner, s in summary.items():
+        for v in args.variants:
+            x = s[v]
+            print(f"{planner:<10} {v:<13} {x['solved']:>3}/{x['runs']:<3} {x['time']['median'] * 1e3:>9.1f} "
+                  f"{x['time']['p95'] * 1e3:>8.1f} {x['repaired']:>9} {x['verified']:>9}")
+        if "speedup_median" in s:
+            print(f"{planner:<10} coal/fastron median {s['speedup_median']:.2f}x, p95 {s['speedup_p95']:.2f}x, "
+                  f"paired median {s['speedup_median_paired']:.2f}x")
+    out = {"scene": scene.name, "pairs": args.pairs, "time_limit": args.time, "p_max": args.p_max,
+           "resolution": args.resolution, "seed": args.seed, "machine": platform.platform(),
+           "cpu_count": __import__("os").cpu_count(),
+           "model": {"type": type(model).__name__, "support_points": model_size(model), "source": source,
+                     "train_seconds": t_model, "gt_labels": n_train},
+           "per_state_cost_s": cost, "scene_pair_included": scene_pair, "model_rejected_free_states": rejected, "summary": summary, "runs": runs}
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(out, indent=1))
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
