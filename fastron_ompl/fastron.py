@@ -209,6 +209,18 @@ class Fastron:
             out[s:s + self.chunk] = kernel_matrix(Xb, S, self.gamma, self.kernel) @ a
         return out
 
+    def margin(self, Q, X=None, eps: float = 1e-3) -> np.ndarray:
+        """Normalised margin ``F / (sum_j |alpha_j| k(q, s_j) + eps)`` in (-1, 1): near 0 where the
+        support points around ``q`` disagree or are far away. Same sign as ``F``."""
+        self._check_fitted()
+        X = self._phi(Q) if X is None else X
+        if kernels.COMPILED and self.dtype == np.float32:
+            F, M = kernels.decision(X, self._ST, self._a, self.gamma, self.kernel, with_mass=True)
+        else:
+            K = kernel_matrix(np.asarray(X, dtype=float), self.support_features_, self.gamma, self.kernel)
+            F, M = K @ self.alpha_, K @ np.abs(self.alpha_)
+        return F / (M + eps)
+
     def decision_function(self, Q, X=None) -> np.ndarray:
         """F(q) = sum_j alpha_j k(q, s_j), batched over rows of Q; > 0 means collision."""
         self._check_fitted()

@@ -16,7 +16,7 @@ except ImportError:  # pragma: no cover - numba is a declared dependency
     _nb = None
 
 
-def _decision_rbf(X, ST, a, gamma, cutoff, out):
+def _decision_rbf(X, ST, a, gamma, cutoff, out, mass, want_mass):
     n, d = X.shape
     m = ST.shape[1]
     r2 = np.empty(m, dtype=np.float32)
@@ -29,15 +29,21 @@ def _decision_rbf(X, ST, a, gamma, cutoff, out):
                 t = xk - ST[k, j]
                 r2[j] += t * t
         acc = np.float32(0.0)
+        macc = np.float32(0.0)
         for j in range(m):
             e = gamma * r2[j]
             if e < cutoff:
-                acc += a[j] * np.exp(-e)
+                k = np.exp(-e)
+                acc += a[j] * k
+                if want_mass:
+                    macc += abs(a[j]) * k
         out[i] = acc
+        if want_mass:
+            mass[i] = macc
     return out
 
 
-def _decision_rq(X, ST, a, gamma, cutoff, out):
+def _decision_rq(X, ST, a, gamma, cutoff, out, mass, want_mass):
     n, d = X.shape
     m = ST.shape[1]
     r2 = np.empty(m, dtype=np.float32)
@@ -51,10 +57,16 @@ def _decision_rq(X, ST, a, gamma, cutoff, out):
                 t = xk - ST[k, j]
                 r2[j] += t * t
         acc = np.float32(0.0)
+        macc = np.float32(0.0)
         for j in range(m):
             u = np.float32(1.0) + h * r2[j]
-            acc += a[j] / (u * u)
+            k = np.float32(1.0) / (u * u)
+            acc += a[j] * k
+            if want_mass:
+                macc += abs(a[j]) * k
         out[i] = acc
+        if want_mass:
+            mass[i] = macc
     return out
 
 
@@ -66,15 +78,20 @@ else:  # pragma: no cover
     COMPILED = False
 
 
-def decision(X: np.ndarray, ST: np.ndarray, a: np.ndarray, gamma: float, kind: str) -> np.ndarray:
-    """Fused ``K(X, S) @ a`` with ``ST = S.T`` (D, M) float32 contiguous; returns float64 (N,)."""
+def decision(X: np.ndarray, ST: np.ndarray, a: np.ndarray, gamma: float, kind: str,
+             with_mass: bool = False):
+    """Fused ``K(X, S) @ a`` with ``ST = S.T`` (D, M) float32 contiguous; returns float64 (N,).
+
+    ``with_mass``: also return ``K(X, S) @ |a|``, the kernel mass behind each answer.
+    """
     X = np.ascontiguousarray(X, dtype=np.float32)
-    out = np.empty(len(X), dtype=np.float32)
-    if len(a) == 0 or len(X) == 0:
-        out[:] = 0.0
-        return out.astype(np.float64)
-    amax = float(np.abs(a).max())
-    cutoff = np.float32(np.log(max(amax, 1e-30) / 1e-6)) if amax > 0 else np.float32(0.0)
-    fn = _decision_rbf if kind == "rbf" else _decision_rq
-    fn(X, ST, a, np.float32(gamma), cutoff, out)
+    out = np.zeros(len(X), dtype=np.float32)
+    mass = np.zeros(len(X) if with_mass else 1, dtype=np.float32)
+    if len(a) and len(X):
+        amax = float(np.abs(a).max())
+        cutoff = np.float32(np.log(max(amax, 1e-30) / 1e-6)) if amax > 0 else np.float32(0.0)
+        fn = _decision_rbf if kind == "rbf" else _decision_rq
+        fn(X, ST, a, np.float32(gamma), cutoff, out, mass, with_mass)
+    if with_mass:
+        return out.astype(np.float64), mass.astype(np.float64)
     return out.astype(np.float64)

@@ -128,6 +128,14 @@ class PerLinkFastron:
             todo = todo[Fj <= 0]
         return F
 
+    def margin(self, Q) -> np.ndarray:
+        """max over links of the normalised margins: the most colliding link, or for a free answer
+        the link least sure it is free. Same sign as :meth:`decision_function`."""
+        X = self.all_features(Q)
+        if self.base_collides_:
+            return np.ones(len(X))
+        return np.max([self.models_[j].margin(None, X=X[:, self._columns[j]]) for j in self.joints], axis=0)
+
     def predict(self, Q) -> np.ndarray:
         return np.where(self.decision_function(Q) > 0, 1, -1).astype(np.int8)
 

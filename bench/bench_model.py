@@ -1,0 +1,111 @@
+"""Fastron model benchmark (issue 2): accuracy, hybrid exact mode, query speed vs coal and fcl.
+
+    .venv/bin/python bench/bench_model.py [--scenes planar_2dof planar_4dof panda_shelf] [--test 20000]
+
+Trains each scene's model with its own settings (seeded), scores it on held-out uniform random
+configurations against the coal checker, calibrates the hybrid band on a separate held-out set,
+and times batched model queries against coal and python-fcl on the same configurations in the
+same run. Prints markdown tables.
+"""
+from __future__ import annotations
+
+import argparse
+import platform
+import time
+
+import numpy as np
+
+from fastron_ompl.active_learning import train_model
+from fastron_ompl.collision import GroundTruthChecker
+from fastron_ompl.fastron import Fastron
+from fastron_ompl.hybrid import HybridChecker
+from fastron_ompl.scene import load_scene, scenes_dir
+
+
+def per_config_us(fn, Q, repeat=3):
+    best = np.inf
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn(Q)
+        best = min(best, time.perf_counter() - t)
+    return best / len(Q) * 1e6
+
+
+def bench_scene(name, n_test, seed):
+    scene = load_scene(scenes_dir() / f"{name}.yaml")
+    robot = scene.build_robot()
+    coal = GroundTruthChecker.from_scene(scene, robot, backend="coal")
+    fcl = GroundTruthChecker.from_scene(scene, robot, backend="fcl")
+    t = time.perf_counter()
+    model = train_model(scene.model, robot, coal, np.random.default_rng(seed))
+    train_s = time.perf_counter() - t
+    Qt = robot.sample_uniform(n_test, np.random.default_rng(seed + 1))
+    yt = coal.labels(Qt)
+    p = model.predict(Qt)
+    coll = yt == 1
+    row = dict(scene=name, dof=robot.nq, colliding=coll.mean(), accuracy=np.mean(p == yt),
+               recall=np.mean(p[coll] == 1), specificity=np.mean(p[~coll] == -1), support=model.n_support_,
+               train_s=train_s, labels=model.n_labels_)
+    # hybrid exact mode: band from a separate held-out set
+    Qc = robot.sample_uniform(5000, np.random.default_rng(seed + 2))
+    hybrid = HybridChecker(model, GroundTruthChecker.from_scene(scene, robot)).calibrate(Qc, coal.labels(Qc))
+    ph = hybrid.predict(Qt)
+    row.update(hybrid_agreement=np.mean(ph == yt), hybrid_routed=hybrid.routed_share)
+    # speed, same configurations, same run
+    Qs = Qt[:5000]
+    row["model_us"] = per_config_us(model.decision_function, Qs)
+    row["hybrid_us"] = per_config_us(hybrid.collides, Qs)
+    row["coal_us"] = per_config_us(coal.collides, Qs, repeat=2)
+    row["fcl_us"] = per_config_us(fcl.collides, Qs[:1000], repeat=1)
+    if hasattr(model, "models_"):
+        row["support_by_link"] = {j: m.n_support_ for j, m in model.models_.items()}
+    return row
+
+
+def cost_growth():
+    """ns per configuration of the fused kernel versus support-point count and feature dimension."""
+    rng = np.random.default_rng(0)
+    rows = []
+    for d in (2, 4, 7, 9):
+        for m in (100, 300, 1000, 3000):
+            f = Fastron(gamma=10.0)
+            f.support_features_ = rng.uniform(-1, 1, size=(m, d))
+            f.alpha_ = rng.normal(size=m)
+            f._set_query_arrays()
+            X = rng.uniform(-1, 1, size=(20000, d))
+            rows.append((d, m, per_config_us(lambda Z: f._decision_features(Z), X) * 1e3))
+    return rows
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--scenes", nargs="+", default=["planar_2dof", "planar_4dof", "panda_shelf"])
+    ap.add_argument("--test", type=int, default=20000)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    print(f"# bench_model  {time.strftime('%Y-%m-%d')}  {platform.processor() or platform.machine()}, "
+          f"python {platform.python_version()}")
+    rows = [bench_scene(s, args.test, args.seed) for s in args.scenes]
+    print("\n| scene | DOF | colliding | accuracy | recall | specificity | support pts | labels | train s |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['scene']} | {r['dof']} | {r['colliding']:.3f} | {r['accuracy']:.4f} | {r['recall']:.4f} | "
+              f"{r['specificity']:.4f} | {r['support']} | {r['labels']} | {r['train_s']:.1f} |")
+    print("\n| scene | model µs/q | hybrid µs/q | coal µs/q | fcl µs/q | coal/model | coal/hybrid | fcl/model "
+          "| hybrid agreement | hybrid routed |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['scene']} | {r['model_us']:.2f} | {r['hybrid_us']:.2f} | {r['coal_us']:.2f} | {r['fcl_us']:.1f} | "
+              f"{r['coal_us'] / r['model_us']:.1f}x | {r['coal_us'] / r['hybrid_us']:.1f}x | "
+              f"{r['fcl_us'] / r['model_us']:.1f}x | {r['hybrid_agreement']:.4f} | {r['hybrid_routed']:.3f} |")
+    for r in rows:
+        if "support_by_link" in r:
+            print(f"\n{r['scene']}: support points by link (joint index): {r['support_by_link']}")
+    print("\n| feature dim | support pts | ns per query |")
+    print("|---|---|---|")
+    for d, m, ns in cost_growth():
+        print(f"| {d} | {m} | {ns:.0f} |")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,65 @@
+"""Hybrid exact mode: the model answers where it is confident, the ground-truth checker elsewhere.
+
+Confidence is a band ``lo < u(q) < hi`` of the model's normalised margin ``u = F / sum|alpha| k``
+(``model.margin``), learned on held-out labelled configurations: the band is the one that routes
+the fewest queries while leaving at most ``(1 - target)`` of the held-out set misclassified outside
+it. Queries inside the band go to the geometric checker. (A band on ``F`` itself is much wider: with
+the conditional bias, false alarms reach ``F`` values close to ``beta``.)
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+class HybridChecker:
+    """``collision_probability(Q)`` protocol: 0/1 from the model outside the band, exact inside."""
+
+    def __init__(self, model, checker, lo: float = 0.0, hi: float = 0.0):
+        self.model = model
+        self.checker = checker
+        self.lo, self.hi = float(lo), float(hi)
+        self.n_queries = 0
+        self.n_routed = 0
+
+    def calibrate(self, Q, y, target: float = 0.999) -> "HybridChecker":
+        """Learn the band from held-out configurations ``Q`` with true labels ``y``."""
+        F = self.model.margin(Q)
+        y = np.asarray(y)
+        allowed = int(np.floor((1.0 - target) * len(y)))
+        fn = np.sort(F[(F <= 0) & (y == 1)])          # missed collisions, most negative first
+        fp = np.sort(F[(F > 0) & (y == -1)])[::-1]    # false alarms, largest first
+        # leave the `allowed` most extreme errors outside, split between the two sides
+        # so that the band grows least
+        best = None
+        for k_fn in range(min(allowed, len(fn)) + 1):
+            k_fp = min(allowed - k_fn, len(fp))
+            lo = fn[k_fn] - 1e-9 if k_fn < len(fn) else 0.0
+            hi = fp[k_fp] + 1e-9 if k_fp < len(fp) else 0.0
+            width = np.mean((F > lo) & (F < hi))      # share of queries it would route
+            if best is None or width < best[0]:
+                best = (width, lo, hi)
+        _, self.lo, self.hi = best
+        return self
+
+    def collides(self, Q) -> np.ndarray:
+        Q = np.asarray(Q, dtype=float)
+        if Q.ndim == 1:
+            Q = Q[None, :]
+        F = self.model.margin(Q)
+        out = F > 0
+        band = (F > self.lo) & (F < self.hi)
+        if band.any():
+            out[band] = self.checker.collides(Q[band])
+        self.n_queries += len(Q)
+        self.n_routed += int(band.sum())
+        return out
+
+    def predict(self, Q) -> np.ndarray:
+        return np.where(self.collides(Q), 1, -1).astype(np.int8)
+
+    def collision_probability(self, Q) -> np.ndarray:
+        return self.collides(Q).astype(float)
+
+    @property
+    def routed_share(self) -> float:
+        return self.n_routed / self.n_queries if self.n_queries else float("nan")
