@@ -100,6 +100,7 @@ def main(argv=None) -> int:
     cost = {}
     for v in ("fastron", "coal"):
         m = models[v][0]
+        m.collision_probability(Qp[:20])          # warm-up (JIT-compiled kernels compile on first call)
         t0 = time.perf_counter()
         for k in range(0, 200, 20):
             m.collision_probability(Qp[k:k + 20])
