@@ -6,12 +6,12 @@ robot:
 obstacles:
   - name: rectangle
     shape: box
-    size: [0.25, 0.35, 0.2]
-    position: [0.55, 0.35, 0.0]
+    size: [0.2, 0.3, 0.2]
+    position: [0.72, 0.32, 0.0]
     motion: {type: static}
 problem:
-  start: [-0.5, 0.3]
-  goal: [2.2, -0.4]
+  start: [-0.2, 0.1]
+  goal: [1.2, -0.3]
 model:
   kernel: rbf
   features: fk
