@@ -229,6 +229,7 @@ def test_plan_cli_uses_cached_model_file(tmp_path, capsys, planar4, fastron4):
 
 def test_benchmark_writes_ompl_log_csv_and_database(tmp_path, planar4, fastron4):
     from planners.benchmark import CSV_FIELDS, run_benchmark, summarize
+    from planners.plan_cli import model_size
 
     scene, robot, gt = planar4
     log, csvp, db = tmp_path / "b.log", tmp_path / "b.csv", tmp_path / "b.db"
@@ -242,7 +243,7 @@ def test_benchmark_writes_ompl_log_csv_and_database(tmp_path, planar4, fastron4)
     assert list(table[0].keys()) == CSV_FIELDS and len(table) == 4
     for r in table:
         assert r["solved"] == "True" and r["verified"] == "True"
-        assert int(r["model_checks"]) > 0 and int(r["model_size"]) == len(fastron4.alpha_)
+        assert int(r["model_checks"]) > 0 and int(r["model_size"]) == model_size(fastron4) > 0
     con = sqlite3.connect(db)
     try:
         assert con.execute("select count(*) from runs").fetchone()[0] == 4
