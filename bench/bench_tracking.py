@@ -42,7 +42,7 @@ HORIZONS = (0.1, 0.5, 1.0)
 RATES = {"f_P<=f_O": (20.0, 10.0), "f_P>f_O": (5.0, 20.0)}     # case -> (f_O, f_P)
 MANOEUVRE = dict(speed=0.4, time_constant=0.5, speed_noise=0.1, heading_noise=0.6, altitude_noise=0.02)
 SENSOR = dict(position_noise=0.02, dropout=0.05, outlier=0.02, outlier_scale=0.5)
-CV_GRID = (0.1, 0.2, 0.35, 0.5, 0.75, 1.0, 1.5)
+CV_GRID = (0.25, 0.5, 0.75, 1.0, 1.5)
 
 
 def make_scene(seed: int, motion: str, f_o: float, f_p: float, cv_q: float = 0.5):

@@ -75,9 +75,9 @@ def fx_setpoint(x: np.ndarray, dt: float, tau: float) -> np.ndarray:
     out[..., 6] = x[..., 6] + dt * yr * np.cos(yp)                            # eq. 18
     out[..., 7] = x[..., 7] + dt * yr * np.sin(yp)                            # eq. 19
     out[..., 3] = a * yr + (1 - a) * x[..., 0]                                # eq. 17, speed
-    out[..., 4] = wrap_angle(yp + (1 - a) * wrap_angle(x[..., 1] - yp))       # eq. 17, heading
+    out[..., 4] = _wrap(yp + (1 - a) * _wrap(x[..., 1] - yp))                 # eq. 17, heading
     out[..., 5] = a * x[..., 5] + (1 - a) * x[..., 2]                         # eq. 17, altitude
-    out[..., 1] = wrap_angle(x[..., 1])                                       # eq. 16 (mean part)
+    out[..., 1] = _wrap(x[..., 1])                                            # eq. 16 (mean part)
     return out
 
 
@@ -106,6 +106,10 @@ def make_mean_fn(angles):
     return mean_fn
 
 
+def _wrap(a):
+    return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
 def make_residual_fn(angles):
     """``a - b`` with the ``angles`` components wrapped to [-pi, pi) (eq. 28, 31-34)."""
     angles = list(angles)
@@ -113,7 +117,7 @@ def make_residual_fn(angles):
     def residual(a, b):
         d = np.subtract(a, b)
         if angles:
-            d[..., angles] = wrap_angle(d[..., angles])
+            d[..., angles] = _wrap(d[..., angles])
         return d
     return residual
 
@@ -125,9 +129,43 @@ def make_add_fn(angles):
     def add(a, b):
         s = np.add(a, b)
         if angles:
-            s[..., angles] = wrap_angle(s[..., angles])
+            s[..., angles] = _wrap(s[..., angles])
         return s
     return add
+
+
+def batched_unscented_transform(sigmas, Wm, Wc, noise_cov=None, mean_fn=None, residual_fn=None):
+    """filterpy's ``unscented_transform`` (eq. 27-28, 30-31) with the residuals taken in one batch.
+
+    ``residual_fn`` must accept a (2n+1, d) array of sigma points and a (d,) mean.
+    """
+    x = np.dot(Wm, sigmas) if mean_fn is None else mean_fn(sigmas, Wm)
+    y = sigmas - x if residual_fn is None else residual_fn(sigmas, x)
+    P = y.T @ (Wc[:, None] * y)
+    if noise_cov is not None:
+        P = P + noise_cov
+    return x, P
+
+
+class _BatchedUKF(UnscentedKalmanFilter):
+    """filterpy's ``UnscentedKalmanFilter`` with the sigma points pushed through ``fx`` in one call
+    and the cross covariance (eq. 32) in one batch; the algorithm is unchanged."""
+
+    def compute_process_sigmas(self, dt, fx=None, **fx_args):
+        fx = self.fx if fx is None else fx
+        sigmas = self.points_fn.sigma_points(self.x, self.P)
+        self.sigmas_f = np.asarray(fx(sigmas, dt, **fx_args), dtype=float)
+
+    def cross_variance(self, x, z, sigmas_f, sigmas_h):
+        dx = self.residual_x(sigmas_f, x)
+        dz = self.residual_z(sigmas_h, z)
+        return dx.T @ (self.Wc[:, None] * dz)
+
+    def predict(self, dt=None, UT=None, fx=None, **fx_args):
+        super().predict(dt=dt, UT=batched_unscented_transform if UT is None else UT, fx=fx, **fx_args)
+
+    def update(self, z, R=None, UT=None, hx=None, **hx_args):
+        super().update(z, R=R, UT=batched_unscented_transform if UT is None else UT, hx=hx, **hx_args)
 
 
 def chi2_band(dim: int, runs: int = 1, p: float = 0.95) -> tuple[float, float]:
@@ -582,7 +620,7 @@ class ObstacleUKF(_Track):
         z_angles = (3,) if self.use_heading else ()
         points = MerweScaledSigmaPoints(DIM_X, alpha=config.alpha, beta=config.beta, kappa=config.kappa,
                                         subtract=self.residual_x)
-        self.ukf = UnscentedKalmanFilter(
+        self.ukf = _BatchedUKF(
             dim_x=DIM_X, dim_z=self.dim_z, dt=config.step,
             hx=hx_position_heading if self.use_heading else hx_position,
             fx=lambda x, dt: fx_setpoint(x, dt, self.tau), points=points,
