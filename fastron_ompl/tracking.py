@@ -450,27 +450,42 @@ class _Track:
 
     # ---- initialisation from a least-squares fit over the first init_window seconds
     def _try_init(self):
+        """Start the track from a least-squares line fit over ``init_window`` seconds (>= 4 points).
+
+        Outliers are removed one at a time by their deleted residual (the point's distance from
+        the line fitted to the others, normalised by its predictive variance), which is not fooled
+        by the leverage of an outlier at the end of the window.
+        """
         ts = np.array([b[0] for b in self._buffer])
-        if len(ts) < 3 or ts[-1] - ts[0] < self.config.init_window - 1e-9:
+        if len(ts) < 4 or ts[-1] - ts[0] < self.config.init_window - 1e-9:
             return
         Z = np.array([b[1] for b in self._buffer])
         keep = np.ones(len(ts), bool)
         s2 = self.R[0, 0]
         thr = chi2.ppf(self.config.gate, 3)
-        while True:  # drop the worst point while it fails the gate (one at a time: outliers have leverage)
-            A = np.column_stack([np.ones(keep.sum()), ts[keep] - ts[-1]])
-            coef, *_ = np.linalg.lstsq(A, Z[keep, :3], rcond=None)
-            pred = np.column_stack([np.ones(len(ts)), ts - ts[-1]]) @ coef
-            res = np.sum((Z[:, :3] - pred) ** 2, axis=1) / s2
-            worst = int(np.argmax(np.where(keep, res, -np.inf)))
-            if res[worst] <= thr or keep.sum() <= 3:
+        A_all = np.column_stack([np.ones(len(ts)), ts - ts[-1]])
+        res = np.zeros(len(ts))
+        dropped = {}
+        while keep.sum() > 3:
+            res[:] = -np.inf
+            for i in np.flatnonzero(keep):
+                others = keep.copy()
+                others[i] = False
+                A = A_all[others]
+                coef, *_ = np.linalg.lstsq(A, Z[others, :3], rcond=None)
+                lev = A_all[i] @ np.linalg.solve(A.T @ A, A_all[i])
+                res[i] = np.sum((Z[i, :3] - A_all[i] @ coef) ** 2) / (s2 * (1.0 + lev))
+            worst = int(np.argmax(res))
+            if res[worst] <= thr:
                 break
             keep[worst] = False
+            dropped[worst] = float(res[worst])
         if keep.sum() < 3 or ts[keep][-1] - ts[keep][0] < self.config.init_window / 2:
             return
-        for i in np.flatnonzero(~keep):
-            self.rejected.append(Rejection(float(ts[i]), Z[i].copy(), float(res[i]), float(thr)))
-        A = np.column_stack([np.ones(keep.sum()), ts[keep] - ts[-1]])
+        A = A_all[keep]
+        coef, *_ = np.linalg.lstsq(A, Z[keep, :3], rcond=None)
+        for i in sorted(dropped):
+            self.rejected.append(Rejection(float(ts[i]), Z[i].copy(), dropped[i], float(thr)))
         cov_pv = s2 * np.linalg.inv(A.T @ A)   # per axis: [[var p, cov], [cov, var v]] at t_last
         pos, vel = coef[0], coef[1]
         yaw_obs = None
