@@ -18,9 +18,9 @@ from planners.setup import (Verification, available_planners, max_extent, plan, 
 
 ou.setLogLevel(ou.LOG_WARN)
 
-# planar_2dof's own start and goal lie on either side of a band of joint1 values in which link 1
-# always hits the rectangle (the joints do not wrap at +-pi), so no planner can connect them; the
-# 2-DOF tests use the scene's start with a goal on the same side.
+# A small block at 45 deg, 0.3 m from the base, is hit by link 1 for every joint2 when joint1 is
+# near pi/4; the joints do not wrap at +-pi, so these two states cannot be connected.
+DISCONNECTED_2DOF = (np.array([-0.5, 0.3]), np.array([2.2, -0.4]))
 GOAL_2DOF = np.array([-2.6, -0.4])
 
 
@@ -82,9 +82,15 @@ def test_optimizing_planners(planar4, fastron4, planner):
 
 
 def test_unreachable_goal_is_reported_not_verified(planar2, fastron2):
-    scene, robot, gt = planar2          # the scene's own problem is disconnected (see GOAL_2DOF)
+    from fastron_ompl.transforms import make_pose
+
+    scene, robot, _ = planar2
+    block = dataclasses.replace(scene.obstacles[0], dims={"size": np.array([0.1, 0.1, 0.2])})
+    gt = GroundTruthChecker(robot, [block], poses=[make_pose([0.3, 0.3, 0.0], [0, 0, 0])])
     model = GroundTruthModel(gt)
-    res = plan(robot, model, scene.start, scene.goal, planner="RRTConnect", time_limit=0.3, seed=0, gt_checker=gt)
+    start, goal = DISCONNECTED_2DOF
+    assert not gt.collides(np.array([start, goal])).any()
+    res = plan(robot, model, start, goal, planner="RRTConnect", time_limit=0.3, seed=0, gt_checker=gt)
     assert not res.solved and not res.verified and len(res.path) == 0
 
 
@@ -187,9 +193,7 @@ def _cli_args(**kw):
 def test_plan_cli_trains_saves_loads_and_writes_json(tmp_path, capsys, planar2):
     from planners import plan_cli
 
-    scene_file = tmp_path / "p2.yaml"
-    scene_file.write_text(planar2[0].path.read_text().replace("goal: [2.2, -0.4]", "goal: [-2.6, -0.4]")
-                          .replace("planar_2dof.urdf", str(planar2[0].path.parent / "planar_2dof.urdf")))
+    scene_file = planar2[0].path
     mf, out = tmp_path / "m.npz", tmp_path / "path.json"
     rc = plan_cli.run(_cli_args(scene=str(scene_file), model_file=str(mf), out=str(out), quiet=False))
     captured = capsys.readouterr()
@@ -200,7 +204,7 @@ def test_plan_cli_trains_saves_loads_and_writes_json(tmp_path, capsys, planar2):
     assert data["solved"] and data["verified"] and data["joint_names"] == ["joint1", "joint2"]
     P = np.array(data["path"])
     np.testing.assert_allclose(P[0], planar2[0].start)
-    np.testing.assert_allclose(P[-1], GOAL_2DOF)
+    np.testing.assert_allclose(P[-1], planar2[0].goal)
     for key in ("solved", "time", "path", "model", "ground truth", "verified"):
         assert key in captured.out
     # second run loads the cached model
