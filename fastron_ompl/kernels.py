@@ -16,18 +16,24 @@ except ImportError:  # pragma: no cover - numba is a declared dependency
     _nb = None
 
 
+def _sqdist_row(X, i, ST, r2):
+    """r2[j] = ||X_i - S_j||^2, looping over support points innermost so it vectorises."""
+    d, m = ST.shape
+    for j in range(m):
+        r2[j] = 0.0
+    for k in range(d):
+        xk = X[i, k]
+        for j in range(m):
+            t = xk - ST[k, j]
+            r2[j] += t * t
+
+
 def _decision_rbf(X, ST, a, gamma, cutoff, out, mass, want_mass):
     n, d = X.shape
     m = ST.shape[1]
     r2 = np.empty(m, dtype=np.float32)
     for i in range(n):
-        for j in range(m):
-            r2[j] = 0.0
-        for k in range(d):
-            xk = X[i, k]
-            for j in range(m):
-                t = xk - ST[k, j]
-                r2[j] += t * t
+        _sqdist_row(X, i, ST, r2)
         acc = np.float32(0.0)
         macc = np.float32(0.0)
         for j in range(m):
@@ -49,13 +55,7 @@ def _decision_rq(X, ST, a, gamma, cutoff, out, mass, want_mass):
     r2 = np.empty(m, dtype=np.float32)
     h = np.float32(0.5) * gamma
     for i in range(n):
-        for j in range(m):
-            r2[j] = 0.0
-        for k in range(d):
-            xk = X[i, k]
-            for j in range(m):
-                t = xk - ST[k, j]
-                r2[j] += t * t
+        _sqdist_row(X, i, ST, r2)
         acc = np.float32(0.0)
         macc = np.float32(0.0)
         for j in range(m):
@@ -71,6 +71,7 @@ def _decision_rq(X, ST, a, gamma, cutoff, out, mass, want_mass):
 
 
 if _nb is not None:
+    _sqdist_row = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_sqdist_row)
     _decision_rbf = _nb.njit(fastmath=True, cache=True, nogil=True)(_decision_rbf)
     _decision_rq = _nb.njit(fastmath=True, cache=True, nogil=True)(_decision_rq)
     COMPILED = True
