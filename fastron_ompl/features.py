@@ -71,7 +71,6 @@ def default_fk_points(robot, up_to_joint: int | None = None):
             d = np.linalg.norm(centres[:, None] - centres[None], axis=2)
             a, b = np.unravel_index(np.argmax(d), d.shape)
             pick = [centres[a]] if d[a, b] < 1e-9 else [centres[a], centres[b]]
-            # a point at the joint origin is the same for every q of this joint: skip it
         for c in pick:
             joints.append(j)
             offsets.append(c)

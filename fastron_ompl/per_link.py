@@ -68,11 +68,9 @@ class PerLinkFastron:
 
     def labels_from_checker(self, checker, Q) -> np.ndarray:
         """Per-link labels (N, n_links) in +1/-1, and the base status as a side effect."""
-        pc = checker.pair_collisions(Q).any(axis=2)
-        base = checker.prim_joint == 0
-        self.base_collides_ = bool(pc[:, base].any()) if base.any() and len(Q) else False
-        Y = np.stack([pc[:, checker.prim_joint == j].any(axis=1) for j in self.joints], axis=1)
-        return np.where(Y, 1, -1).astype(np.int8)
+        Y = checker.joint_collisions(Q, [0] + list(self.joints))
+        self.base_collides_ = bool(Y[:, 0].any())
+        return np.where(Y[:, 1:], 1, -1).astype(np.int8)
 
     def _check_Y(self, Y, n):
         Y = np.asarray(Y)
