@@ -12,6 +12,10 @@ COMMANDS = {
     "plan": ("planners.plan_cli", "train (or load) a model for a scene, plan with OMPL, verify the path"),
     "train": ("fastron_ompl.train_cli", "train a Fastron model for a scene and report its accuracy"),
     "track": ("fastron_ompl.tracking_cli", "simulate a noisy sensor and track the scene's obstacles (UKF)"),
+    "dynamic": ("fastron_ompl.dynamic_cli", "run per-cycle model updates among moving obstacles (IK-shift heuristic)"),
+    "viz": ("viz.viz_cli", "draw a scene, a planned path or an episode in meshcat; write self-contained HTML"),
+    "run": ("planners.run_cli", "run one replanning episode among moving obstacles"),
+    "sweep": ("planners.sweep_cli", "episodes over scenes x safety thresholds x seeds"),
 }
 
 
