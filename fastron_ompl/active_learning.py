@@ -57,18 +57,25 @@ def support_configurations(model) -> np.ndarray:
     return model.support_
 
 
-def train_model(settings, robot, checker, rng: np.random.Generator, progress=None):
+def train_model(settings, robot, checker, rng: np.random.Generator, progress=None, focus=None,
+                n_focus: int = 100):
     """Fit on ``n_initial`` uniform samples, then ``rounds`` of active learning.
 
+    ``focus``: configurations the caller will query for sure (a planning problem's start and goal);
+    each is labelled along with ``n_focus`` Gaussian samples (``sigma``) around it, so the model is
+    right where a wrong answer would make the problem look unsolvable.
     ``progress(done, total)`` is called after each stage with labelled-sample counts.
     Returns the fitted model; ``model.n_labels_`` counts the ground-truth checks spent.
     """
-    total = settings.n_initial + settings.rounds * settings.allowance
+    focus = np.zeros((0, robot.nq)) if focus is None else robot.check_q(focus, "focus")
+    n_extra = len(focus) * (1 + n_focus)
+    total = settings.n_initial + n_extra + settings.rounds * settings.allowance
     # static training keeps every label it paid for (bounded by the budget itself)
     model = make_model(settings, robot, memory=total)
-    Q = robot.sample_uniform(settings.n_initial, rng)
+    Q = np.vstack([robot.sample_uniform(settings.n_initial, rng), focus,
+                   gaussian_exploitation(robot, focus, len(focus) * n_focus, settings.sigma, rng)])
     model.fit(Q, label_for(model, checker, Q))
-    done = settings.n_initial
+    done = len(Q)
     if progress:
         progress(done, total)
     for _ in range(settings.rounds):

@@ -57,7 +57,7 @@ def get_model(scene, robot, gt, model_file, seed: int, quiet: bool = False, stre
     if model_file is not None and Path(model_file).is_file():
         return load_model(model_file, robot), f"loaded {model_file}", 0
     settings = scene.model
-    total = settings.n_initial + settings.rounds * settings.allowance
+    total = settings.n_initial + 2 * 101 + settings.rounds * settings.allowance
     n0 = gt.n_checks
     bar = None
     if not quiet:
@@ -69,7 +69,9 @@ def get_model(scene, robot, gt, model_file, seed: int, quiet: bool = False, stre
             bar.update(done - bar.n)
 
     try:
-        model = train_model(settings, robot, gt, np.random.default_rng(seed), progress=progress)
+        # the start and goal are queried for sure: label them and their neighbourhoods
+        model = train_model(settings, robot, gt, np.random.default_rng(seed), progress=progress,
+                            focus=np.vstack([scene.start, scene.goal]), n_focus=100)
     finally:
         if bar is not None:
             bar.close()

@@ -129,3 +129,14 @@ def test_active_learning_improves_on_uniform(planar4):
     acc_active = _accuracy(train_model(active, robot, checker, np.random.default_rng(1)), checker, robot)[0]
     acc_uniform = _accuracy(train_model(uniform, robot, checker, np.random.default_rng(1)), checker, robot)[0]
     assert acc_active > acc_uniform, (acc_active, acc_uniform)
+
+
+def test_focus_configurations_are_learned(planar4):
+    scene, robot, checker = planar4
+    settings = dataclasses.replace(scene.model, n_initial=500, rounds=0, features="fk", gamma=30.0)
+    Q = robot.sample_uniform(400, np.random.default_rng(3))
+    focus = Q[:20]
+    model = train_model(settings, robot, checker, np.random.default_rng(1), focus=focus, n_focus=30)
+    assert model.n_labels_ == 500 + 20 * 31
+    # every focus configuration is in the training set, which the model fits exactly
+    assert np.array_equal(model.predict(focus), checker.labels(focus))
