@@ -190,6 +190,7 @@ class Fastron:
         self._S = self.support_features_.astype(self.dtype)
         self._ST = np.ascontiguousarray(self._S.T, dtype=np.float32)
         self._a = self.alpha_.astype(self.dtype)
+        self._cutoff = kernels.cutoff_for(self._a)
 
     # ------------------------------------------------------------------ queries
     @property
@@ -198,7 +199,7 @@ class Fastron:
 
     def _decision_features(self, X) -> np.ndarray:
         if kernels.COMPILED and self.dtype == np.float32:
-            return kernels.decision(X, self._ST, self._a, self.gamma, self.kernel)
+            return kernels.decision(X, self._ST, self._a, self.gamma, self.kernel, cutoff=self._cutoff)
         out = np.empty(len(X))
         S, a = self._S, self._a
         if len(a) == 0:
@@ -215,7 +216,8 @@ class Fastron:
         self._check_fitted()
         X = self._phi(Q) if X is None else X
         if kernels.COMPILED and self.dtype == np.float32:
-            F, M = kernels.decision(X, self._ST, self._a, self.gamma, self.kernel, with_mass=True)
+            F, M = kernels.decision(X, self._ST, self._a, self.gamma, self.kernel, with_mass=True,
+                                    cutoff=self._cutoff)
         else:
             K = kernel_matrix(np.asarray(X, dtype=float), self.support_features_, self.gamma, self.kernel)
             F, M = K @ self.alpha_, K @ np.abs(self.alpha_)

@@ -1,4 +1,5 @@
-"""Compiled decision-function kernels: ``F_i = sum_j a_j k(x_i, s_j)`` fused, float32.
+"""Compiled loops: decision-function kernels ``F_i = sum_j a_j k(x_i, s_j)`` fused in float32,
+and batched forward kinematics.
 
 numpy's route (``X @ S.T`` then ``exp``) costs ~20-30 ns per kernel evaluation at the small feature
 dimensions Fastron uses (BLAS is poor at an inner dimension of 2-9, and every pass touches memory);
@@ -70,7 +71,72 @@ def _decision_rq(X, ST, a, gamma, cutoff, out, mass, want_mass):
     return out
 
 
+def joint_transforms(Q, parents, revolute, axes, M_R, M_t, idx_q, R, t):
+    """Forward kinematics of a 1-DOF-joint tree for a batch: fills R (N, J, 3, 3) and t (N, J, 3).
+
+    Joint i: oMi = oMparent * M_i * exp(q a_i); Rodrigues for revolute joints, a translation along
+    a_i for prismatic ones. Joint 0 is the fixed base (identity).
+    """
+    n = Q.shape[0]
+    nj = parents.shape[0]
+    B = np.empty((3, 3))
+    E = np.empty((3, 3))
+    for s in range(n):
+        for a in range(3):
+            t[s, 0, a] = 0.0
+            for b in range(3):
+                R[s, 0, a, b] = 1.0 if a == b else 0.0
+        for i in range(1, nj):
+            p = parents[i]
+            q = Q[s, idx_q[i]]
+            for a in range(3):
+                acc = t[s, p, a]
+                for b in range(3):
+                    acc += R[s, p, a, b] * M_t[i, b]
+                t[s, i, a] = acc
+                for b in range(3):
+                    v = 0.0
+                    for c in range(3):
+                        v += R[s, p, a, c] * M_R[i, c, b]
+                    B[a, b] = v
+            x, y, z = axes[i, 0], axes[i, 1], axes[i, 2]
+            if revolute[i]:
+                c_, s_ = np.cos(q), np.sin(q)
+                C = 1.0 - c_
+                E[0, 0] = c_ + x * x * C
+                E[0, 1] = x * y * C - z * s_
+                E[0, 2] = x * z * C + y * s_
+                E[1, 0] = y * x * C + z * s_
+                E[1, 1] = c_ + y * y * C
+                E[1, 2] = y * z * C - x * s_
+                E[2, 0] = z * x * C - y * s_
+                E[2, 1] = z * y * C + x * s_
+                E[2, 2] = c_ + z * z * C
+                for a in range(3):
+                    for b in range(3):
+                        R[s, i, a, b] = B[a, 0] * E[0, b] + B[a, 1] * E[1, b] + B[a, 2] * E[2, b]
+            else:
+                for a in range(3):
+                    t[s, i, a] += (B[a, 0] * x + B[a, 1] * y + B[a, 2] * z) * q
+                    for b in range(3):
+                        R[s, i, a, b] = B[a, b]
+    return R, t
+
+
+def link_points(R, t, joints, offsets, out):
+    """out[s, k] = R[s, joints[k]] @ offsets[k] + t[s, joints[k]]  (world positions of link points)."""
+    for s in range(R.shape[0]):
+        for k in range(joints.shape[0]):
+            j = joints[k]
+            for a in range(3):
+                out[s, k, a] = (t[s, j, a] + R[s, j, a, 0] * offsets[k, 0] + R[s, j, a, 1] * offsets[k, 1]
+                                + R[s, j, a, 2] * offsets[k, 2])
+    return out
+
+
 if _nb is not None:
+    link_points = _nb.njit(cache=True, nogil=True)(link_points)
+    joint_transforms = _nb.njit(fastmath=False, cache=True, nogil=True)(joint_transforms)
     _sqdist_row = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_sqdist_row)
     _decision_rbf = _nb.njit(fastmath=True, cache=True, nogil=True)(_decision_rbf)
     _decision_rq = _nb.njit(fastmath=True, cache=True, nogil=True)(_decision_rq)
@@ -79,20 +145,26 @@ else:  # pragma: no cover
     COMPILED = False
 
 
+def cutoff_for(a: np.ndarray) -> np.float32:
+    """Skip RBF terms whose weight |a_j| exp(-e) is below 1e-6: e > log(max|a| / 1e-6)."""
+    amax = float(np.abs(a).max()) if len(a) else 0.0
+    return np.float32(np.log(amax / 1e-6)) if amax > 0 else np.float32(0.0)
+
+
 def decision(X: np.ndarray, ST: np.ndarray, a: np.ndarray, gamma: float, kind: str,
-             with_mass: bool = False):
+             with_mass: bool = False, cutoff=None):
     """Fused ``K(X, S) @ a`` with ``ST = S.T`` (D, M) float32 contiguous; returns float64 (N,).
 
     ``with_mass``: also return ``K(X, S) @ |a|``, the kernel mass behind each answer.
+    ``cutoff``: precomputed :func:`cutoff_for` ``(a)`` (saves a pass over ``a`` per call).
     """
-    X = np.ascontiguousarray(X, dtype=np.float32)
+    if X.dtype != np.float32 or not X.flags.c_contiguous:
+        X = np.ascontiguousarray(X, dtype=np.float32)
     out = np.zeros(len(X), dtype=np.float32)
     mass = np.zeros(len(X) if with_mass else 1, dtype=np.float32)
     if len(a) and len(X):
-        amax = float(np.abs(a).max())
-        cutoff = np.float32(np.log(max(amax, 1e-30) / 1e-6)) if amax > 0 else np.float32(0.0)
         fn = _decision_rbf if kind == "rbf" else _decision_rq
-        fn(X, ST, a, np.float32(gamma), cutoff, out, mass, with_mass)
+        fn(X, ST, a, np.float32(gamma), cutoff_for(a) if cutoff is None else cutoff, out, mass, with_mass)
     if with_mass:
         return out.astype(np.float64), mass.astype(np.float64)
     return out.astype(np.float64)

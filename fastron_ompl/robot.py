@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from . import kernels
 from .errors import InputError, SceneError
 
 _AXES = {"X": np.array([1.0, 0, 0]), "Y": np.array([0, 1.0, 0]), "Z": np.array([0, 0, 1.0])}
@@ -96,6 +97,11 @@ class Robot:
             self._M_t.append(np.array(M.translation))
             self._idx_q.append(int(j.idx_q))
         self.njoints = model.njoints
+        # flat arrays for the compiled FK loop
+        self._fk_arrays = (np.array(self.parents, dtype=np.int64),
+                           np.array([k is not None and k[0] == "R" for k in self._kind]),
+                           np.array([np.zeros(3) if k is None else k[1] for k in self._kind]),
+                           np.array(self._M_R), np.array(self._M_t), np.array(self._idx_q, dtype=np.int64))
         self.primitives = [_primitive_of(g, model, k) for k, g in enumerate(geom_model.geometryObjects)]
         # ancestors[i]: joints on the path from the base to joint i (inclusive), base excluded
         self.ancestors = []
@@ -167,6 +173,8 @@ class Robot:
         n = Q.shape[0]
         R = np.empty((n, self.njoints, 3, 3))
         t = np.empty((n, self.njoints, 3))
+        if kernels.COMPILED:
+            return kernels.joint_transforms(Q, *self._fk_arrays, R, t)
         R[:, 0] = np.eye(3)
         t[:, 0] = 0.0
         for i in range(1, self.njoints):
@@ -196,8 +204,10 @@ class Robot:
     def points(self, Q, joints, offsets) -> np.ndarray:
         """World positions (N, P, 3) of points fixed on links: ``offsets[k]`` in frame ``joints[k]``."""
         R, t = self.joint_transforms(Q)
-        joints = np.asarray(joints, dtype=int)
-        offsets = np.asarray(offsets, dtype=float)
+        joints = np.asarray(joints, dtype=np.int64).reshape(-1)
+        offsets = np.asarray(offsets, dtype=float).reshape(len(joints), 3)
+        if kernels.COMPILED:
+            return kernels.link_points(R, t, joints, offsets, np.empty((len(R), len(joints), 3)))
         return t[:, joints] + np.einsum("npab,pb->npa", R[:, joints], offsets)
 
     def point_jacobians(self, Q, joints, offsets) -> np.ndarray:
