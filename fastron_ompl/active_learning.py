@@ -39,7 +39,7 @@ def make_model(settings, robot, memory: int = 0) -> Fastron | PerLinkFastron:
     kw = dict(gamma=settings.gamma, beta=settings.beta, kernel=settings.kernel, memory=memory,
               max_updates=settings.max_updates, max_support_points=settings.max_support_points)
     if settings.per_link:
-        return PerLinkFastron(robot, features=settings.features, **kw)
+        return PerLinkFastron(robot, features=settings.features, split=settings.split, **kw)
     features = FKFeatures(robot) if settings.features == "fk" else JointFeatures(robot)
     return Fastron(features=features, **kw)
 

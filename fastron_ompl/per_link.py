@@ -1,10 +1,11 @@
 """Per-link decomposition of the Fastron model.
 
-The collision status of link k depends only on the joints between the base and link k, so each
-link gets its own Fastron model in that lower-dimensional space (joint or FK features of the links
-up to k), trained on that link's own labels. A configuration collides when any link does (OR):
-``F(q) = max_k F_k(q)``. Primitives on the fixed base do not depend on ``q``; their status in the
-current world is a constant.
+The collision status of a rigid body of the arm depends only on that body's pose, so each body
+(a URDF link; ``split='joint'`` groups all links moved by the same joint instead) gets its own
+Fastron model over a low-dimensional input -- world positions of a few points fixed on it (FK
+features) or the joints that move it -- trained on that body's own labels. A configuration
+collides when any part does (OR): ``F(q) = max_k F_k(q)``. Primitives on the fixed base do not
+depend on ``q``; their status in the current world is a constant.
 """
 from __future__ import annotations
 
@@ -26,29 +27,42 @@ class PerLinkFastron:
 
     def __init__(self, robot, features: str = "joint", gamma: float = 10.0, beta: float = 100.0,
                  kernel: str = "rbf", max_updates: int = 5000, max_support_points: int = 3000,
-                 memory: int = 0):
+                 memory: int = 0, split: str = "link"):
         if features not in ("joint", "fk"):
             raise InputError(f"features: expected 'joint' or 'fk', got {features!r}")
+        if split not in ("link", "joint"):
+            raise InputError(f"split: expected 'link' or 'joint', got {split!r}")
         self.robot = robot
         self.features = features
+        self.split = split
         self.gamma, self.beta, self.kernel = gamma, beta, kernel
         self.max_updates, self.max_support_points = max_updates, max_support_points
         self.memory = memory
-        self.joints = robot.moving_joints()
+        # parts: groups of moving primitives, ordered from the base outwards
+        groups: dict = {}
+        for k, p in enumerate(robot.primitives):
+            if p.joint > 0:
+                groups.setdefault(p.link if split == "link" else p.joint, []).append(k)
+        ordered = sorted(groups.items(), key=lambda kv: (robot.primitives[kv[1][0]].joint, kv[1][0]))
+        self.part_names = [str(name) for name, _ in ordered]
+        self.part_primitives = [np.array(prims) for _, prims in ordered]
+        self.part_joint = [robot.primitives[prims[0]].joint for _, prims in ordered]
+        self.parts = list(range(len(ordered)))
         self.models_: dict[int, Fastron] = {}
         self._columns: dict[int, np.ndarray] = {}
         pts_j, pts_o = [], []
-        for j in self.joints:
+        for k in self.parts:
+            j = self.part_joint[k]
             if features == "fk":
-                offs = link_points(robot, j)
-                self._columns[j] = np.arange(3 * len(pts_j), 3 * (len(pts_j) + len(offs)))
+                offs = link_points([robot.primitives[i] for i in self.part_primitives[k]])
+                self._columns[k] = np.arange(3 * len(pts_j), 3 * (len(pts_j) + len(offs)))
                 pts_j += [j] * len(offs)
                 pts_o += list(offs)
             else:
-                self._columns[j] = np.array([robot._idx_q[k] for k in robot.ancestors[j]])
-            self.models_[j] = Fastron(gamma=gamma, beta=beta, kernel=kernel, max_updates=max_updates,
+                self._columns[k] = np.array([robot._idx_q[a] for a in robot.ancestors[j]])
+            self.models_[k] = Fastron(gamma=gamma, beta=beta, kernel=kernel, max_updates=max_updates,
                                       max_support_points=max_support_points, memory=memory,
-                                      features=_Columns(self, self._columns[j]))
+                                      features=_Columns(self, self._columns[k]))
         self._fk = FKFeatures(robot, joints=pts_j, offsets=pts_o) if features == "fk" else JointFeatures(robot)
         self.base_collides_ = False
 
@@ -64,34 +78,35 @@ class PerLinkFastron:
     def get_params(self) -> dict:
         return {"features": self.features, "gamma": self.gamma, "beta": self.beta, "kernel": self.kernel,
                 "max_updates": self.max_updates, "max_support_points": self.max_support_points,
-                "memory": self.memory}
+                "memory": self.memory, "split": self.split}
 
     def labels_from_checker(self, checker, Q) -> np.ndarray:
-        """Per-link labels (N, n_links) in +1/-1, and the base status as a side effect."""
-        Y = checker.joint_collisions(Q, [0] + list(self.joints))
-        self.base_collides_ = bool(Y[:, 0].any())
-        return np.where(Y[:, 1:], 1, -1).astype(np.int8)
+        """Per-part labels (N, n_parts) in +1/-1, and the base status as a side effect."""
+        pc = checker.pair_collisions(Q).any(axis=2)
+        self.base_collides_ = bool(pc[:, checker.prim_joint == 0].any())
+        Y = np.stack([pc[:, prims].any(axis=1) for prims in self.part_primitives], axis=1)
+        return np.where(Y, 1, -1).astype(np.int8)
 
     def _check_Y(self, Y, n):
         Y = np.asarray(Y)
-        if Y.shape != (n, len(self.joints)):
-            raise InputError(f"y: expected per-link labels of shape {(n, len(self.joints))}, got {Y.shape}")
+        if Y.shape != (n, len(self.parts)):
+            raise InputError(f"y: expected per-link labels of shape {(n, len(self.parts))}, got {Y.shape}")
         return Y
 
     def fit(self, Q, Y) -> "PerLinkFastron":
         Y = self._check_Y(Y, len(Q))
         X = self.all_features(Q)
-        for k, j in enumerate(self.joints):
-            self.models_[j].fit(Q, Y[:, k], X=X[:, self._columns[j]])
+        for k in self.parts:
+            self.models_[k].fit(Q, Y[:, k], X=X[:, self._columns[k]])
         return self
 
     def update(self, Q, Y, support_labels=None) -> "PerLinkFastron":
-        """Warm-start update; ``support_labels``: dict joint -> labels of that part's support points."""
+        """Warm-start update; ``support_labels``: dict part -> labels of that part's support points."""
         Y = self._check_Y(Y, len(Q))
         X = self.all_features(Q)
-        for k, j in enumerate(self.joints):
-            sl = None if support_labels is None else support_labels[j]
-            self.models_[j].update(Q, Y[:, k], support_labels=sl, X=X[:, self._columns[j]])
+        for k in self.parts:
+            sl = None if support_labels is None else support_labels[k]
+            self.models_[k].update(Q, Y[:, k], support_labels=sl, X=X[:, self._columns[k]])
         return self
 
     @property
@@ -105,7 +120,7 @@ class PerLinkFastron:
         """(N, n_links) decision values of each link's model."""
         X = self.all_features(Q)
         return np.stack([self.models_[j].decision_function(None, X=X[:, self._columns[j]])
-                         for j in self.joints], axis=1)
+                         for j in self.parts], axis=1)
 
     def decision_function(self, Q) -> np.ndarray:
         """max over links of F_k(q) (OR of the link models); +inf if the base collides.
@@ -118,7 +133,7 @@ class PerLinkFastron:
             return np.full(len(X), np.inf)
         F = np.full(len(X), -np.inf)
         todo = np.arange(len(X))
-        for j in self.joints:
+        for j in self.parts:
             if len(todo) == 0:
                 break
             Fj = self.models_[j].decision_function(None, X=X[np.ix_(todo, self._columns[j])])
@@ -132,7 +147,7 @@ class PerLinkFastron:
         X = self.all_features(Q)
         if self.base_collides_:
             return np.ones(len(X))
-        return np.max([self.models_[j].margin(None, X=X[:, self._columns[j]]) for j in self.joints], axis=0)
+        return np.max([self.models_[j].margin(None, X=X[:, self._columns[j]]) for j in self.parts], axis=0)
 
     def predict(self, Q) -> np.ndarray:
         return np.where(self.decision_function(Q) > 0, 1, -1).astype(np.int8)
@@ -173,11 +188,11 @@ def _primitive_points(p) -> list[np.ndarray]:
     return [c, c - half, c + half]
 
 
-def link_points(robot, joint: int) -> list[np.ndarray]:
-    """Up to three points fixed on ``joint``'s link that pin down its pose: the two candidates
-    (primitive centres and long-axis ends) furthest apart and, if the link is not symmetric about
-    that axis, the candidate furthest from it."""
-    C = np.array([pt for p in robot.primitives if p.joint == joint for pt in _primitive_points(p)])
+def link_points(primitives) -> list[np.ndarray]:
+    """Up to three points fixed on one rigid body (given by its primitives, all on the same joint
+    frame) that pin down its pose: the two candidates (primitive centres and long-axis ends)
+    furthest apart and, if the body is not symmetric about that axis, the candidate furthest from it."""
+    C = np.array([pt for p in primitives for pt in _primitive_points(p)])
     if len(C) == 1:
         return [C[0]]
     D = np.linalg.norm(C[:, None] - C[None], axis=2)

@@ -84,9 +84,10 @@ class ModelSettings:
     rounds: int = 5                  # active-learning rounds after the first fit
     sigma: float = 0.1               # exploitation std-dev, in normalised joint units
     exploration: float = 0.5         # share of the allowance given to uniform exploration
-    per_link: bool = False           # one model per link on joints 1..k, combined by OR
+    per_link: bool = False           # one model per rigid body of the arm, combined by OR
+    split: str = "link"              # per_link parts: one per URDF link, or one per moving joint
 
-    KINDS = {"kernel": {"rbf", "rq"}, "features": {"joint", "fk"}}
+    KINDS = {"kernel": {"rbf", "rq"}, "features": {"joint", "fk"}, "split": {"link", "joint"}}
 
 
 @dataclass
