@@ -1,0 +1,474 @@
+"""Probabilistic Fastron: weight posterior, uncertain support points, collision probability (report section 4).
+
+The report (eq. 36-40, after Thai et al. / Tipping's RVM) treats the decision function
+``F(x) = Phi_x^T w + b`` with ``Phi_x = [k(x, s_1), ..., k(x, s_M)]`` as a Gaussian random variable
+and turns it into ``P(y = +1 | x)``. This module does it in three steps, one function per equation:
+
+1. **Weight posterior (eq. 36-38, Laplace).** The perceptron weights ``alpha`` of a fitted
+   :class:`~fastron_ompl.fastron.Fastron` are not the mode of any likelihood (they hit targets
+   ``beta`` / ``-1``), so :meth:`ProbabilisticFastron.fit` keeps the Fastron's *support set* as the
+   basis (the relevance vectors) and refits ``w = [b, w_1..w_M]`` to the mode of
+
+       log p(t | w) + log N(w | 0, A^-1),   log p(t | w) = sum_l t_l log g(F_l) + (1 - t_l) log g(-F_l)   (38)
+
+   by Newton's method (IRLS), with targets ``t_l in [0, 1]`` (``t = (1 + y) / 2`` for hard labels,
+   Monte-Carlo frequencies for soft ones, see :mod:`fastron_ompl.mc_labels`). The covariance is the
+   inverse Hessian at the mode, ``Sigma = (Phi^T B Phi + A)^-1`` with ``B = diag(-d^2 log p / dF^2)``.
+   ``A = diag(a_b, a, ..., a)``: the weight precision ``a`` is re-estimated by MacKay's evidence
+   update ``a = (M - a tr Sigma_ww) / ||w||^2`` (RVM-style, one shared ``a`` instead of one per
+   weight so that no support point is pruned: the support set belongs to the Fastron model).
+   Without the prior the mode does not exist on separable data (the weights diverge).
+
+2. **Link (eq. 40), one and the same in the likelihood and the predictive.** ``g`` is the probit
+   ``Phi`` by default; then, with ``F ~ N(mu_F, s^2)``, ``P(y=+1) = E[Phi(F)] = Phi(mu_F / sqrt(1 + s^2))``
+   exactly. The report's eq. 40 writes the logistic ``sigma`` with that probit denominator, which
+   overstates small probabilities; with ``link='logistic'`` this module uses the logistic likelihood
+   and MacKay's approximation ``sigma(mu_F / sqrt(1 + pi/8 s^2))`` instead. Deviation from eq. 38:
+   probit is the default because the Gaussian integral is then exact, not approximated.
+
+3. **Uncertain support points (eq. 37, integral over S).** When support point ``j`` is a Gaussian
+   ``s_j ~ N(m_j, C_j)`` (the IK-shifted support points of issue 5, in joint space), ``F`` is random
+   through the kernel values too. For the RBF kernel on a feature space where ``s_j`` is Gaussian,
+   with ``A_j = I + 2 gamma C_j``:
+
+       E[k(x, s_j)]   = |A_j|^-1/2 exp(-gamma (x - m_j)^T A_j^-1 (x - m_j))
+       E[k(x, s_j)^2] = the same with 2 gamma                                      (expected_rbf_kernel)
+
+   and with ``w ~ N(mu, Sigma)`` independent of the support points and the support points
+   independent of each other (moment matching of ``F`` to a Gaussian):
+
+       E[F]   = mu^T E[phi]
+       Var[F] = E[phi]^T Sigma E[phi] + sum_j (Sigma_jj + mu_j^2) Var[k_j]              (support_moments)
+
+   then step 2. Joint-space covariances reach the kernel's feature space exactly for
+   :class:`~fastron_ompl.features.JointFeatures` (a linear map) and by **linearisation** of the
+   forward kinematics (``C_x = J C J^T`` with the stacked point Jacobians) for
+   :class:`~fastron_ompl.features.FKFeatures`; ``method='ut'`` instead pushes ``2 n`` symmetric
+   sigma points (equal weights ``1/(2n)``, so every weight is positive and ``Var[k] >= 0``) through
+   features and kernel and averages ``k`` and ``k^2`` directly, the fallback for the
+   rational-quadratic kernel (no closed form). Deviation: shifted support points near the same
+   obstacle are correlated (they share the obstacle's displacement); treating them as independent
+   drops the cross terms ``Cov(k_j, k_l)``.
+
+Labels: ``+1`` = collision. Everything is batched over rows of ``Q`` and evaluated in chunks.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import cho_factor, cho_solve, solve_triangular
+from scipy.special import expit, log_ndtr, ndtr
+
+from .errors import InputError
+from .fastron import Fastron, kernel_matrix
+from .features import FKFeatures, JointFeatures
+
+LINKS = ("probit", "logistic")
+_LOG_2PI_HALF = 0.5 * np.log(2.0 * np.pi)
+
+
+# ---------------------------------------------------------------------------------------- links
+
+def _inv_mills(f):
+    """lambda(f) = N(f) / Phi(f), computed in log space (stable for f << 0)."""
+    return np.exp(-0.5 * f * f - _LOG_2PI_HALF - log_ndtr(f))
+
+
+def link_loglik(F, t, link):
+    """Per-point ``t log g(F) + (1 - t) log g(-F)`` (eq. 38 with link g)."""
+    if link == "probit":
+        return t * log_ndtr(F) + (1.0 - t) * log_ndtr(-F)
+    return -(t * np.logaddexp(0.0, -F) + (1.0 - t) * np.logaddexp(0.0, F))
+
+
+def link_grad_hess(F, t, link):
+    """First derivative and minus the second derivative of :func:`link_loglik` in ``F``."""
+    if link == "probit":
+        lp, lm = _inv_mills(F), _inv_mills(-F)
+        g = t * lp - (1.0 - t) * lm
+        b = t * lp * (F + lp) + (1.0 - t) * lm * (lm - F)
+        return g, b
+    s = expit(F)
+    return t - s, s * (1.0 - s)
+
+
+def predictive_probability(mu, var, link):
+    """``P(y = +1)`` for ``F ~ N(mu, var)`` (eq. 40 with a consistent link).
+
+    probit: ``Phi(mu / sqrt(1 + var))`` (exact); logistic: ``sigma(mu / sqrt(1 + pi/8 var))`` (MacKay).
+    """
+    var = np.maximum(var, 0.0)
+    if link == "probit":
+        return ndtr(mu / np.sqrt(1.0 + var))
+    return expit(mu / np.sqrt(1.0 + np.pi / 8.0 * var))
+
+
+def _check_link(link):
+    if link not in LINKS:
+        raise InputError(f"link: expected one of {LINKS}, got {link!r}")
+    return link
+
+
+# ------------------------------------------------------------------------- uncertain support points
+
+def expected_rbf_kernel(X, means, covs, gamma: float, chunk: int = 2048) -> np.ndarray:
+    """``E[exp(-gamma ||x - s||^2)]`` for ``s ~ N(m_j, C_j)`` (closed form), shape (N, M).
+
+    ``X`` (N, D) query features, ``means`` (M, D), ``covs`` (M, D, D) in the same feature space.
+    ``E = |I + 2 gamma C|^-1/2 exp(-gamma (x - m)^T (I + 2 gamma C)^-1 (x - m))``; the second
+    moment ``E[k^2]`` is this function with ``2 gamma``.
+    """
+    X = np.atleast_2d(np.asarray(X, dtype=float))
+    means = np.atleast_2d(np.asarray(means, dtype=float))
+    covs = np.asarray(covs, dtype=float)
+    M, D = means.shape
+    if covs.shape != (M, D, D):
+        raise InputError(f"covs: expected shape {(M, D, D)}, got {covs.shape}")
+    if X.shape[1] != D:
+        raise InputError(f"X: expected {D} feature columns, got {X.shape[1]}")
+    A = np.eye(D)[None] + 2.0 * gamma * covs
+    L = np.linalg.cholesky(A)                              # (M, D, D); A_j = L_j L_j^T
+    logdet_half = np.log(np.diagonal(L, axis1=1, axis2=2)).sum(axis=1)   # log |A_j|^1/2
+    Linv = np.linalg.inv(L)                                # (M, D, D); A_j^-1 = Linv^T Linv
+    out = np.empty((len(X), M))
+    for s in range(0, len(X), chunk):
+        diff = X[s:s + chunk, None, :] - means[None]      # (n, M, D)
+        z = np.einsum("mab,nmb->nma", Linv, diff)
+        out[s:s + chunk] = np.exp(-gamma * np.einsum("nma,nma->nm", z, z) - logdet_half[None])
+    return out
+
+
+def unscented_kernel_moments(X, means_q, covs_q, features, gamma: float, kind: str,
+                             chunk: int = 2048) -> tuple[np.ndarray, np.ndarray]:
+    """``E[k(x, s_j)]`` and ``E[k(x, s_j)^2]`` (N, M) by the unscented transform in joint space.
+
+    Sigma points ``m_j +/- sqrt(n) L_j e_i`` (``C_j = L_j L_j^T``, ``n`` = joints), weights ``1/(2n)``
+    (the symmetric set with kappa = 0: it matches mean and covariance and keeps every weight positive).
+    Each goes through ``features`` (``None`` = identity) and the kernel (``'rbf'`` or ``'rq'``).
+    """
+    means_q = np.atleast_2d(np.asarray(means_q, dtype=float))
+    M, n = means_q.shape
+    covs_q = _check_covs(covs_q, M, n, "covs")
+    L = _psd_sqrt(covs_q)                                  # (M, n, n)
+    offs = np.sqrt(n) * np.concatenate([L.transpose(0, 2, 1), -L.transpose(0, 2, 1)], axis=1)  # (M, 2n, n)
+    sig = (means_q[:, None, :] + offs).reshape(-1, n)      # (M * 2n, n)
+    S = sig if features is None else features(sig)
+    X = np.atleast_2d(np.asarray(X, dtype=float))
+    Ek = np.empty((len(X), M))
+    Ek2 = np.empty((len(X), M))
+    for s in range(0, len(X), chunk):
+        K = kernel_matrix(X[s:s + chunk], S, gamma, kind).reshape(-1, M, 2 * n)
+        Ek[s:s + chunk] = K.mean(axis=2)
+        Ek2[s:s + chunk] = (K * K).mean(axis=2)
+    return Ek, Ek2
+
+
+def _psd_sqrt(C):
+    """A square root ``L`` with ``L L^T = C`` per matrix (Cholesky, eigen-decomposition if singular)."""
+    try:
+        return np.linalg.cholesky(C)
+    except np.linalg.LinAlgError:
+        w, V = np.linalg.eigh(C)
+        return V * np.sqrt(np.maximum(w, 0.0))[:, None, :]
+
+
+def _check_covs(covs, M, n, name):
+    covs = np.asarray(covs, dtype=float)
+    if covs.shape != (M, n, n):
+        raise InputError(f"{name}: expected shape {(M, n, n)} (one covariance per support point), got {covs.shape}")
+    if not np.all(np.isfinite(covs)):
+        raise InputError(f"{name}: non-finite value")
+    if not np.allclose(covs, covs.transpose(0, 2, 1), atol=1e-10 * max(1.0, float(np.abs(covs).max()))):
+        raise InputError(f"{name}: covariances must be symmetric")
+    if np.any(np.linalg.eigvalsh(covs)[:, 0] < -1e-10 * max(1.0, float(np.abs(covs).max()))):
+        raise InputError(f"{name}: covariances must be positive semi-definite")
+    return covs
+
+
+def feature_gaussians(features, means_q, covs_q) -> tuple[np.ndarray, np.ndarray]:
+    """Joint-space Gaussians ``N(m_j, C_j)`` mapped to the kernel's feature space: means (M, D), covs (M, D, D).
+
+    ``None`` (identity) and :class:`JointFeatures` (``x = 2 (q - lower) / (upper - lower) - 1``, then
+    a column subset) are linear, so ``C_x = D C D^T`` is exact. :class:`FKFeatures` is linearised at
+    the mean: ``x ~ N(f(m), J C J^T)`` with ``J`` the stacked translational point Jacobians divided by
+    the feature scale (use :func:`unscented_kernel_moments` when the linearisation is too coarse).
+    """
+    means_q = np.atleast_2d(np.asarray(means_q, dtype=float))
+    M, n = means_q.shape
+    covs_q = _check_covs(covs_q, M, n, "covs")
+    if features is None:
+        return means_q.copy(), covs_q.copy()
+    if isinstance(features, JointFeatures):
+        r = features.robot
+        Dm = np.diag(2.0 / (r.upper - r.lower))[features.columns]      # (D, n)
+        return features(means_q), np.einsum("ai,mij,bj->mab", Dm, covs_q, Dm)
+    if isinstance(features, FKFeatures):
+        r = features.robot
+        J = np.concatenate([r.point_jacobians(means_q, np.full(M, j), np.tile(o, (M, 1)))
+                            for j, o in zip(features.joints, features.offsets)], axis=1) / features.scale
+        return features(means_q), np.einsum("mai,mij,mbj->mab", J, covs_q, J)
+    raise InputError(f"features: no covariance map for {type(features).__name__} (use method='ut')")
+
+
+# ----------------------------------------------------------------------------- the model
+
+class ProbabilisticFastron:
+    """Collision probabilities from a fitted :class:`~fastron_ompl.fastron.Fastron` (report eq. 36-40).
+
+    Parameters
+    ----------
+    model : a fitted ``Fastron``; its support set (``support_``, ``support_features_``), kernel,
+        ``gamma`` and ``features`` are the basis. The model itself is not modified.
+    link : ``'probit'`` (default) or ``'logistic'``, used in the likelihood *and* the predictive.
+    prior_precision : initial weight precision ``a`` (``A = a I`` on the support weights).
+    bias_precision : fixed precision of the bias ``b`` (a broad prior).
+    evidence_iters : MacKay re-estimations of ``a`` (0 keeps ``prior_precision``).
+    min_precision, max_precision : bounds on the re-estimated ``a``. On separable data (hard labels)
+        the evidence keeps lowering ``a`` and the weights grow without end, the same failure as no
+        prior at all; the floor plays the role of the RVM's Gamma hyperprior on ``a``.
+    max_newton, tol : Newton (IRLS) iterations per mode search and the stopping tolerance on the step.
+
+    Fitted: ``w_`` (M + 1,) = ``[b, w_1..w_M]`` (posterior mean), ``Sigma_`` (M + 1, M + 1),
+    ``prior_precision_``, ``n_newton_``, and a snapshot of the basis (``support_``,
+    ``support_features_``): after the Fastron is updated (new support set) call :meth:`fit` again.
+    """
+
+    def __init__(self, model: Fastron, link: str = "probit", prior_precision: float = 1.0,
+                 bias_precision: float = 1e-2, evidence_iters: int = 10, min_precision: float = 1e-2,
+                 max_precision: float = 1e4, max_newton: int = 50,
+                 tol: float = 1e-6, chunk: int = 2048):
+        if not isinstance(model, Fastron):
+            raise InputError(f"model: expected a fitted Fastron, got {type(model).__name__} "
+                             "(per-link models are combined by OR and have no single weight posterior)")
+        if not hasattr(model, "alpha_"):
+            raise InputError("model: not fitted yet (call fit first)")
+        self.model = model
+        self.link = _check_link(link)
+        for name, v in (("prior_precision", prior_precision), ("bias_precision", bias_precision)):
+            if not (np.isfinite(v) and v > 0):
+                raise InputError(f"{name}: expected a positive number, got {v}")
+        self.prior_precision = float(prior_precision)
+        self.bias_precision = float(bias_precision)
+        self.evidence_iters = int(evidence_iters)
+        if not (0 < min_precision <= max_precision):
+            raise InputError(f"min_precision: expected 0 < min_precision <= max_precision, got {min_precision}")
+        self.min_precision = float(min_precision)
+        self.max_precision = float(max_precision)
+        self.max_newton = int(max_newton)
+        self.tol = float(tol)
+        self.chunk = int(chunk)
+        self.support_means_ = None
+        self.support_covs_ = None
+        self._uncertain = None
+
+    # ------------------------------------------------------------------ helpers
+    @property
+    def gamma(self) -> float:
+        return self.model.gamma
+
+    @property
+    def kernel(self) -> str:
+        return self.model.kernel
+
+    def _phi(self, Q):
+        return self.model._phi(Q)
+
+    def _design(self, X):
+        """``[1, k(x, s_1), ..., k(x, s_M)]`` rows (N, M + 1) on the support features."""
+        K = kernel_matrix(np.asarray(X, dtype=float), self.support_features_, self.gamma, self.kernel)
+        return np.hstack([np.ones((len(K), 1)), K])
+
+    @staticmethod
+    def _targets(y, n):
+        t = np.asarray(y, dtype=float).reshape(-1)
+        if t.size != n:
+            raise InputError(f"targets: expected {n} values, got {t.size}")
+        if not np.all(np.isfinite(t)):
+            raise InputError("targets: non-finite value")
+        if np.all((t == 1) | (t == -1)) and np.any(t == -1):
+            return 0.5 * (1.0 + t)                          # hard labels +1/-1 -> 1/0
+        if np.any(t < 0) or np.any(t > 1):
+            raise InputError("targets: expected labels +1/-1 or collision frequencies in [0, 1]")
+        return t
+
+    # ------------------------------------------------------------------ fit (eq. 36-38)
+    def fit(self, Q=None, targets=None, sample_weight=None, X=None) -> "ProbabilisticFastron":
+        """Laplace weight posterior on the Fastron's support set.
+
+        ``Q`` (N, nq) with ``targets``: labels ``+1/-1`` or soft targets in ``[0, 1]`` (Monte-Carlo
+        collision frequencies); ``sample_weight`` (N,) optional weights per point (weighted labels;
+        a soft target ``t`` is the same objective as the label +1 with weight ``t`` plus -1 with
+        weight ``1 - t``). Without ``Q`` the support points with their own labels are the data.
+        """
+        m = self.model
+        if Q is None:
+            if len(m.alpha_) == 0:
+                raise InputError("model: has no support points")
+            X, t = m.support_features_, 0.5 * (1.0 + m.support_labels_.astype(float))
+        else:
+            X = self._phi(Q) if X is None else np.asarray(X, dtype=float)
+            t = self._targets(targets, len(X))
+        wts = np.ones(len(X)) if sample_weight is None else np.asarray(sample_weight, dtype=float).reshape(-1)
+        if wts.size != len(X) or not np.all(np.isfinite(wts)) or np.any(wts < 0):
+            raise InputError(f"sample_weight: expected {len(X)} finite non-negative weights")
+        self.support_ = m.support_.copy()                      # snapshot: the basis of this posterior
+        self.support_features_ = m.support_features_.copy()
+        Phi = self._design(X)
+        P = Phi.shape[1]
+        a = self.prior_precision
+        w = np.zeros(P)
+        self.n_newton_ = 0
+        self.evidence_log_ = [a]
+        for _ in range(max(self.evidence_iters, 0)):
+            w, H = self._mode(Phi, t, wts, self._prior(P, a), w)
+            if P == 1:
+                break
+            Sigma = cho_solve(cho_factor(H, lower=True), np.eye(P))
+            # MacKay / RVM evidence update of the shared precision (support weights only)
+            g_eff = (P - 1) - a * float(np.trace(Sigma) - Sigma[0, 0])
+            a_new = float(np.clip(max(g_eff, 1e-6) / max(float(w[1:] @ w[1:]), 1e-12),
+                                  self.min_precision, self.max_precision))
+            self.evidence_log_.append(a_new)
+            converged = abs(np.log(a_new / a)) < 1e-3
+            a = a_new
+            if converged:
+                break
+        w, H = self._mode(Phi, t, wts, self._prior(P, a), w)
+        Sigma = cho_solve(cho_factor(H, lower=True), np.eye(P))
+        self.Sigma_ = 0.5 * (Sigma + Sigma.T)
+        self.w_ = w
+        self.prior_precision_ = a
+        self._L = np.linalg.cholesky(self.Sigma_ + 1e-12 * np.eye(P))
+        self.n_support_ = P - 1
+        self.train_loglik_ = float((wts * link_loglik(Phi @ w, t, self.link)).sum())
+        return self
+
+    def _prior(self, P, a):
+        Adiag = np.full(P, a)
+        Adiag[0] = self.bias_precision
+        return Adiag
+
+    def _mode(self, Phi, t, wts, Adiag, w):
+        """Newton (IRLS) ascent to the posterior mode; returns (w, Hessian of minus the log posterior)."""
+        def objective(w_):
+            return float((wts * link_loglik(Phi @ w_, t, self.link)).sum() - 0.5 * (Adiag * w_ * w_).sum())
+
+        obj = objective(w)
+        H = None
+        for _ in range(self.max_newton):
+            self.n_newton_ += 1
+            F = Phi @ w
+            g, b = link_grad_hess(F, t, self.link)
+            grad = Phi.T @ (wts * g) - Adiag * w
+            H = (Phi * (wts * b)[:, None]).T @ Phi + np.diag(Adiag)
+            step = cho_solve(cho_factor(H, lower=True), grad)
+            lr = 1.0
+            while True:
+                w_new = w + lr * step
+                obj_new = objective(w_new)
+                if obj_new >= obj - 1e-12 * abs(obj) or lr < 1e-6:
+                    break
+                lr *= 0.5
+            w, obj = w_new, obj_new
+            if np.max(np.abs(lr * step)) < self.tol * (1.0 + np.max(np.abs(w))):
+                break
+        F = Phi @ w
+        _, b = link_grad_hess(F, t, self.link)
+        H = (Phi * (wts * b)[:, None]).T @ Phi + np.diag(Adiag)
+        return w, H
+
+    # ------------------------------------------------------------------ uncertain support points
+    def set_support_distribution(self, means, covs, method: str = "auto") -> "ProbabilisticFastron":
+        """Treat support point ``j`` as ``N(means[j], covs[j])`` in joint space (report eq. 37).
+
+        ``means`` (M, nq): e.g. the IK-shifted support configurations ``theta + E[dtheta]``;
+        ``covs`` (M, nq, nq): ``Cov(dtheta)``. ``method``: ``'closed'`` (expected RBF kernel, with
+        the feature covariances of :func:`feature_gaussians`), ``'ut'`` (unscented transform, any
+        kernel or features) or ``'auto'`` (closed form for RBF, UT for RQ). The weight posterior
+        stays the one fitted on the support set (the means replace the support configurations).
+        """
+        self._check_fitted()
+        M = self.n_support_
+        nq = self.support_.shape[1]
+        means = np.atleast_2d(np.asarray(means, dtype=float))
+        if means.shape != (M, nq):
+            raise InputError(f"means: expected shape {(M, nq)} (one per support point), got {means.shape}")
+        if not np.all(np.isfinite(means)):
+            raise InputError("means: non-finite value")
+        covs = _check_covs(covs, M, nq, "covs")
+        if method == "auto":
+            method = "closed" if self.kernel == "rbf" else "ut"
+        if method not in ("closed", "ut"):
+            raise InputError(f"method: expected 'auto', 'closed' or 'ut', got {method!r}")
+        if method == "closed" and self.kernel != "rbf":
+            raise InputError("method: the closed form exists for the RBF kernel only (use 'ut' for 'rq')")
+        self.support_means_, self.support_covs_, self.support_method_ = means, covs, method
+        if method == "closed":
+            self._uncertain = ("closed",) + feature_gaussians(self.model.features, means, covs)
+        else:
+            self._uncertain = ("ut",)
+        return self
+
+    def clear_support_distribution(self) -> "ProbabilisticFastron":
+        self.support_means_ = self.support_covs_ = None
+        self._uncertain = None
+        return self
+
+    def kernel_moments(self, X) -> tuple[np.ndarray, np.ndarray]:
+        """``E[k(x, s_j)]``, ``E[k(x, s_j)^2]`` (N, M) under the current support distribution."""
+        kind = self._uncertain[0]
+        if kind == "closed":
+            _, mx, Cx = self._uncertain
+            return (expected_rbf_kernel(X, mx, Cx, self.gamma, self.chunk),
+                    expected_rbf_kernel(X, mx, Cx, 2.0 * self.gamma, self.chunk))
+        return unscented_kernel_moments(X, self.support_means_, self.support_covs_, self.model.features,
+                                        self.gamma, self.kernel, self.chunk)
+
+    # ------------------------------------------------------------------ predictions
+    def moments(self, Q, X=None) -> tuple[np.ndarray, np.ndarray]:
+        """Mean and variance of ``F(q)`` (N,), (N,) under the weight posterior (and support distribution).
+
+        Fixed support points: ``E[F] = phi^T mu``, ``Var[F] = phi^T Sigma phi`` (eq. 40).
+        Uncertain ones: ``E[F] = E[phi]^T mu``, ``Var[F] = E[phi]^T Sigma E[phi] + sum_j (Sigma_jj +
+        mu_j^2) Var[k_j]`` (moment matching; support points independent of each other and of ``w``).
+        """
+        self._check_fitted()
+        X = self._phi(Q) if X is None else np.asarray(X, dtype=float)
+        mu = np.empty(len(X))
+        var = np.empty(len(X))
+        w, L = self.w_, self._L
+        dvar = np.diag(self.Sigma_)[1:] + w[1:] ** 2
+        for s in range(0, len(X), self.chunk):
+            Xb = X[s:s + self.chunk]
+            if self._uncertain is None:
+                Phi = self._design(Xb)
+                extra = 0.0
+            else:
+                Ek, Ek2 = self.kernel_moments(Xb)
+                Phi = np.hstack([np.ones((len(Ek), 1)), Ek])
+                extra = np.maximum(Ek2 - Ek * Ek, 0.0) @ dvar
+            mu[s:s + self.chunk] = Phi @ w
+            Z = Phi @ L
+            var[s:s + self.chunk] = np.einsum("ij,ij->i", Z, Z) + extra
+        return mu, var
+
+    def decision_function(self, Q) -> np.ndarray:
+        """Posterior mean of ``F(q)`` (> 0: collision more likely than not)."""
+        return self.moments(Q)[0]
+
+    def collision_probability(self, Q) -> np.ndarray:
+        """``P(collision | q)`` (N,): the OMPL adapters' protocol (eq. 40 with the model's link)."""
+        mu, var = self.moments(Q)
+        return predictive_probability(mu, var, self.link)
+
+    def predict_proba(self, Q) -> np.ndarray:
+        """(N, 2) ``[P(free), P(collision)]``, scikit-learn style."""
+        p = self.collision_probability(Q)
+        return np.stack([1.0 - p, p], axis=1)
+
+    def predict(self, Q) -> np.ndarray:
+        """Labels (N,) int8 at probability 0.5."""
+        return np.where(self.collision_probability(Q) > 0.5, 1, -1).astype(np.int8)
+
+    def _check_fitted(self):
+        if not hasattr(self, "w_"):
+            raise InputError("model: weight posterior not fitted yet (call fit first)")
