@@ -69,7 +69,8 @@ def train_model(settings, robot, checker, rng: np.random.Generator, progress=Non
     """
     focus = np.zeros((0, robot.nq)) if focus is None else robot.check_q(focus, "focus")
     n_extra = len(focus) * (1 + n_focus)
-    total = settings.n_initial + n_extra + settings.rounds * settings.allowance
+    total = settings.n_initial + n_extra + settings.rounds * settings.allowance + \
+        (settings.n_calibration if settings.recall > 0 else 0)
     # static training keeps every label it paid for (bounded by the budget itself)
     model = make_model(settings, robot, memory=total)
     Q = np.vstack([robot.sample_uniform(settings.n_initial, rng), focus,
@@ -85,8 +86,30 @@ def train_model(settings, robot, checker, rng: np.random.Generator, progress=Non
         done += len(Qa)
         if progress:
             progress(done, total)
+    if settings.recall > 0:
+        Qc = robot.sample_uniform(settings.n_calibration, rng)
+        yc = checker.labels(Qc)
+        set_operating_point(model, Qc, yc, settings.recall)
+        done += len(Qc)
+        if progress:
+            progress(done, total)
     model.n_labels_ = done
     return model
+
+
+def set_operating_point(model, Q, y, recall: float) -> float:
+    """Choose the margin threshold at which the model reaches collision ``recall`` on held-out
+    labelled configurations (a conservative operating point: more false alarms, fewer misses)."""
+    if not 0.0 < recall <= 1.0:
+        raise InputError(f"recall: expected a value in (0, 1], got {recall}")
+    y = np.asarray(y)
+    if not (y == 1).any():
+        raise InputError("operating point: the calibration set has no colliding configuration")
+    u = model.margin(Q)
+    thr = float(np.quantile(u[y == 1], 1.0 - recall, method="lower"))
+    # strictly below the chosen quantile so that point counts as caught; never above the plain sign
+    model.threshold_ = min(np.nextafter(thr, -np.inf), 0.0)
+    return model.threshold_
 
 
 def active_samples(robot, centres, allowance: int, sigma: float, exploration: float, rng) -> np.ndarray:
@@ -114,6 +137,8 @@ def save_model(model, path, settings=None) -> None:
                               "features": getattr(m.features, "name", "joint")})
     if isinstance(model, PerLinkFastron):
         meta["per_link"] = model.get_params()
+        meta["base_collides"] = bool(model.base_collides_)
+    meta["threshold"] = model.threshold_
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
     with open(path, "wb") as fh:
         np.savez(fh, **arrays)
@@ -132,11 +157,15 @@ def load_model(path, robot):
         for part in meta["parts"]:
             m = model.models_[part["key"]]
             _restore(m, data, part["key"], robot)
+        model.base_collides_ = meta.get("base_collides", False)
+        model.threshold_ = meta.get("threshold")
         return model
     part = meta["parts"][0]
     features = FKFeatures(robot) if part["features"] == "fk" else JointFeatures(robot)
     m = Fastron(features=features, **part["params"])
-    return _restore(m, data, 0, robot)
+    _restore(m, data, 0, robot)
+    m.threshold_ = meta.get("threshold")
+    return m
 
 
 def _restore(m, data, key, robot):

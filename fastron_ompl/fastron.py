@@ -228,9 +228,17 @@ class Fastron:
         self._check_fitted()
         return self._decision_features(self._phi(Q) if X is None else X)
 
+    threshold_ = None  # learned operating point on the margin (see set_operating_point); None: sign of F
+
+    def collides(self, Q, X=None) -> np.ndarray:
+        """Boolean (N,): ``F > 0``, or ``margin > threshold_`` once an operating point is set."""
+        if self.threshold_ is None:
+            return self.decision_function(Q, X=X) > 0
+        return self.margin(Q, X=X) > self.threshold_
+
     def predict(self, Q) -> np.ndarray:
         """Labels (N,) int8: +1 collision, -1 free."""
-        return np.where(self.decision_function(Q) > 0, 1, -1).astype(np.int8)
+        return np.where(self.collides(Q), 1, -1).astype(np.int8)
 
     def predict_proba(self, Q) -> np.ndarray:
         """(N, 2) [P(free), P(collision)]; this deterministic model answers 0 or 1."""
@@ -239,7 +247,7 @@ class Fastron:
 
     def collision_probability(self, Q) -> np.ndarray:
         """The OMPL adapters' protocol: P(collision) per configuration."""
-        return (self.decision_function(Q) > 0).astype(float)
+        return self.collides(Q).astype(float)
 
     def _check_fitted(self):
         if not hasattr(self, "alpha_"):

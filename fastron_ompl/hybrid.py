@@ -23,7 +23,7 @@ class HybridChecker:
 
     def calibrate(self, Q, y, target: float = 0.999) -> "HybridChecker":
         """Learn the band from held-out configurations ``Q`` with true labels ``y``."""
-        F = self.model.margin(Q)
+        F = self._centred_margin(Q)
         y = np.asarray(y)
         allowed = int(np.floor((1.0 - target) * len(y)))
         fn = np.sort(F[(F <= 0) & (y == 1)])          # missed collisions, most negative first
@@ -45,7 +45,7 @@ class HybridChecker:
         Q = np.asarray(Q, dtype=float)
         if Q.ndim == 1:
             Q = Q[None, :]
-        F = self.model.margin(Q)
+        F = self._centred_margin(Q)
         out = F > 0
         band = (F > self.lo) & (F < self.hi)
         if band.any():
@@ -53,6 +53,11 @@ class HybridChecker:
         self.n_queries += len(Q)
         self.n_routed += int(band.sum())
         return out
+
+    def _centred_margin(self, Q):
+        """The model's margin minus its operating point: > 0 is the model's 'collision'."""
+        t = getattr(self.model, "threshold_", None)
+        return self.model.margin(Q) - (0.0 if t is None else t)
 
     def predict(self, Q) -> np.ndarray:
         return np.where(self.collides(Q), 1, -1).astype(np.int8)

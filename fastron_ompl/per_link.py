@@ -149,11 +149,30 @@ class PerLinkFastron:
             return np.ones(len(X))
         return np.max([self.models_[j].margin(None, X=X[:, self._columns[j]]) for j in self.parts], axis=0)
 
+    threshold_ = None  # learned operating point on the margin (see set_operating_point)
+
+    def collides(self, Q) -> np.ndarray:
+        """Boolean (N,): any part collides (``F_k > 0``, or ``margin_k > threshold_`` once an
+        operating point is set). Rows known to collide skip the remaining parts."""
+        X = self.all_features(Q)
+        out = np.full(len(X), self.base_collides_)
+        if self.base_collides_:
+            return out
+        todo = np.arange(len(X))
+        for k in self.parts:
+            if len(todo) == 0:
+                break
+            hit = self.models_[k].collides(None, X=X[np.ix_(todo, self._columns[k])]) if self.threshold_ is None \
+                else self.models_[k].margin(None, X=X[np.ix_(todo, self._columns[k])]) > self.threshold_
+            out[todo[hit]] = True
+            todo = todo[~hit]
+        return out
+
     def predict(self, Q) -> np.ndarray:
-        return np.where(self.decision_function(Q) > 0, 1, -1).astype(np.int8)
+        return np.where(self.collides(Q), 1, -1).astype(np.int8)
 
     def collision_probability(self, Q) -> np.ndarray:
-        return (self.decision_function(Q) > 0).astype(float)
+        return self.collides(Q).astype(float)
 
     def predict_proba(self, Q) -> np.ndarray:
         p = self.collision_probability(Q)

@@ -140,3 +140,23 @@ def test_focus_configurations_are_learned(planar4):
     assert model.n_labels_ == 500 + 20 * 31
     # every focus configuration is in the training set, which the model fits exactly
     assert np.array_equal(model.predict(focus), checker.labels(focus))
+
+
+def test_operating_point_raises_recall_and_persists(planar4, tmp_path):
+    from fastron_ompl.active_learning import set_operating_point
+    scene, robot, checker = planar4
+    settings = dataclasses.replace(scene.model, n_initial=2000, rounds=1, allowance=300)
+    model = train_model(settings, robot, checker, np.random.default_rng(2))
+    acc0, rec0 = _accuracy(model, checker, robot)
+    Qc = robot.sample_uniform(3000, np.random.default_rng(8))
+    thr = set_operating_point(model, Qc, checker.labels(Qc), recall=0.995)
+    acc1, rec1 = _accuracy(model, checker, robot)
+    assert thr <= 0 and rec1 > rec0 and rec1 > 0.98, (rec0, rec1)
+    path = tmp_path / "m.npz"
+    save_model(model, path)
+    back = load_model(path, robot)
+    Qt = robot.sample_uniform(500, np.random.default_rng(9))
+    assert back.threshold_ == model.threshold_
+    assert np.array_equal(back.predict(Qt), model.predict(Qt))
+    with pytest.raises(InputError, match="recall"):
+        set_operating_point(model, Qc, checker.labels(Qc), recall=1.5)
