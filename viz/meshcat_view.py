@@ -193,7 +193,9 @@ class MeshcatView:
         with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
             warnings.simplefilter("ignore")
             pv.initViewer(viewer=self.vis)
-            pv.loadViewerModel(rootNodeName=node, collision_color=list(rgba))
+            # pinocchio truncates 255 * c; hand it the centre of our rounded byte so both agree
+            rgb = [(round(255 * float(c)) + 0.5) / 255 for c in rgba[:3]]
+            pv.loadViewerModel(rootNodeName=node, collision_color=rgb + [float(rgba[3])])
         pv.displayCollisions(True)
         self._robots[node] = pv
         return pv
@@ -233,10 +235,10 @@ class MeshcatView:
         return np.clip(np.asarray(model.collision_probability(np.atleast_2d(Q)), dtype=float).reshape(-1), 0, 1)
 
     def draw_path(self, path, probabilities=None, node: str = "path", n_ghosts: int = 4, model=None,
-                  max_step: float = 0.05, state_radius: float | None = None, ghost_opacity: float = 0.28):
+                  max_step: float = 0.05, state_radius: float | None = None, ghost_opacity: float = 0.22):
         """Draw a joint-space path: end-effector trace and one sphere per interpolated state, both
         coloured by P(collision) (from ``probabilities`` per interpolated state, or ``model``, else
-        grey), plus ``n_ghosts`` translucent robot configurations (start, evenly spaced, goal).
+        grey), plus ``n_ghosts`` translucent robot configurations evenly spaced between start and goal.
 
         Returns ``(Q_dense, p_dense)`` (``p_dense`` is None when neither was given).
         """
@@ -266,7 +268,8 @@ class MeshcatView:
             self.vis[f"{node}/states/{i}"].set_object(mg.Sphere(state_radius), material(tuple(c) + (1.0,)))
             self.vis[f"{node}/states/{i}"].set_transform(mtf.translation_matrix(x))
         if n_ghosts > 0 and len(Q) > 1:
-            picks = np.unique(np.round(np.linspace(0, len(Q) - 1, n_ghosts)).astype(int))
+            # interior states: the robot itself shows the start (and, animated, the goal)
+            picks = np.unique(np.round(np.linspace(0, len(Q) - 1, n_ghosts + 2)[1:-1]).astype(int))
             for j, k in enumerate(picks):
                 c = rgb[k] if p is not None else np.array([0.85, 0.85, 0.85])
                 self.draw_robot(Q[k], node=f"{node}/ghosts/{j}", rgba=tuple(c) + (ghost_opacity,))
@@ -314,7 +317,7 @@ class MeshcatView:
         # the camera object lives in meshcat's y-up 'rotated' frame: (x, y, z) -> (x, z, -y)
         self.vis["/Cameras/default/rotated/<object>"].set_property("position", [rel[0], rel[2], -rel[1]])
 
-    def frame_scene(self, points, direction=None, distance: float = 1.3) -> None:
+    def frame_scene(self, points, direction=None, distance: float = 1.0) -> None:
         """Point the camera at the bounding box of ``points`` (N, 3); ``direction`` from the centre to
         the eye (default: from above for flat scenes, else from the front-left, above)."""
         P = np.asarray(points, dtype=float).reshape(-1, 3)
@@ -323,6 +326,6 @@ class MeshcatView:
         size = float(max(np.linalg.norm(hi - lo), 0.5))
         planar = (hi[2] - lo[2]) < 0.35 * size
         if direction is None:
-            direction = [0.1, -0.3, 1.0] if planar else [-0.35, -1.0, 0.75]
+            direction = [0.1, -0.3, 1.0] if planar else [-1.0, -0.55, 0.75]
         direction = np.asarray(direction, dtype=float)
         self.set_camera(c, c + distance * size * direction / np.linalg.norm(direction))
