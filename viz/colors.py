@@ -17,8 +17,8 @@ ROBOT_HUE = 275.0                              # degrees; what the browser test 
 OBSTACLE_RGBA = (0.45, 0.47, 0.50, 1.0)        # static obstacles: slate grey
 MOVING_RGBA = (0.10, 0.70, 0.80, 1.0)          # moving obstacles: teal
 OBSERVATION_RGB = (0.95, 0.95, 0.95)           # sensor observations: white dots
-ESTIMATE_RGB = (0.10, 0.45, 0.95)              # filtered estimates: blue
-PREDICTION_RGBA = (0.20, 0.55, 1.00, 0.18)     # 2-sigma ellipsoids: translucent blue
+ESTIMATE_RGB = (1.00, 0.80, 0.10)              # filtered estimates: gold
+PREDICTION_RGBA = (0.80, 0.92, 1.00, 0.25)     # 2-sigma ellipsoids: translucent pale blue
 CMAP = "RdYlGn_r"
 
 

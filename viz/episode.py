@@ -50,6 +50,7 @@ class Episode:
     title: str = ""
     lines: list[str] = field(default_factory=list)       # extra legend lines
     prob_label: str = "P(collision)"
+    show_scale: bool = True                              # legend: the probability colour bar
 
     def check(self, robot=None) -> "Episode":
         self.times = np.asarray(self.times, dtype=float).reshape(-1)
@@ -165,7 +166,7 @@ def episode_legend(ep: Episode, tracks: bool | None = None) -> str:
     span = float(ep.times[-1] - ep.times[0])
     lines.append(f"{len(ep.replans)} plan(s), {span:.1f} s animated (meshcat: Open Controls > Animations)"
                  if len(ep.times) > 1 else "static view")
-    return legend_html(ep.p_max, ep.title, lines, default_items(tracks), ep.prob_label)
+    return legend_html(ep.p_max if ep.show_scale else None, ep.title, lines, default_items(tracks), ep.prob_label)
 
 
 def write_episode_html(episode: Episode, obstacles, robot, out, open_live: bool = False, title: str | None = None,

@@ -136,7 +136,7 @@ def run(args) -> int:
         poses = {o.name: o.pose(t0)[None] for o in scene.obstacles}
         ep = Episode(times=np.array([t0]), q=scene.start[None], obstacle_poses=poses, p_max=p_max,
                      replans=[Replan(t=t0, path=np.vstack([scene.goal]), tracks=tracks)] if tracks else [],
-                     title=scene.name, lines=["scene: robot at the start configuration"])
+                     title=scene.name, lines=["scene: robot at the start configuration"], show_scale=False)
     ep.prob_label = prob_label
     if args.html or args.open:
         out = write_episode_html(ep, scene.obstacles, robot, args.html, open_live=args.open, n_ghosts=args.ghosts)
