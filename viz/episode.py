@@ -188,5 +188,8 @@ def write_episode_html(episode: Episode, obstacles, robot, out, open_live: bool 
             written = write_html(vis, out, episode_legend(episode), title or episode.title or "fastron-ompl")
         if open_live:
             print(f"live meshcat viewer: {server.web_url}  (Enter to stop)", flush=True)
-            (wait or input)()
+            try:
+                (wait or input)()
+            except (EOFError, KeyboardInterrupt):
+                pass
     return Path(written) if written is not None else None
