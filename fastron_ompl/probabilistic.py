@@ -269,6 +269,11 @@ class ProbabilisticFastron:
     def kernel(self) -> str:
         return self.model.kernel
 
+    @property
+    def alpha_(self) -> np.ndarray:
+        """Posterior-mean weights of the support points (``w_[1:]``; the bias is ``w_[0]``)."""
+        return self.w_[1:]
+
     def _phi(self, Q):
         return self.model._phi(Q)
 
@@ -472,3 +477,36 @@ class ProbabilisticFastron:
     def _check_fitted(self):
         if not hasattr(self, "w_"):
             raise InputError("model: weight posterior not fitted yet (call fit first)")
+
+
+# ----------------------------------------------------------------------------- CLI glue
+
+MODEL_KINDS = ("fastron", "probabilistic", "gp")
+
+
+def make_probability_model(kind: str, model, robot, checker, rng: np.random.Generator, n_fit: int = 3000,
+                           sigma: float = 0.05):
+    """The ``--model`` choice of the plan CLI, built on a trained Fastron ``model``.
+
+    ``'fastron'``: ``model`` itself (0/1 answers). ``'probabilistic'``: :class:`ProbabilisticFastron`
+    on its support set, fitted on ``n_fit`` configurations (half Gaussian around the support points,
+    half uniform) labelled by ``checker`` at its current obstacle poses. ``'gp'``:
+    :class:`~fastron_ompl.gp.SignedDistanceGP` on the signed distances of the same kind of set, with
+    the model's features (joint features for per-link models). With a known pose distribution, fit
+    on Monte-Carlo frequencies instead (see ``bench/bench_calibration.py``).
+    """
+    from .active_learning import active_samples, support_configurations
+    from .gp import SignedDistanceGP
+
+    if kind not in MODEL_KINDS:
+        raise InputError(f"model: expected one of {MODEL_KINDS}, got {kind!r}")
+    if kind == "fastron":
+        return model
+    Q = active_samples(robot, support_configurations(model), int(n_fit), sigma, 0.5, rng)
+    if kind == "probabilistic":
+        if not isinstance(model, Fastron):
+            raise InputError("model: 'probabilistic' needs a single Fastron (the scene's model.per_link is true; "
+                             "use 'gp' or a scene with per_link: false)")
+        return ProbabilisticFastron(model).fit(Q, checker.labels(Q))
+    features = model.features if isinstance(model, Fastron) else JointFeatures(robot)
+    return SignedDistanceGP(features, rng=rng).fit(Q, checker.distances(Q).distance)

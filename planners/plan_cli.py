@@ -38,6 +38,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="load the model from this .npz if it exists, else train and save it there")
     parser.add_argument("--no-repair", action="store_true", help="verify the path but do not repair it")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("--model", default="fastron", choices=("fastron", "probabilistic", "gp"),
+                        help="collision model behind the checker: the Fastron's 0/1 answer, its Laplace weight "
+                             "posterior, or a GP over signed distance (default fastron)")
 
 
 def resolve_scene(name: str) -> Path:
@@ -106,6 +109,10 @@ def run(args) -> int:
     gt = GroundTruthChecker.from_scene(scene, robot)
     t0 = time.perf_counter()
     model, source, n_train = get_model(scene, robot, gt, args.model_file, args.seed, quiet=args.quiet)
+    if args.model != "fastron":
+        from fastron_ompl.probabilistic import make_probability_model
+        model = make_probability_model(args.model, model, robot, gt, np.random.default_rng(args.seed))
+        source += f", wrapped as {args.model}"
     t_model = time.perf_counter() - t0
     res = plan(robot, model, scene.start, scene.goal, planner=name, p_max=args.p_max, time_limit=args.time,
                seed=args.seed, resolution=args.resolution or DEFAULT_RESOLUTION, gt_checker=gt,
