@@ -1,0 +1,161 @@
+"""World over time and the per-cycle dynamic update S_{t+1} = kernel_perceptron(S_t, exploit(S_t), explore())."""
+import numpy as np
+import pytest
+
+from fastron_ompl import cli
+from fastron_ompl.collision import GroundTruthChecker
+from fastron_ompl.dynamic import CycleSettings, DynamicUpdater, initial_model, make_world, score, support_set
+from fastron_ompl.errors import InputError
+from fastron_ompl.scene import load_scene, scenes_dir
+from fastron_ompl.transforms import inverse
+from fastron_ompl.world import CrossingMotion, TrackedWorld, TruthWorld
+
+SCENE2 = scenes_dir() / "planar_2dof_moving.yaml"
+
+
+def _scene(speed, omega=0.0, name=SCENE2, t_mid=1.0):
+    scene = load_scene(name)
+    for o in scene.obstacles:
+        if o.moving:
+            o.motion = CrossingMotion(o.pose0, (0.0, speed, 0.0), (0.0, 0.0, omega), t_mid=t_mid)
+            o.pose0 = o.motion.pose(0.0)
+    return scene
+
+
+def _run(scene, heuristic, cycles, seed=0, allowance=100, dt=0.1, t0=0.0, world="truth"):
+    robot = scene.build_robot()
+    checker = GroundTruthChecker.from_scene(scene, robot, t=t0)
+    truth = GroundTruthChecker.from_scene(scene, robot, t=t0)
+    rng = np.random.default_rng(seed)
+    w = make_world(scene, world, rng=np.random.default_rng(seed + 100))
+    w.advance(t0)
+    model = initial_model(scene.model, robot, checker, rng)
+    Qt = robot.sample_uniform(3000, np.random.default_rng(7))
+    acc0 = score(model, Qt, truth.labels(Qt))["accuracy"]
+    upd = DynamicUpdater(model, robot, checker, w, heuristic, CycleSettings(allowance=allowance), rng)
+    accs, reps = [], []
+    for c in range(cycles):
+        rep = upd.step(t0 + c * dt, dt)
+        truth.set_poses(scene.obstacle_poses(rep.t))
+        accs.append(score(model, Qt, truth.labels(Qt))["accuracy"])
+        reps.append(rep)
+    stale = initial_model(scene.model, robot, GroundTruthChecker.from_scene(scene, robot, t=t0),
+                          np.random.default_rng(seed))
+    return acc0, np.array(accs), score(stale, Qt, truth.labels(Qt))["accuracy"], upd, reps
+
+
+def test_truth_world_motion_is_the_relative_transform():
+    scene = _scene(0.2, omega=0.5)
+    w = TruthWorld.from_scene(scene)
+    o = scene.obstacles[0]
+    mo = w.motion(0.3, 0.1)
+    np.testing.assert_allclose(mo.transforms[0], o.pose(0.4) @ inverse(o.pose(0.3)), atol=1e-12)
+    # a point fixed on the obstacle at 0.3 is carried to the same body point at 0.4
+    p_body = np.array([0.05, -0.02, 0.0])
+    p0 = (o.pose(0.3) @ np.append(p_body, 1))[:3]
+    dx, cov = mo.displacement(p0[None], [0])
+    np.testing.assert_allclose(p0 + dx[0], (o.pose(0.4) @ np.append(p_body, 1))[:3], atol=1e-12)
+    assert cov is None
+    assert w.next_state(0.3, 0.1).t == pytest.approx(0.4)
+    with pytest.raises(InputError, match="dt"):
+        w.motion(0.0, 0.0)
+    with pytest.raises(InputError, match="obstacles"):
+        mo.displacement(p0[None], [3])
+
+
+def test_crossing_motion_passes_its_centre_at_t_mid():
+    scene = load_scene(SCENE2)
+    c = scene.obstacles[0].pose0
+    m = CrossingMotion(c, (0.0, 0.3, 0.0), (0.0, 0.0, 1.0), t_mid=2.0)
+    np.testing.assert_allclose(m.pose(2.0), c, atol=1e-12)
+    np.testing.assert_allclose(m.pose(3.0)[:3, 3], c[:3, 3] + [0.0, 0.3, 0.0], atol=1e-12)
+
+
+def test_cycle_update_keeps_accuracy_on_a_slowly_moving_obstacle():
+    """2 mm per cycle: after every one of 10 cycles the updated model stays above the 98 % the
+    issue asks of the planar arms (97 %) with margin, and does not drift down. (The first update
+    costs ~0.5-1 % against the 3000-label initial model: from then on it is trained on the support
+    set plus 100 labels a cycle.)"""
+    acc0, accs, _, upd, reps = _run(_scene(0.02, omega=0.1), "ik", 10)
+    assert acc0 > 0.98
+    assert np.all(accs >= 0.98), (acc0, accs)
+    assert accs[-3:].mean() >= accs[:3].mean() - 0.005, accs
+    for r in reps:           # equal budget bookkeeping: exploitation + exploration = allowance
+        assert r.n_exploit + r.n_explore == 100
+        assert r.n_relabel == r.n_support == r.n_targets
+    assert upd.shifted_support_.shape == upd.support_.shape
+    assert upd.shift_covariance_ is None          # truth-driven: dx is exact
+
+
+def test_cycle_update_beats_a_stale_model_on_a_fast_obstacle():
+    """3 cm per cycle, 12 cycles: the obstacle has moved 36 cm; the updated model tracks it, the
+    model trained at t0 does not."""
+    acc0, accs, stale, *_ = _run(_scene(0.3), "ik", 12, t0=0.4)
+    assert accs[-1] > stale + 0.02, (accs[-1], stale)
+    assert accs[-1] > 0.95
+
+
+def test_same_seed_same_run():
+    a = _run(_scene(0.2), "gaussian", 3, seed=3)[1]
+    b = _run(_scene(0.2), "gaussian", 3, seed=3)[1]
+    np.testing.assert_array_equal(a, b)
+
+
+def test_per_link_model_cycle():
+    scene = _scene(0.1, name=scenes_dir() / "planar_4dof_moving.yaml")
+    robot = scene.build_robot()
+    checker = GroundTruthChecker.from_scene(scene, robot)
+    rng = np.random.default_rng(0)
+    model = initial_model(scene.model, robot, checker, rng)
+    S, allowed, parts = support_set(model)
+    assert allowed is not None and allowed.shape == (len(S), len(robot.primitives))
+    upd = DynamicUpdater(model, robot, checker, TruthWorld.from_scene(scene), "ik",
+                         CycleSettings(allowance=200, shift="sampled"), rng)
+    rep = upd.step(0.0, 0.1)
+    assert rep.n_exploit + rep.n_explore == 200
+    assert rep.n_targets == len(upd.shift_index_) < rep.n_support
+    assert rep.n_relabel <= rep.n_support
+    assert set(rep.seconds) == {"targets", "jacobians", "sampling", "labelling", "update"}
+
+
+def test_tracker_driven_cycle_carries_cov_dtheta():
+    scene = _scene(0.2, t_mid=2.0)
+    robot = scene.build_robot()
+    w = TrackedWorld(scene, np.random.default_rng(5))
+    w.advance(1.5)
+    truth = TruthWorld.from_scene(scene)
+    est, tru = w.state(1.5), truth.state(1.5)
+    assert np.linalg.norm(est.poses[0][:3, 3] - tru.poses[0][:3, 3]) < 0.03
+    mo, mt = w.motion(1.5, 0.1), truth.motion(1.5, 0.1)
+    p = tru.poses[0][:3, 3][None] + [[0.1, 0.0, 0.0]]
+    dx, cov = mo.displacement(p, [0])
+    dxt, _ = mt.displacement(p, [0])
+    assert np.linalg.norm(dx - dxt) < 0.01                 # 2 cm true step, predicted within 1 cm
+    assert cov.shape == (1, 3, 3) and np.all(np.linalg.eigvalsh(cov[0]) > -1e-12) and np.trace(cov[0]) > 0
+    checker = GroundTruthChecker.from_scene(scene, robot, t=1.5)
+    rng = np.random.default_rng(0)
+    model = initial_model(scene.model, robot, checker, rng)
+    upd = DynamicUpdater(model, robot, checker, w, "ik", CycleSettings(allowance=100), rng)
+    upd.step(1.5, 0.1)
+    M = len(upd.shift_index_)
+    assert upd.shift_covariance_.shape == (M, robot.nq, robot.nq)
+    assert np.all(np.linalg.eigvalsh(upd.shift_covariance_) > -1e-12)
+    assert np.any(np.trace(upd.shift_covariance_, axis1=1, axis2=2) > 0)
+
+
+def test_bad_settings_name_the_field():
+    for kw, field in [(dict(allowance=-1), "allowance"), (dict(per_point=0), "per_point"),
+                      (dict(sigma=np.nan), "sigma"), (dict(exploration=1.5), "exploration"),
+                      (dict(shift="some"), "shift"), (dict(damping=0.0), "damping")]:
+        with pytest.raises(InputError, match=field):
+            CycleSettings(**kw)
+    with pytest.raises(InputError, match="world"):
+        make_world(load_scene(SCENE2), "oracle")
+
+
+def test_cli_dynamic(capsys):
+    assert cli.main(["dynamic", str(SCENE2), "--cycles", "2", "--test", "300", "--heuristic", "gaussian"]) == 0
+    out = capsys.readouterr().out
+    assert "mean accuracy" in out and "heuristic gaussian" in out
+    assert cli.main(["dynamic", str(SCENE2), "--cycles", "0"]) == 2
+    assert cli.main(["dynamic", str(scenes_dir() / "planar_2dof.yaml"), "--cycles", "1"]) == 2
