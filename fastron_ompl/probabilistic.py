@@ -502,11 +502,11 @@ def make_probability_model(kind: str, model, robot, checker, rng: np.random.Gene
         raise InputError(f"model: expected one of {MODEL_KINDS}, got {kind!r}")
     if kind == "fastron":
         return model
+    if kind == "probabilistic" and not isinstance(model, Fastron):
+        raise InputError("model: 'probabilistic' needs a single Fastron (the scene's model.per_link is true; "
+                         "use 'gp' or a scene with per_link: false)")
     Q = active_samples(robot, support_configurations(model), int(n_fit), sigma, 0.5, rng)
     if kind == "probabilistic":
-        if not isinstance(model, Fastron):
-            raise InputError("model: 'probabilistic' needs a single Fastron (the scene's model.per_link is true; "
-                             "use 'gp' or a scene with per_link: false)")
         return ProbabilisticFastron(model).fit(Q, checker.labels(Q))
     features = model.features if isinstance(model, Fastron) else JointFeatures(robot)
     return SignedDistanceGP(features, rng=rng).fit(Q, checker.distances(Q).distance)

@@ -256,3 +256,26 @@ def test_ompl_checker_thresholds_probability(separable):
         chk = ProbabilisticValidityChecker(si, pf, p_max=p_max)
         assert chk.isValid(array_to_state(space, q)) is valid
         assert abs(chk.probability(array_to_state(space, q)) - p) < 1e-12
+
+
+def test_make_probability_model_kinds(planar2):
+    from fastron_ompl.gp import SignedDistanceGP
+    from fastron_ompl.per_link import PerLinkFastron
+    from fastron_ompl.probabilistic import make_probability_model
+    scene, robot, gt = planar2
+    rng = np.random.default_rng(9)
+    Q = robot.sample_uniform(1500, rng)
+    f = Fastron(gamma=30.0, beta=100.0, features=FKFeatures(robot)).fit(Q, gt.labels(Q))
+    assert make_probability_model("fastron", f, robot, gt, rng) is f
+    pf = make_probability_model("probabilistic", f, robot, gt, rng, n_fit=800)
+    gp = make_probability_model("gp", f, robot, gt, rng, n_fit=400)
+    assert isinstance(pf, ProbabilisticFastron) and isinstance(gp, SignedDistanceGP)
+    Qt = robot.sample_uniform(500, rng)
+    y = gt.collides(Qt)
+    for m in (pf, gp):
+        p = m.collision_probability(Qt)
+        assert np.all((p >= 0) & (p <= 1)) and np.mean((p > 0.5) == y) > 0.97
+    with pytest.raises(InputError, match="model"):
+        make_probability_model("svm", f, robot, gt, rng)
+    with pytest.raises(InputError, match="per_link"):
+        make_probability_model("probabilistic", PerLinkFastron(robot), robot, gt, rng)
