@@ -42,6 +42,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--track-time", type=float, default=2.0, dest="track_time",
                         help="seconds of simulated observations before the path starts (moving obstacles)")
     parser.add_argument("--horizon", type=float, default=1.0, help="prediction horizon drawn, seconds")
+    parser.add_argument("--model", default="fastron", choices=("fastron", "probabilistic", "gp"),
+                        help="colour by the Fastron's 0/1 answer, its Laplace weight posterior, or a GP over "
+                             "signed distance (as `plan --model`; default fastron)")
     parser.add_argument("--seed", type=int, default=0, help="seed for training (with --train)")
 
 
@@ -113,11 +116,16 @@ def run(args) -> int:
         from planners.plan_cli import get_model
 
         model, source, _ = get_model(scene, robot, gt, args.model_file, args.seed, quiet=True)
+        if getattr(args, "model", "fastron") != "fastron":
+            from fastron_ompl.probabilistic import make_probability_model
+
+            model = make_probability_model(args.model, model, robot, gt, np.random.default_rng(args.seed))
+            source += f", wrapped as {args.model}"
         print(f"model      {type(model).__name__}, {source}")
 
     tracks = scene_tracks(scene, args.track_time, args.horizon)
     t0 = args.track_time if tracks else 0.0
-    prob_label = "P(collision), model"
+    prob_label = f"P(collision), {getattr(args, 'model', 'fastron')} model"
     if path is not None:
         Qd, _ = densify(path)
         if model is not None:
