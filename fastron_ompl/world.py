@@ -289,3 +289,31 @@ def _check_time(t, name, positive=False):
         raise InputError(f"{name}: expected a number, got {t!r}") from None
     if not np.isfinite(v) or (positive and v <= 0):
         raise InputError(f"{name}: expected a finite number{' > 0' if positive else ''}, got {t!r}")
+
+
+class OrbitMotion(Motion):
+    """Translation along a horizontal circle about a vertical axis through ``axis_point`` at a
+    constant tangential ``speed`` (m/s; the sign sets the direction), starting from ``pose0``, with
+    an optional constant spin ``spin`` (rad/s) about the obstacle's own vertical axis. Without spin
+    the orientation is fixed (a pure, curved translation). Used by the benchmark: an obstacle that
+    stays within the arm's reach at any speed."""
+
+    kind = "linear"
+
+    def __init__(self, pose0, axis_point=(0.0, 0.0, 0.0), speed: float = 0.1, spin: float = 0.0):
+        self.pose0 = np.array(pose0, dtype=float)
+        self.axis_point = np.asarray(axis_point, dtype=float)
+        r = self.pose0[:2, 3] - self.axis_point[:2]
+        self.radius = float(np.hypot(*r))
+        if self.radius < 1e-9:
+            raise InputError("axis_point: the obstacle's start lies on the orbit axis (radius 0)")
+        self.phase0 = float(np.arctan2(r[1], r[0]))
+        self.speed, self.spin = float(speed), float(spin)
+
+    def pose(self, t: float) -> np.ndarray:
+        a = self.phase0 + self.speed * float(t) / self.radius
+        T = self.pose0.copy()
+        T[0, 3] = self.axis_point[0] + self.radius * np.cos(a)
+        T[1, 3] = self.axis_point[1] + self.radius * np.sin(a)
+        T[:3, :3] = rotation_from_rotvec((0.0, 0.0, self.spin * float(t))) @ self.pose0[:3, :3]
+        return T

@@ -159,3 +159,19 @@ def test_cli_dynamic(capsys):
     assert "mean accuracy" in out and "heuristic gaussian" in out
     assert cli.main(["dynamic", str(SCENE2), "--cycles", "0"]) == 2
     assert cli.main(["dynamic", str(scenes_dir() / "planar_2dof.yaml"), "--cycles", "1"]) == 2
+
+
+def test_orbit_motion_keeps_radius_and_speed():
+    from fastron_ompl.world import OrbitMotion
+    from fastron_ompl.transforms import make_pose
+
+    m = OrbitMotion(make_pose((0.6, 0.0, 0.2)), (0.0, 0.0, 0.0), speed=0.3, spin=0.0)
+    P = np.array([m.pose(t)[:3, 3] for t in np.linspace(0, 2, 21)])
+    np.testing.assert_allclose(np.hypot(P[:, 0], P[:, 1]), 0.6, atol=1e-12)
+    np.testing.assert_allclose(P[:, 2], 0.2)
+    np.testing.assert_allclose(np.linalg.norm(np.diff(P, axis=0), axis=1), 0.3 * 0.1, rtol=1e-3)
+    np.testing.assert_allclose(m.pose(1.0)[:3, :3], np.eye(3), atol=1e-12)      # no spin: pure translation
+    spun = OrbitMotion(make_pose((0.6, 0.0, 0.2)), speed=0.3, spin=1.0)
+    assert spun.pose(np.pi / 2)[0, 1] == pytest.approx(-1.0)
+    with pytest.raises(InputError, match="axis_point"):
+        OrbitMotion(make_pose((0.0, 0.0, 0.2)))
