@@ -55,7 +55,7 @@ Labels: ``+1`` = collision. Everything is batched over rows of ``Q`` and evaluat
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import cho_factor, cho_solve, solve_triangular
+from scipy.linalg import cho_factor, cho_solve
 from scipy.special import expit, log_ndtr, ndtr
 
 from .errors import InputError
