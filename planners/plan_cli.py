@@ -109,10 +109,11 @@ def run(args) -> int:
     gt = GroundTruthChecker.from_scene(scene, robot)
     t0 = time.perf_counter()
     model, source, n_train = get_model(scene, robot, gt, args.model_file, args.seed, quiet=args.quiet)
-    if args.model != "fastron":
+    kind = getattr(args, "model", "fastron")    # callers building args by hand may omit it
+    if kind != "fastron":
         from fastron_ompl.probabilistic import make_probability_model
-        model = make_probability_model(args.model, model, robot, gt, np.random.default_rng(args.seed))
-        source += f", wrapped as {args.model}"
+        model = make_probability_model(kind, model, robot, gt, np.random.default_rng(args.seed))
+        source += f", wrapped as {kind}"
     t_model = time.perf_counter() - t0
     res = plan(robot, model, scene.start, scene.goal, planner=name, p_max=args.p_max, time_limit=args.time,
                seed=args.seed, resolution=args.resolution or DEFAULT_RESOLUTION, gt_checker=gt,
