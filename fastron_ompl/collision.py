@@ -64,6 +64,29 @@ def _fcl_shape(shape: str, dims: dict):
     raise InputError(f"shape: unknown {shape!r}")
 
 
+def bounding_radius(shape: str, dims: dict) -> float:
+    """Radius of a sphere about the shape's centre that contains it."""
+    if shape == "sphere":
+        return float(dims["radius"])
+    if shape == "box":
+        return 0.5 * float(np.linalg.norm(dims["size"]))
+    if shape == "cylinder":
+        return float(np.hypot(0.5 * dims["length"], dims["radius"]))
+    return 0.5 * float(dims["length"]) + float(dims["radius"])  # capsule
+
+
+def half_extents(shape: str, dims: dict) -> np.ndarray:
+    """Half extents of a box about the shape's centre (in its frame) that contains it."""
+    if shape == "box":
+        return 0.5 * np.asarray(dims["size"], dtype=float)
+    r = float(dims["radius"])
+    if shape == "sphere":
+        return np.array([r, r, r])
+    if shape == "cylinder":
+        return np.array([r, r, 0.5 * dims["length"]])
+    return np.array([r, r, 0.5 * dims["length"] + r])  # capsule
+
+
 class GroundTruthChecker:
     """Geometric checker for a :class:`~fastron_ompl.robot.Robot` among obstacles.
 
@@ -82,6 +105,9 @@ class GroundTruthChecker:
         self.n_obs = len(self.obstacles)
         # per-primitive moving joint (0 = base); used for per-link labels
         self.prim_joint = np.array([p.joint for p in robot.primitives])
+        # broad phase: bounding spheres of the primitives against bounding boxes of the obstacles
+        self._prim_radius = np.array([bounding_radius(p.shape, p.dims) for p in robot.primitives])
+        self._obs_half = np.array([half_extents(o.shape, o.dims) for o in self.obstacles]).reshape(-1, 3)
         if backend == "coal":
             self._init_coal()
         else:
@@ -122,6 +148,8 @@ class GroundTruthChecker:
         if len(poses) != self.n_obs or any(T.shape != (4, 4) or not np.all(np.isfinite(T)) for T in poses):
             raise InputError(f"poses: expected {self.n_obs} finite 4x4 obstacle poses")
         self.poses = poses
+        self._obs_R = np.array([T[:3, :3] for T in poses]).reshape(-1, 3, 3)
+        self._obs_t = np.array([T[:3, 3] for T in poses]).reshape(-1, 3)
         if self.backend == "coal":
             for oid, T in zip(self._obs_ids, poses):
                 self._gm.geometryObjects[oid].placement = pin.SE3(T[:3, :3], T[:3, 3])
@@ -134,6 +162,22 @@ class GroundTruthChecker:
             obj.setTransform(fcl.Transform(Rk, tk))
 
     # ------------------------------------------------------------------ queries
+    def candidate_pairs(self, Q) -> np.ndarray:
+        """Boolean (N, n_primitives, n_obstacles): pairs that may touch. A pair is left out only when
+        the primitive's bounding sphere misses the obstacle's bounding box, so it is certainly apart."""
+        _, c = self.robot.primitive_poses(Q)
+        d = c[:, :, None, :] - self._obs_t[None, None]
+        local = np.einsum("ngoa,oab->ngob", d, self._obs_R)  # R^T d, in each obstacle's frame
+        gap = np.linalg.norm(np.maximum(np.abs(local) - self._obs_half, 0.0), axis=-1)
+        return gap <= self._prim_radius[None, :, None] + 1e-9
+
+    def _coal_pairs(self, q, pairs) -> np.ndarray:
+        """Narrow phase (coal) on the given (primitive, obstacle) pairs of one configuration."""
+        gm, gd, m, d = self._gm, self._gd, self._model, self._data
+        pin.forwardKinematics(m, d, q)
+        pin.updateGeometryPlacements(m, d, gm, gd)
+        return np.array([pin.computeCollision(gm, gd, int(a) * self.n_obs + int(b)) for a, b in pairs], dtype=bool)
+
     def collides(self, Q) -> np.ndarray:
         """Boolean (N,): does configuration i touch any obstacle."""
         Q = self.robot.check_q(Q, "Q")
@@ -142,6 +186,8 @@ class GroundTruthChecker:
         if self.n_obs == 0:
             return out
         if self.backend == "coal":
+            # coal's own loop over all pairs (it bounds each pair first) beats the numpy broad phase
+            # plus per-pair calls from Python here: 18 vs 35 us per Panda configuration
             gm, gd, m, d = self._gm, self._gd, self._model, self._data
             for i, q in enumerate(Q):
                 out[i] = pin.computeCollisions(m, d, gm, gd, q, True)
@@ -171,10 +217,13 @@ class GroundTruthChecker:
         if self.n_obs == 0:
             return out
         if self.backend == "coal":
-            gm, gd, m, d = self._gm, self._gd, self._model, self._data
-            for i, q in enumerate(Q):
-                pin.computeCollisions(m, d, gm, gd, q, False)
-                out[i] = np.array([r.isCollision() for r in gd.collisionResults]).reshape(self.n_prim, self.n_obs)
+            cand = self.candidate_pairs(Q)
+            for i in np.flatnonzero(cand.any(axis=(1, 2))):
+                pairs = np.argwhere(cand[i])
+                # only the few pairs the broad phase keeps (about 4 of 234 on panda_shelf): 39 us per
+                # configuration instead of 138 us for reading every pair's result from Python
+                hits = self._coal_pairs(Q[i], pairs)
+                out[i, pairs[hits, 0], pairs[hits, 1]] = True
         else:
             R, t = self.robot.primitive_poses(Q)
             for i in range(len(Q)):

@@ -42,7 +42,7 @@ class FKFeatures:
 
     def __call__(self, Q) -> np.ndarray:
         P = self.robot.points(Q, self.joints, self.offsets)
-        return P.reshape(P.shape[0], -1) / self.scale
+        return P.reshape(P.shape[0], self.dim) / self.scale
 
     @property
     def dim(self) -> int:

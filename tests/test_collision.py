@@ -63,3 +63,13 @@ def test_per_joint_labels_or_to_labels(panda, rng):
     Q = robot.sample_uniform(300, rng)
     per = checker.joint_collisions(Q, range(robot.njoints))
     assert np.array_equal(per.any(axis=1), checker.labels(Q) == 1)
+
+
+def test_broad_phase_never_drops_a_touching_pair(panda, rng):
+    scene, robot, checker = panda
+    Q = robot.sample_uniform(300, rng)
+    cand = checker.candidate_pairs(Q)
+    fcl_pairs = GroundTruthChecker.from_scene(scene, robot, backend="fcl").pair_collisions(Q)
+    assert not np.any(fcl_pairs & ~cand)
+    assert cand.mean() < 0.2  # and it does prune
+    assert np.array_equal(checker.pair_collisions(Q), fcl_pairs)
