@@ -71,6 +71,70 @@ def _decision_rq(X, ST, a, gamma, cutoff, out, mass, want_mass):
     return out
 
 
+def parts_collide(X, col_ptr, cols, sv_ptr, ST, a, cutoffs, gamma, rq, use_margin, threshold, out):
+    """OR over parts of per-part kernel models, with early exit per row (PerLinkFastron.collides).
+
+    Part k reads feature columns ``cols[col_ptr[k]:col_ptr[k+1]]`` of X (d_k of them); its M_k =
+    ``sv_ptr[k+1] - sv_ptr[k]`` support points are stored column-wise, block after block, in the
+    flat ``ST`` (a d_k x M_k block per part) and their weights in ``a[sv_ptr[k]:sv_ptr[k+1]]``.
+    A part collides when ``F_k > 0`` or, with ``use_margin``, ``F_k / (mass_k + 1e-3) > threshold``.
+    """
+    n = X.shape[0]
+    nparts = col_ptr.shape[0] - 1
+    mmax = 0
+    for k in range(nparts):
+        mmax = max(mmax, sv_ptr[k + 1] - sv_ptr[k])
+    r2 = np.empty(max(mmax, 1), dtype=np.float32)
+    xrow = np.empty((1, cols.shape[0]), dtype=np.float32)
+    h = np.float32(0.5) * gamma
+    for i in range(n):
+        hit = False
+        st_off = 0
+        for k in range(nparts):
+            c0, c1 = col_ptr[k], col_ptr[k + 1]
+            s0, s1 = sv_ptr[k], sv_ptr[k + 1]
+            m = s1 - s0
+            d = c1 - c0
+            if m > 0:
+                STk = ST[st_off:st_off + d * m].reshape((d, m))
+                for c in range(d):
+                    xrow[0, c] = X[i, cols[c0 + c]]
+                _sqdist_row(xrow, 0, STk, r2)
+                acc = np.float32(0.0)
+                macc = np.float32(0.0)
+                # separate loops so that each one vectorises (no mass when it is not needed)
+                if rq and use_margin:
+                    for j in range(m):
+                        u = np.float32(1.0) + h * r2[j]
+                        kv = np.float32(1.0) / (u * u)
+                        acc += a[s0 + j] * kv
+                        macc += abs(a[s0 + j]) * kv
+                elif rq:
+                    for j in range(m):
+                        u = np.float32(1.0) + h * r2[j]
+                        acc += a[s0 + j] / (u * u)
+                elif use_margin:
+                    cut = cutoffs[k]
+                    for j in range(m):
+                        e = gamma * r2[j]
+                        if e < cut:
+                            kv = np.exp(-e)
+                            acc += a[s0 + j] * kv
+                            macc += abs(a[s0 + j]) * kv
+                else:
+                    cut = cutoffs[k]
+                    for j in range(m):
+                        e = gamma * r2[j]
+                        if e < cut:
+                            acc += a[s0 + j] * np.exp(-e)
+                hit = acc / (macc + np.float32(1e-3)) > threshold if use_margin else acc > 0
+            if hit:
+                break
+            st_off += d * m
+        out[i] = hit
+    return out
+
+
 def joint_transforms(Q, parents, revolute, axes, M_R, M_t, idx_q, R, t):
     """Forward kinematics of a 1-DOF-joint tree for a batch: fills R (N, J, 3, 3) and t (N, J, 3).
 
@@ -135,6 +199,7 @@ def link_points(R, t, joints, offsets, out):
 
 
 if _nb is not None:
+    parts_collide = _nb.njit(fastmath=True, cache=True, nogil=True)(parts_collide)
     link_points = _nb.njit(cache=True, nogil=True)(link_points)
     joint_transforms = _nb.njit(fastmath=False, cache=True, nogil=True)(joint_transforms)
     _sqdist_row = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_sqdist_row)

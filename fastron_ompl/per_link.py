@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import kernels
 from .errors import InputError
 from .fastron import Fastron
 from .features import FKFeatures, JointFeatures
@@ -151,6 +152,22 @@ class PerLinkFastron:
 
     threshold_ = None  # learned operating point on the margin (see set_operating_point)
 
+    def _packed(self):
+        """All parts' support sets in one flat float32 layout for :func:`kernels.parts_collide`;
+        rebuilt whenever a part was refitted (its query arrays are new objects then)."""
+        key = tuple(id(self.models_[k]._a) for k in self.parts)
+        if getattr(self, "_pack_key", None) != key:
+            ms = [self.models_[k] for k in self.parts]
+            cols = [self._columns[k] for k in self.parts]
+            self._pack = (np.cumsum([0] + [len(c) for c in cols]).astype(np.int64),
+                          np.concatenate(cols).astype(np.int64),
+                          np.cumsum([0] + [len(m._a) for m in ms]).astype(np.int64),
+                          np.concatenate([m._ST.reshape(-1) for m in ms]).astype(np.float32),
+                          np.concatenate([m._a for m in ms]).astype(np.float32),
+                          np.array([m._cutoff for m in ms], dtype=np.float32))
+            self._pack_key = key
+        return self._pack
+
     def collides(self, Q) -> np.ndarray:
         """Boolean (N,): any part collides (``F_k > 0``, or ``margin_k > threshold_`` once an
         operating point is set). Rows known to collide skip the remaining parts."""
@@ -158,6 +175,11 @@ class PerLinkFastron:
         out = np.full(len(X), self.base_collides_)
         if self.base_collides_:
             return out
+        if kernels.COMPILED:
+            thr = self.threshold_
+            return kernels.parts_collide(np.ascontiguousarray(X, dtype=np.float32), *self._packed(),
+                                         np.float32(self.gamma), self.kernel == "rq", thr is not None,
+                                         np.float32(0.0 if thr is None else thr), out)
         todo = np.arange(len(X))
         for k in self.parts:
             if len(todo) == 0:

@@ -16,7 +16,7 @@ problem:
   start: [-1.2, -0.3, 0.0, -2.0, 0.0, 1.8, 0.785]
   goal: [0.367, 0.211, -0.243, -1.774, 0.076, 2.569, 0.681]
 model:
-  kernel: rbf
+  kernel: rq
   features: fk
   per_link: true
   gamma: 20.0

@@ -160,3 +160,15 @@ def test_operating_point_raises_recall_and_persists(planar4, tmp_path):
     assert np.array_equal(back.predict(Qt), model.predict(Qt))
     with pytest.raises(InputError, match="recall"):
         set_operating_point(model, Qc, checker.labels(Qc), recall=1.5)
+
+
+@pytest.mark.parametrize("kernel", ["rbf", "rq"])
+def test_per_link_fused_collides_matches_its_parts(planar4, kernel):
+    scene, robot, checker = planar4
+    settings = dataclasses.replace(scene.model, n_initial=2000, rounds=1, allowance=300, kernel=kernel)
+    model = train_model(settings, robot, checker, np.random.default_rng(4))
+    Qt = robot.sample_uniform(2000, np.random.default_rng(5))
+    assert np.array_equal(model.collides(Qt), (model.link_decision_function(Qt) > 0).any(axis=1))
+    model.threshold_ = -0.05
+    assert np.array_equal(model.collides(Qt), model.margin(Qt) > -0.05)
+    assert model.collides(Qt).mean() > (model.link_decision_function(Qt) > 0).any(axis=1).mean()
