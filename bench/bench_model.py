@@ -48,12 +48,17 @@ def bench_scene(name, n_test, seed):
                train_s=train_s, labels=model.n_labels_)
     # hybrid exact mode: band from a separate held-out set
     Qc = robot.sample_uniform(5000, np.random.default_rng(seed + 2))
-    hybrid = HybridChecker(model, GroundTruthChecker.from_scene(scene, robot)).calibrate(Qc, coal.labels(Qc))
-    ph = hybrid.predict(Qt)
-    row.update(hybrid_agreement=np.mean(ph == yt), hybrid_routed=hybrid.routed_share)
+    yc = coal.labels(Qc)
+    for target in (0.999, 0.9995):
+        h = HybridChecker(model, GroundTruthChecker.from_scene(scene, robot)).calibrate(Qc, yc, target=target)
+        row[f"hybrid_{target}"] = (np.mean(h.predict(Qt) == yt), h.routed_share)
+        if target == 0.999:
+            hybrid = h
     # speed, same configurations, same run
     Qs = Qt[:5000]
-    row["model_us"] = per_config_us(model.decision_function, Qs)
+    row["model_us"] = per_config_us(model.collides, Qs)
+    row["model_single_us"] = per_config_us(lambda Z: [model.collides(z[None]) for z in Z], Qs[:500])
+    row["coal_single_us"] = per_config_us(lambda Z: [coal.collides(z[None]) for z in Z], Qs[:500])
     row["hybrid_us"] = per_config_us(hybrid.collides, Qs)
     row["coal_us"] = per_config_us(coal.collides, Qs, repeat=2)
     row["fcl_us"] = per_config_us(fcl.collides, Qs[:1000], repeat=1)
@@ -92,15 +97,21 @@ def main():
         print(f"| {r['scene']} | {r['dof']} | {r['colliding']:.3f} | {r['accuracy']:.4f} | {r['recall']:.4f} | "
               f"{r['specificity']:.4f} | {r['support']} | {r['labels']} | {r['train_s']:.1f} |")
     print("\n| scene | model µs/q | hybrid µs/q | coal µs/q | fcl µs/q | coal/model | coal/hybrid | fcl/model "
-          "| hybrid agreement | hybrid routed |")
+          "| hybrid agreement / routed (band target 0.999) | (target 0.9995) |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
+        (a1, r1), (a2, r2) = r["hybrid_0.999"], r["hybrid_0.9995"]
         print(f"| {r['scene']} | {r['model_us']:.2f} | {r['hybrid_us']:.2f} | {r['coal_us']:.2f} | {r['fcl_us']:.1f} | "
               f"{r['coal_us'] / r['model_us']:.1f}x | {r['coal_us'] / r['hybrid_us']:.1f}x | "
-              f"{r['fcl_us'] / r['model_us']:.1f}x | {r['hybrid_agreement']:.4f} | {r['hybrid_routed']:.3f} |")
+              f"{r['fcl_us'] / r['model_us']:.1f}x | {a1:.4f} / {r1:.3f} | {a2:.4f} / {r2:.3f} |")
     for r in rows:
         if "support_by_link" in r:
             print(f"\n{r['scene']}: support points by link (joint index): {r['support_by_link']}")
+    print("\n| scene | model µs, one state per call | coal µs, one state per call | ratio |")
+    print("|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['scene']} | {r['model_single_us']:.1f} | {r['coal_single_us']:.1f} | "
+              f"{r['coal_single_us'] / r['model_single_us']:.2f}x |")
     print("\n| feature dim | support pts | ns per query |")
     print("|---|---|---|")
     for d, m, ns in cost_growth():
