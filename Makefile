@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/fastron-ompl plan scenes/planar_2dof.yaml --out planar_2dof_path.json
+	$(BIN)/fastron-ompl run scenes/planar_2dof_crossing.yaml --html planar_2dof_crossing.html
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

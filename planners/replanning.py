@@ -1,0 +1,591 @@
+"""The background replanning loop: one cycle at ``f_P`` from observations to a checked (new) path.
+
+One cycle at time ``t`` (:meth:`ReplanningLoop.tick`), each stage timed:
+
+1. ``observe``  -- fuse the sensor frames up to ``t`` into the UKF trackers (``world.advance``);
+2. ``shift``    -- equivalent targets and IK shift of the support points (``DynamicUpdater``);
+3. ``sample`` / ``label`` -- active set, labelled against the predicted world at ``t + 1/f_P``;
+4. ``update``   -- warm-start Fastron update on a private working copy;
+5. ``posterior`` -- weight posterior on a frozen copy (``ProbabilisticFastron``; skipped for 0/1
+   models) and ``horizon`` -- predicted models over the next seconds (:mod:`planners.spacetime`);
+6. ``publish``  -- :meth:`ModelHandle.publish`: one reference assignment of an immutable snapshot
+   (**atomic swap**): a query holds either the old or the new snapshot, never a mixture;
+7. ``check``    -- the remaining path (from the robot's reported state) against the new model:
+   each state at the time the robot will be there (``spacetime='timed'``) or the maximum over the
+   horizon (``'max'``, conservative default); risk = the largest P(collision) along it;
+8. ``replan``   -- from the robot's state when the risk exceeds ``p_max``, when there is no plan, or
+   every ``replan_period`` s (kept only if it reaches the goal sooner). A failed risk-triggered
+   replan publishes a *hold* (empty) plan: the robot stops.
+
+The loop runs either in lock-step (the executed-motion simulation calls :meth:`tick` at simulated
+times: deterministic, a seed is a run) or as a background thread (:meth:`start` / :meth:`stop`)
+paced by a clock, fed through a **bounded queue** of robot states (:meth:`submit`; when full the
+oldest state is dropped). An exception in a cycle is logged, counted and survived; when no model
+has been published for longer than ``stale_after`` seconds the handle answers P = 1 everywhere
+(every state unsafe) until a cycle succeeds again.
+"""
+from __future__ import annotations
+
+import collections
+import copy
+import logging
+import queue
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fastron_ompl.errors import InputError
+from fastron_ompl.ompl_adapters import check_p_max
+
+from .spacetime import HorizonModel, path_times, predict_horizon, relative_motion, timed_dense_path
+
+log = logging.getLogger("fastron_ompl.replanning")
+
+VARIANTS = ("ik", "gaussian", "frozen")
+MODEL_KINDS = ("auto", "probabilistic", "fastron")
+SPACETIME = ("max", "timed")
+STAGES = ("observe", "shift", "sample", "label", "update", "posterior", "horizon", "publish", "check", "replan")
+
+
+# ---------------------------------------------------------------------------- atomic swap
+
+@dataclass(frozen=True)
+class ModelSnapshot:
+    """An immutable published model: ``model`` answers ``collision_probability`` (a
+    :class:`~planners.spacetime.HorizonModel`); ``t`` the world time it stands for."""
+
+    version: int
+    t: float
+    model: object
+    published_at: float
+
+
+class AllUnsafe:
+    """The stale-model answer: P(collision) = 1 for every configuration."""
+
+    def collision_probability(self, Q) -> np.ndarray:
+        return np.ones(len(np.atleast_2d(Q)))
+
+    def probability_at(self, Q, times) -> np.ndarray:
+        return self.collision_probability(Q)
+
+
+class ModelHandle:
+    """Holds the current :class:`ModelSnapshot`; planner queries read it, the loop swaps it.
+
+    ``publish`` builds a new snapshot and replaces the one reference ``_snap`` (a single attribute
+    store: atomic under the interpreter; writers are serialised by a lock so versions increase).
+    Readers never lock: :meth:`snapshot` reads ``_snap`` once and everything they compute comes from
+    that object. Published models must not be mutated afterwards (the loop publishes copies).
+
+    Stale rule: with ``stale_after`` (s), a snapshot older than that at ``clock()`` (the same time
+    base as ``t``) is replaced by :class:`AllUnsafe` in :meth:`view` and
+    :meth:`collision_probability`.
+    """
+
+    def __init__(self, clock=time.monotonic, stale_after: float | None = None):
+        if stale_after is not None and not (np.isfinite(stale_after) and stale_after > 0):
+            raise InputError(f"stale_after: expected a positive number of seconds or None, got {stale_after!r}")
+        self.clock = clock
+        self.stale_after = stale_after
+        self._snap: ModelSnapshot | None = None
+        self._lock = threading.Lock()
+        self.n_published = 0
+
+    def publish(self, model, t: float) -> ModelSnapshot:
+        if not callable(getattr(model, "collision_probability", None)):
+            raise InputError(f"model: expected an object with collision_probability(Q), got {type(model).__name__}")
+        with self._lock:
+            v = 0 if self._snap is None else self._snap.version + 1
+            snap = ModelSnapshot(v, float(t), model, float(self.clock()))
+            self._snap = snap                       # the swap
+            self.n_published += 1
+        return snap
+
+    def snapshot(self) -> ModelSnapshot:
+        snap = self._snap
+        if snap is None:
+            raise InputError("model: nothing published yet")
+        return snap
+
+    def age(self, snap: ModelSnapshot | None = None, now: float | None = None) -> float:
+        snap = snap or self.snapshot()
+        return float((self.clock() if now is None else now) - snap.t)
+
+    def is_stale(self, snap: ModelSnapshot | None = None, now: float | None = None) -> bool:
+        return self.stale_after is not None and self.age(snap, now) > self.stale_after
+
+    def view(self, now: float | None = None):
+        """``(snapshot, model)``: the model to judge with now (:class:`AllUnsafe` when stale)."""
+        snap = self.snapshot()
+        return snap, (AllUnsafe() if self.is_stale(snap, now) else snap.model)
+
+    def query(self, Q, now: float | None = None) -> tuple[int, np.ndarray]:
+        """``(version, P(collision))`` of ``Q`` from one snapshot (version -1: stale, all unsafe)."""
+        snap, m = self.view(now)
+        p = np.asarray(m.collision_probability(Q), dtype=float)
+        return (-1 if isinstance(m, AllUnsafe) else snap.version), p
+
+    def collision_probability(self, Q) -> np.ndarray:
+        """The OMPL adapters' protocol, per call consistent (one snapshot per call)."""
+        return self.query(Q)[1]
+
+
+@dataclass(frozen=True)
+class PlanSnapshot:
+    """A published plan: ``path`` (K, nq) waypoints from the robot's state at ``t`` to the goal, or
+    an empty path (``hold``: stop where you are)."""
+
+    version: int
+    t: float
+    path: np.ndarray
+    reason: str
+
+    @property
+    def hold(self) -> bool:
+        return len(self.path) == 0
+
+
+@dataclass
+class RobotState:
+    """What the executor reports: time, configuration and the remaining path it is following
+    (``remaining[0] == q``), plus the plan version it follows."""
+
+    t: float
+    q: np.ndarray
+    remaining: np.ndarray
+    plan_version: int = -1
+
+
+# ---------------------------------------------------------------------------- settings
+
+@dataclass
+class LoopSettings:
+    """Replanning-loop parameters.
+
+    ``rate``: f_P (Hz; None: the scene's ``tracker.rate``); ``variant``: 'ik' | 'gaussian'
+    exploitation, or 'frozen' (the model trained at the start, never updated); ``model``:
+    'probabilistic' (weight posterior, real probabilities; single Fastron only), 'fastron' (0/1),
+    'auto' (probabilistic when possible); ``horizon`` (s) and ``horizon_steps``: predicted models
+    (probabilistic only); ``spacetime``: 'max' | 'timed' path checks; ``stale_after`` (s; None:
+    never stale; default 3 cycles); ``replan_period`` (s; 0: only when unsafe); ``planner``,
+    ``plan_time`` (s per attempt); ``speed``: fraction of the joint velocity limits; ``queue_size``:
+    bounded robot-state queue of the threaded loop; ``allowance`` / ``sigma`` / ``exploration``:
+    cycle budget (None: the scene's model settings).
+    """
+
+    p_max: float = 0.05
+    rate: float | None = None
+    variant: str = "ik"
+    model: str = "auto"
+    horizon: float = 1.0
+    horizon_steps: int = 5
+    spacetime: str = "max"
+    stale_after: float | None = -1.0          # -1: 3 cycle periods
+    replan_period: float = 1.0
+    planner: str = "RRTConnect"
+    plan_time: float = 0.5
+    speed: float = 1.0
+    queue_size: int = 16
+    allowance: int | None = None
+    sigma: float | None = None
+    exploration: float | None = None
+    check_resolution: float = 0.01            # fraction of the joint box diagonal (as OMPL's)
+    n_fit: int = 300                          # labelled configurations per posterior fit
+
+    def __post_init__(self):
+        self.p_max = check_p_max(self.p_max)
+        for name, allowed in (("variant", VARIANTS), ("model", MODEL_KINDS), ("spacetime", SPACETIME)):
+            if getattr(self, name) not in allowed:
+                raise InputError(f"{name}: expected one of {allowed}, got {getattr(self, name)!r}")
+        for name in ("horizon", "replan_period"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise InputError(f"{name}: expected a number of seconds >= 0, got {v!r}")
+        for name in ("plan_time", "speed", "check_resolution"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise InputError(f"{name}: expected a number > 0, got {v!r}")
+        if self.rate is not None and not (np.isfinite(self.rate) and self.rate > 0):
+            raise InputError(f"rate: expected a rate in Hz > 0, got {self.rate!r}")
+        if int(self.n_fit) < 10:
+            raise InputError(f"n_fit: expected an integer >= 10, got {self.n_fit!r}")
+        if int(self.queue_size) < 1:
+            raise InputError(f"queue_size: expected an integer >= 1, got {self.queue_size!r}")
+        if int(self.horizon_steps) < 0:
+            raise InputError(f"horizon_steps: expected an integer >= 0, got {self.horizon_steps!r}")
+
+
+@dataclass
+class CycleRecord:
+    t: float
+    ok: bool
+    seconds: dict = field(default_factory=dict)
+    error: str = ""
+    version: int = -1                 # published model version (-1: none published)
+    risk: float = float("nan")        # risk of the remaining path after the update
+    stale: bool = False
+    replanned: str = ""               # '' | 'risk' | 'periodic' | 'no plan'; + ' failed'
+
+
+# ---------------------------------------------------------------------------- the loop
+
+def freeze(model, robot):
+    """A deep copy of ``model`` sharing the (read-only) robot: safe to publish while the working
+    model keeps being updated."""
+    return copy.deepcopy(model, memo={id(robot): robot})
+
+
+class ReplanningLoop:
+    """The replanning loop of one robot among the scene's moving obstacles (see the module notes).
+
+    ``world``: a :class:`~fastron_ompl.world.TrackedWorld` (default, seeded from ``seed``) or
+    :class:`~fastron_ompl.world.TruthWorld`; ``clock``: the time base of the stale rule (the
+    simulation passes its simulated time).
+    """
+
+    def __init__(self, scene, robot, settings: LoopSettings | None = None, seed: int = 0, world=None,
+                 clock=None, model=None, goal=None):
+        from fastron_ompl.collision import GroundTruthChecker
+        from fastron_ompl.dynamic import CycleSettings, make_world
+        from fastron_ompl.per_link import PerLinkFastron
+
+        from ompl import util as ou
+
+        from .setup import check_config, max_extent
+
+        if ou.getLogLevel() in (ou.LOG_DEBUG, ou.LOG_INFO):
+            ou.setLogLevel(ou.LOG_WARN)             # one planner call per cycle: no Info lines
+        self.scene, self.robot = scene, robot
+        self.s = s = settings if settings is not None else LoopSettings()
+        self.seed = int(seed)
+        self.rng = np.random.default_rng([self.seed, 7])
+        self.goal = check_config(robot, scene.goal if goal is None else goal, "goal")
+        self.period = 1.0 / float(s.rate if s.rate is not None else scene.tracker.rate)
+        self.world = world if world is not None else make_world(scene, "tracker", np.random.default_rng([self.seed, 1]))
+        self.labeller = GroundTruthChecker.from_scene(scene, robot)
+        ms = scene.model
+        self.cycle_settings = CycleSettings(
+            allowance=ms.allowance if s.allowance is None else int(s.allowance),
+            sigma=ms.sigma if s.sigma is None else float(s.sigma),
+            exploration=ms.exploration if s.exploration is None else float(s.exploration))
+        self.step_len = s.check_resolution * max_extent(robot)
+        self._sim_now = 0.0
+        self.clock = clock if clock is not None else (lambda: self._sim_now)
+        stale = s.stale_after
+        if s.variant == "frozen":
+            stale = None                         # a frozen model never claims to be current
+        elif stale is not None and stale < 0:
+            stale = 3.0 * self.period
+        self.handle = ModelHandle(clock=self.clock, stale_after=stale)
+        self.plan_ref: PlanSnapshot | None = None
+        self._plan_lock = threading.Lock()
+        self._per_link_cls = PerLinkFastron
+        self._initial_model = model
+        self.model = None
+        self.kind = None
+        self.updater = None
+        self.nearest = None
+        self.records: collections.deque = collections.deque(maxlen=100_000)
+        self.n_failures = 0
+        self.n_cycles = 0
+        self.n_replans = 0
+        self.t_last_replan = -np.inf
+        self.train_seconds = 0.0
+        self._prior_precision = None
+        # threaded mode
+        self._queue: queue.Queue = queue.Queue(maxsize=int(s.queue_size))
+        self.n_dropped = 0
+        self.n_overruns = 0
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._tick_lock = threading.Lock()
+        self.latest_state: RobotState | None = None
+
+    # ------------------------------------------------------------------ set-up
+    def initialise(self, t0: float, q0=None) -> "ReplanningLoop":
+        """Train the model at ``t0`` against the estimated world (or take the given one), publish
+        it with its horizon, and plan from ``q0`` (default: the scene's start)."""
+        from fastron_ompl.dynamic import DynamicUpdater, initial_model
+        from fastron_ompl.exploitation import NearestPairs
+
+        from .setup import check_config
+
+        self._sim_now = float(t0)
+        q0 = check_config(self.robot, self.scene.start if q0 is None else q0, "start")
+        self.world.advance(t0)
+        self.world.state(t0).apply(self.labeller)
+        t_start = time.perf_counter()
+        model = self._initial_model if self._initial_model is not None else \
+            initial_model(self.scene.model, self.robot, self.labeller, np.random.default_rng([self.seed, 2]))
+        self.train_seconds = time.perf_counter() - t_start
+        self.model = model
+        kind = self.s.model
+        is_single = not isinstance(model, self._per_link_cls)
+        if kind == "auto":
+            kind = "probabilistic" if is_single else "fastron"
+        if kind == "probabilistic" and not is_single:
+            raise InputError("model: 'probabilistic' needs a single Fastron; the scene's model.per_link is true "
+                             "(use model 'fastron' or 'auto')")
+        self.kind = kind
+        if self.s.variant != "frozen":
+            self.updater = DynamicUpdater(model, self.robot, self.labeller, self.world,
+                                          "gaussian" if self.s.variant == "gaussian" else "ik",
+                                          self.cycle_settings, self.rng)
+        self.nearest = NearestPairs(self.robot, self.labeller.obstacles)
+        sec = dict.fromkeys(STAGES, 0.0)
+        # no horizon at t0: the trackers have only just started (their predicted spread is large);
+        # the first cycle, 1/f_P later, publishes the first horizon and checks the plan against it
+        self._publish(freeze(model, self.robot), t0, t0, 0.0, sec)
+        self.tick_replan(RobotState(t0, q0, q0[None, :]), reason="no plan", sec=sec)
+        return self
+
+    # ------------------------------------------------------------------ stages
+    def _publish(self, frozen, t_obs: float, t_model: float, lead: float, sec: dict) -> ModelSnapshot:
+        t0 = time.perf_counter()
+        pm = frozen
+        if self.kind == "probabilistic":
+            pm = self._posterior(frozen)
+        t1 = time.perf_counter()
+        sec["posterior"] += t1 - t0
+        if self.kind == "probabilistic" and self.s.variant != "frozen" and lead > 0:
+            state = self.world.state(t_obs) if lead <= 0 else self.world.next_state(t_obs, lead)
+            hz, _ = predict_horizon(pm, self.robot, state, lambda h: relative_motion(self.world, t_obs, lead, h),
+                                    self.nearest, self.s.horizon, self.s.horizon_steps,
+                                    damping=self.cycle_settings.damping, target=self.cycle_settings.target)
+        else:
+            hz = HorizonModel([t_model], [pm])
+        t2 = time.perf_counter()
+        sec["horizon"] += t2 - t1
+        snap = self.handle.publish(hz, t_model)
+        sec["publish"] += time.perf_counter() - t2
+        return snap
+
+    def _posterior(self, frozen):
+        """Weight posterior of ``frozen`` fitted on ``n_fit`` fresh configurations (half around the
+        support points, half uniform) labelled against the world the labeller is set to (the
+        predicted world of the cycle). The first fit re-estimates the prior precision (evidence);
+        later cycles keep it (a few Newton steps, no evidence loop)."""
+        from fastron_ompl.active_learning import active_samples
+        from fastron_ompl.probabilistic import ProbabilisticFastron
+
+        n = int(self.s.n_fit) * (1 if self._prior_precision is not None else 5)   # the first fit: 5x the data
+        Q = active_samples(self.robot, frozen.support_, n, self.cycle_settings.sigma, 0.5, self.rng)
+        y = self.labeller.labels(Q)
+        if self._prior_precision is None:
+            pf = ProbabilisticFastron(frozen).fit(Q, y)
+            self._prior_precision = float(pf.prior_precision_)
+            return pf
+        return ProbabilisticFastron(frozen, prior_precision=self._prior_precision, evidence_iters=0,
+                                    max_newton=20).fit(Q, y)
+
+    def _update(self, t: float, sec: dict) -> ModelSnapshot:
+        t0 = time.perf_counter()
+        self.world.advance(t)
+        sec["observe"] += time.perf_counter() - t0
+        rep = self.updater.step(t, self.period)
+        sec["shift"] += rep.seconds.get("targets", 0.0) + rep.seconds.get("jacobians", 0.0)
+        sec["sample"] += rep.seconds.get("sampling", 0.0)
+        sec["label"] += rep.seconds.get("labelling", 0.0)
+        sec["update"] += rep.seconds.get("update", 0.0)
+        t0 = time.perf_counter()
+        frozen = freeze(self.model, self.robot)
+        sec["publish"] += time.perf_counter() - t0
+        return self._publish(frozen, t, t + self.period, self.period, sec)
+
+    def path_risk(self, model, Q, t: float) -> tuple[float, np.ndarray, np.ndarray]:
+        """``(risk, dense states, their probabilities)`` of the path ``Q`` started at ``t``."""
+        D, times = timed_dense_path(self.robot, Q, self.step_len, t, self.s.speed)
+        if self.s.spacetime == "timed" and hasattr(model, "probability_at"):
+            p = np.asarray(model.probability_at(D, times), dtype=float)
+        else:
+            p = np.asarray(model.collision_probability(D), dtype=float)
+        return (float(p.max()) if len(p) else 0.0), D, p
+
+    def _plan(self, model, q, seed: int):
+        from .setup import plan
+
+        res = plan(self.robot, model, q, self.goal, planner=self.s.planner, p_max=self.s.p_max,
+                   time_limit=self.s.plan_time, seed=seed, resolution=self.s.check_resolution)
+        return res.path if res.solved and len(res.path) >= 2 else None
+
+    def tick_replan(self, state: RobotState, reason: str, sec: dict, current_duration: float = np.inf) -> str:
+        """Plan from ``state.q``; publish the new plan when it is needed (``reason`` 'risk' /
+        'no plan') or, for 'periodic', when it reaches the goal sooner. Returns the outcome."""
+        t0 = time.perf_counter()
+        try:
+            snap, model = self.handle.view(self.clock())
+            q = np.asarray(state.q, dtype=float)
+            seed = self.seed * 100_003 + self.n_cycles
+            P = None
+            if float(model.collision_probability(q[None, :])[0]) <= self.s.p_max:
+                P = self._plan(model, q, seed)
+                if P is None and isinstance(model, HorizonModel) and len(model.models) > 1:
+                    # the max over the horizon may close every passage: plan on the current model and
+                    # keep the path only if it passes the space-time check
+                    P = self._plan(model.models[0], q, seed + 1)
+                    if P is not None:
+                        r, _, _ = self.path_risk(model if self.s.spacetime == "timed" else model.models[0], P, state.t)
+                        if r > self.s.p_max:
+                            P = None
+            if P is not None and reason == "periodic" and \
+                    path_times(self.robot, P, self.s.speed)[-1] >= current_duration - 1e-6:
+                return "periodic kept"
+            if P is None:
+                if reason == "periodic":
+                    return "periodic failed"
+                self._set_plan(np.zeros((0, self.robot.nq)), state.t, reason + " failed")
+                return reason + " failed"
+            self._set_plan(P, state.t, reason)
+            self.n_replans += 1
+            return reason
+        finally:
+            self.t_last_replan = state.t
+            sec["replan"] += time.perf_counter() - t0
+
+    def _set_plan(self, path, t, reason):
+        with self._plan_lock:
+            v = 0 if self.plan_ref is None else self.plan_ref.version + 1
+            self.plan_ref = PlanSnapshot(v, float(t), np.array(path, dtype=float), reason)
+
+    def plan(self) -> PlanSnapshot | None:
+        return self.plan_ref
+
+    def tick(self, t: float, state: RobotState | None = None) -> CycleRecord:
+        """One cycle at time ``t`` (lock-step use; the thread calls it too). Never raises for a
+        failure inside the cycle: it is logged and recorded (``ok=False``)."""
+        with self._tick_lock:
+            self._sim_now = float(t)
+            sec = dict.fromkeys(STAGES, 0.0)
+            rec = CycleRecord(t=float(t), ok=True, seconds=sec)
+            self.n_cycles += 1
+            try:
+                if self.updater is not None:
+                    rec.version = self._update(t, sec).version
+            except Exception as e:              # survive the cycle; the stale rule takes over
+                self.n_failures += 1
+                rec.ok = False
+                rec.error = f"{type(e).__name__}: {e}"
+                log.warning("replanning cycle at t=%.3f failed: %s", t, rec.error, exc_info=log.isEnabledFor(logging.DEBUG))
+            try:
+                rec.stale = self.handle.is_stale(now=t)
+                if state is not None and not self._at_goal(state.q):
+                    self._check_and_replan(t, state, rec, sec)
+            except Exception as e:
+                self.n_failures += 1
+                rec.ok = False
+                rec.error = (rec.error + "; " if rec.error else "") + f"{type(e).__name__}: {e}"
+                log.warning("replanning check at t=%.3f failed: %s", t, rec.error)
+            self.records.append(rec)
+            return rec
+
+    def _at_goal(self, q, tol: float = 1e-3) -> bool:
+        return bool(np.max(np.abs(np.asarray(q) - self.goal)) <= tol)
+
+    def _check_and_replan(self, t, state: RobotState, rec: CycleRecord, sec: dict):
+        t0 = time.perf_counter()
+        _, model = self.handle.view(t)
+        plan = self.plan_ref
+        rem = np.atleast_2d(np.asarray(state.remaining, dtype=float))
+        if plan is None or plan.hold or len(rem) < 2:
+            sec["check"] += time.perf_counter() - t0
+            rec.replanned = self.tick_replan(state, "no plan", sec)
+            return
+        risk, _, _ = self.path_risk(model, rem, t)
+        rec.risk = risk
+        sec["check"] += time.perf_counter() - t0
+        if risk > self.s.p_max:
+            rec.replanned = self.tick_replan(state, "risk", sec)
+        elif self.s.replan_period > 0 and t - self.t_last_replan >= self.s.replan_period - 1e-9:
+            rec.replanned = self.tick_replan(state, "periodic", sec,
+                                             current_duration=path_times(self.robot, rem, self.s.speed)[-1])
+
+    # ------------------------------------------------------------------ threaded mode
+    def submit(self, state: RobotState) -> None:
+        """Hand the loop the robot's latest state (bounded queue; when full the oldest is dropped)."""
+        while True:
+            try:
+                self._queue.put_nowait(state)
+                return
+            except queue.Full:
+                try:
+                    self._queue.get_nowait()
+                    self.n_dropped += 1
+                except queue.Empty:
+                    pass
+
+    def _drain(self) -> RobotState | None:
+        st = None
+        while True:
+            try:
+                st = self._queue.get_nowait()
+            except queue.Empty:
+                break
+        if st is not None:
+            self.latest_state = st
+        return self.latest_state
+
+    def start(self, clock=None) -> "ReplanningLoop":
+        """Run :meth:`tick` at ``f_P`` in a daemon thread, timed by ``clock`` (default: the
+        handle's clock). Cycles that overrun their period are not made up (counted in
+        ``n_overruns``)."""
+        if self._thread is not None:
+            raise InputError("loop: already started")
+        if self.model is None:
+            raise InputError("loop: call initialise(t0) before start()")
+        clock = clock or self.clock
+        self._stop.clear()
+
+        def run():
+            next_t = clock()
+            while not self._stop.is_set():
+                now = clock()
+                if now < next_t:
+                    self._stop.wait(min(next_t - now, 0.05))
+                    continue
+                try:
+                    self.tick(now, self._drain())
+                except Exception:               # tick() records its own failures; belt and braces
+                    self.n_failures += 1
+                    log.exception("replanning loop: unexpected error")
+                next_t += self.period
+                if clock() > next_t:
+                    self.n_overruns += 1
+                    next_t = clock()
+
+        self._thread = threading.Thread(target=run, name="fastron-replanning", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self, timeout: float = 30.0) -> None:
+        """Stop the thread after its current cycle and wait for it."""
+        if self._thread is None:
+            return
+        self._stop.set()
+        self._thread.join(timeout)
+        alive = self._thread.is_alive()
+        self._thread = None
+        if alive:
+            raise RuntimeError(f"replanning loop did not stop within {timeout} s")
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.stop()
+        return False
+
+    # ------------------------------------------------------------------ stats
+    def stage_seconds(self) -> dict:
+        """Total seconds per stage over the recorded cycles."""
+        out = dict.fromkeys(STAGES, 0.0)
+        for r in self.records:
+            for k, v in r.seconds.items():
+                out[k] += v
+        return out

@@ -1,0 +1,93 @@
+"""``fastron-ompl run SCENE``: one replanning episode among the scene's moving obstacles.
+
+Trains the model at the start (against the tracker's estimate), then runs the replanning loop at
+``f_P`` while the robot executes the current plan at its joint speed limits among the true moving
+obstacles, and prints the episode summary (goal reached, collision, time to goal, path length,
+replans, time per cycle and stage, minimum clearance). ``--html`` writes the animated episode.
+"""
+from __future__ import annotations
+
+import json
+import logging
+
+import numpy as np
+
+from fastron_ompl.errors import InputError
+
+from .replanning import MODEL_KINDS, SPACETIME, STAGES, VARIANTS, LoopSettings
+
+
+def add_arguments(p) -> None:
+    p.add_argument("scene", help="scene YAML file with moving obstacles (e.g. scenes/planar_2dof_moving.yaml)")
+    p.add_argument("--p-max", type=float, default=0.05, help="safety threshold on P(collision) (default 0.05)")
+    p.add_argument("--seconds", type=float, default=10.0, help="episode time limit after the start, s (default 10)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--html", default=None, help="write the animated episode as one self-contained HTML file")
+    p.add_argument("--json", default=None, help="write the summary (and per-cycle records) as JSON")
+    p.add_argument("--variant", choices=VARIANTS, default="ik",
+                   help="model updates: IK-shift or Gaussian exploitation, or frozen at the start (default ik)")
+    p.add_argument("--model", choices=MODEL_KINDS, default="auto",
+                   help="probabilistic (weight posterior) or fastron (0/1); auto: probabilistic when possible")
+    p.add_argument("--spacetime", choices=SPACETIME, default="max",
+                   help="judge path states by the max over the horizon (default) or at their time")
+    p.add_argument("--horizon", type=float, default=1.0, help="prediction horizon, s (default 1.0)")
+    p.add_argument("--rate", type=float, default=None, help="f_P, Hz (default: the scene's tracker.rate)")
+    p.add_argument("--planner", default="RRTConnect")
+    p.add_argument("--plan-time", type=float, default=0.5, help="planning time per attempt, s (default 0.5)")
+    p.add_argument("--speed", type=float, default=1.0, help="fraction of the joint velocity limits (default 1)")
+    p.add_argument("--realtime", action="store_true",
+                   help="run the loop in its background thread against the wall clock (not reproducible)")
+    p.add_argument("-v", "--verbose", action="store_true", help="log failed cycles")
+
+
+def settings_from_args(args) -> LoopSettings:
+    return LoopSettings(p_max=args.p_max, rate=args.rate, variant=args.variant, model=args.model,
+                        horizon=args.horizon, spacetime=args.spacetime, planner=args.planner,
+                        plan_time=args.plan_time, speed=args.speed)
+
+
+def print_summary(res) -> None:
+    s = res.summary
+    print(f"scene {s.scene}, seed {s.seed}, p_max {s.p_max}, variant {s.variant}, model {s.model}")
+    print(f"  goal reached   {s.reached_goal}" + (f" in {s.time_to_goal:.2f} s" if s.reached_goal else ""))
+    print(f"  collision      {s.collision}" + (f" at t = {s.collision_time:.2f} s" if s.collision else ""))
+    print(f"  success        {s.success}")
+    print(f"  path length    {s.path_length:.3f} (joint space)")
+    print(f"  min clearance  {s.min_clearance:.4f} m (ground truth, true obstacles, every control tick)")
+    print(f"  replans        {s.n_replans} over {s.n_cycles} cycles ({s.failed_cycles} failed, "
+          f"{s.stale_cycles} stale); held still {s.hold_seconds:.2f} s")
+    print(f"  per cycle      {s.cycle_ms_mean:.1f} ms (model update {s.update_ms_mean:.1f} ms); planning "
+          f"{s.plan_ms_mean:.1f} ms mean, {s.plan_ms_max:.1f} ms max; initial training {s.train_seconds:.2f} s")
+    total = sum(res.stage_seconds.values()) or 1.0
+    print("  stages         " + ", ".join(f"{k} {100 * res.stage_seconds[k] / total:.0f}%" for k in STAGES))
+
+
+def run(args) -> int:
+    from fastron_ompl.scene import load_scene
+
+    from .execution import simulate_episode
+
+    if args.verbose:
+        logging.basicConfig(level=logging.INFO)
+    if not (np.isfinite(args.seconds) and args.seconds > 0):
+        raise InputError(f"--seconds: expected a positive number, got {args.seconds}")
+    settings = settings_from_args(args)
+    scene = load_scene(args.scene)
+    res = simulate_episode(scene, settings=settings, seed=args.seed, seconds=args.seconds, realtime=args.realtime,
+                           record=args.html is not None)
+    print_summary(res)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"summary": res.summary.to_dict(), "stage_seconds": res.stage_seconds,
+                       "cycles": [{"t": r.t, "ok": r.ok, "error": r.error, "risk": r.risk, "stale": r.stale,
+                                   "replanned": r.replanned, "seconds": r.seconds} for r in res.records]},
+                      f, indent=1, default=float)
+        print(f"wrote {args.json}")
+    if args.html:
+        from viz.episode import write_episode_html
+
+        robot = scene.build_robot()
+        out = write_episode_html(res.to_episode(settings.p_max, f"{scene.name}, seed {args.seed}"),
+                                 scene.obstacles, robot, args.html)
+        print(f"wrote {out}")
+    return 0

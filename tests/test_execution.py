@@ -1,0 +1,107 @@
+"""Executed-motion simulation: joint speed limits, ground-truth collisions against the true obstacles,
+episode summary, the run CLI (with --html and --json)."""
+import json
+
+import numpy as np
+import pytest
+
+from fastron_ompl.cli import main
+from fastron_ompl.collision import GroundTruthChecker
+from fastron_ompl.errors import InputError
+from fastron_ompl.scene import load_scene, scenes_dir
+from planners.execution import PathFollower, simulate_episode
+from planners.replanning import LoopSettings
+
+SCENE = scenes_dir() / "planar_2dof_crossing.yaml"
+
+
+@pytest.fixture(scope="module")
+def crossing():
+    scene = load_scene(SCENE)
+    return scene, scene.build_robot()
+
+
+def test_path_follower_keeps_joint_speed_limits(crossing):
+    _, robot = crossing
+    f = PathFollower(robot, speed=0.5)
+    q = np.array([-1.5, 0.3])
+    P = np.array([[-1.5, 0.3], [0.0, 1.0], [1.5, -0.3]])
+    f.set_path(q, P)
+    dt, out = 0.02, [q]
+    for _ in range(500):
+        q = f.advance(q, dt)
+        out.append(q)
+    out = np.array(out)
+    step = np.abs(np.diff(out, axis=0))
+    assert np.all(step <= 0.5 * robot.velocity_limit * dt + 1e-12)
+    assert np.allclose(out[-1], P[-1])
+    # the slowest joint runs at the limit: segment 1 needs 1.5 rad at 1 rad/s = 1.5 s = 75 ticks
+    assert np.allclose(out[75], P[1])
+    f.set_path(q, np.zeros((0, 2)))                    # hold
+    assert np.array_equal(f.advance(q, dt), q)
+
+
+def test_episode_judged_by_the_ground_truth(crossing):
+    scene, robot = crossing
+    s = LoopSettings(p_max=0.05, model="fastron")
+    a = simulate_episode(scene, robot, s, seed=1, seconds=4.0)
+    b = simulate_episode(scene, robot, s, seed=1, seconds=4.0)
+    sa = a.summary
+    timing = {k: 0 for k in sa.row() if k.endswith(("_ms_mean", "_ms_max", "_seconds")) and k != "hold_seconds"}
+    assert sa.row() | timing == b.summary.row() | timing
+    assert np.array_equal(a.q, b.q)                     # a seed is a run
+    # re-judge the executed trajectory with a fresh checker against the true obstacles
+    gt = GroundTruthChecker.from_scene(scene, robot)
+    hit, clear = [], []
+    for t, q in zip(a.times, a.q):
+        gt.set_poses(scene.obstacle_poses(t))
+        hit.append(bool(gt.collides(q[None])[0]))
+        clear.append(float(gt.distances(q[None]).distance[0]))
+    assert sa.collision == any(hit)
+    assert np.isclose(sa.min_clearance, min(clear))
+    assert sa.success == (sa.reached_goal and not sa.collision)
+    if sa.reached_goal:
+        assert np.allclose(a.q[-1], scene.goal)
+        assert np.isclose(sa.time_to_goal, a.times[-1] - a.times[0])
+    assert sa.n_cycles >= 1 and sa.path_length > 0
+    vmax = robot.velocity_limit
+    assert np.all(np.abs(np.diff(a.q, axis=0)) <= vmax * np.diff(a.times)[:, None] + 1e-9)
+    for name, P in a.obstacle_poses.items():            # obstacles moved by their true motion
+        o = next(o for o in scene.obstacles if o.name == name)
+        assert np.allclose(P[-1], o.pose(a.times[-1]))
+    ep = a.to_episode(0.05)
+    ep.check(robot)
+    assert len(ep.replans) == sa.n_replans + 1
+
+
+def test_frozen_model_without_the_obstacle_collides(crossing):
+    """A model that never saw the box (trained without obstacles in reach) and is never updated
+    drives straight through it; the simulation must report that collision."""
+    scene, robot = crossing
+    from fastron_ompl.dynamic import initial_model
+    far = GroundTruthChecker.from_scene(scene, robot)
+    far.set_poses([np.array([[1, 0, 0, 5.0], [0, 1, 0, 5.0], [0, 0, 1, 0], [0, 0, 0, 1]])])
+    blind = initial_model(scene.model, robot, far, np.random.default_rng(0))
+    res = simulate_episode(scene, robot, LoopSettings(variant="frozen", model="fastron", replan_period=0), seed=0,
+                           seconds=4.0, model=blind)
+    assert res.summary.collision and not res.summary.success and res.summary.min_clearance <= 0
+
+
+def test_run_cli_html_and_json(tmp_path, capsys):
+    out, js = tmp_path / "ep.html", tmp_path / "ep.json"
+    rc = main(["run", str(SCENE), "--seconds", "3", "--seed", "2", "--html", str(out), "--json", str(js)])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "goal reached" in text and "min clearance" in text and "replans" in text
+    assert out.stat().st_size > 10_000 and "<html" in out.read_text()[:2000].lower()
+    data = json.loads(js.read_text())
+    assert data["summary"]["model"] == "probabilistic" and len(data["cycles"]) == data["summary"]["n_cycles"]
+
+
+def test_bad_input_names_the_field(crossing, capsys):
+    scene, robot = crossing
+    with pytest.raises(InputError, match="seconds"):
+        simulate_episode(scene, robot, seconds=0)
+    assert main(["run", str(SCENE), "--p-max", "2"]) == 2
+    assert "p_max" in capsys.readouterr().err
+    assert main(["run", str(scenes_dir() / "planar_2dof.yaml")]) == 2      # no moving obstacle

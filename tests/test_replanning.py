@@ -1,0 +1,225 @@
+"""Replanning loop: atomic model swap under concurrent queries, failing cycles, stale-model rule,
+bounded queue, clean start/stop, space-time validity. Real Fastron models, coal, OMPL."""
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from fastron_ompl.collision import GroundTruthChecker
+from fastron_ompl.errors import InputError
+from fastron_ompl.fastron import Fastron
+from fastron_ompl.features import JointFeatures
+from fastron_ompl.ompl_adapters import GroundTruthModel
+from fastron_ompl.scene import load_scene, scenes_dir
+from fastron_ompl.world import TruthWorld
+from planners.replanning import AllUnsafe, LoopSettings, ModelHandle, ReplanningLoop, RobotState, freeze
+from planners.spacetime import HorizonModel, path_times
+
+
+@pytest.fixture(scope="module")
+def crossing():
+    scene = load_scene(scenes_dir() / "planar_2dof_crossing.yaml")
+    return scene, scene.build_robot()
+
+
+def _models(scene, robot, n=4):
+    """n real Fastron models trained against the box at n different times (different answers)."""
+    rng = np.random.default_rng(0)
+    Q = robot.sample_uniform(600, rng)
+    out = []
+    for k in range(n):
+        gt = GroundTruthChecker.from_scene(scene, robot, t=1.5 * k)
+        out.append(Fastron(gamma=10.0, features=JointFeatures(robot)).fit(Q, gt.labels(Q)))
+    return out
+
+
+def test_atomic_swap_10000_swaps_no_torn_read(crossing):
+    scene, robot = crossing
+    models = _models(scene, robot)
+    Q = robot.sample_uniform(256, np.random.default_rng(1))
+    answers = [m.collision_probability(Q) for m in models]
+    assert len({a.tobytes() for a in answers}) == len(answers)          # the models disagree somewhere
+    # a snapshot is a horizon of two models: a torn read would pair rows of different versions
+    pair = lambda v: (v % 4, (v + 1) % 4)                               # noqa: E731
+    handle = ModelHandle(clock=lambda: 0.0)
+    handle.publish(HorizonModel([0.0, 1.0], [models[0], models[1]]), 0.0)
+    n_swaps = 10_000
+    done = threading.Event()
+    bad, reads = [], [0]
+
+    def reader():
+        while not done.is_set():
+            snap = handle.snapshot()
+            P = snap.model.all_probabilities(Q)
+            a, b = pair(snap.version)
+            if not (np.array_equal(P[0], answers[a]) and np.array_equal(P[1], answers[b])):
+                bad.append(snap.version)
+            v, p = handle.query(Q)                                      # the protocol path: max over the pair
+            a, b = pair(v)
+            if not np.array_equal(p, np.maximum(answers[a], answers[b])):
+                bad.append(v)
+            reads[0] += 1
+
+    threads = [threading.Thread(target=reader) for _ in range(3)]
+    for th in threads:
+        th.start()
+    for v in range(1, n_swaps + 1):
+        a, b = pair(v)
+        snap = handle.publish(HorizonModel([float(v), v + 1.0], [models[a], models[b]]), float(v))
+        assert snap.version == v
+    done.set()
+    for th in threads:
+        th.join()
+    assert handle.n_published == n_swaps + 1
+    assert reads[0] > 0 and bad == []
+
+
+def test_published_model_is_not_touched_by_later_updates(crossing):
+    scene, robot = crossing
+    loop = ReplanningLoop(scene, robot, LoopSettings(model="fastron", replan_period=0), seed=3,
+                          world=TruthWorld.from_scene(scene)).initialise(1.0)
+    Q = robot.sample_uniform(500, np.random.default_rng(2))
+    first = loop.handle.snapshot()
+    p0 = first.model.collision_probability(Q).copy()
+    for k in range(1, 6):
+        loop.tick(1.0 + 0.1 * k)
+    assert loop.handle.snapshot().version == 5
+    assert np.array_equal(first.model.collision_probability(Q), p0)      # the old snapshot is intact
+    assert not np.array_equal(loop.handle.snapshot().model.collision_probability(Q), p0)  # the model moved on
+    # freeze shares the robot but not the model's arrays
+    f = freeze(loop.model, robot)
+    assert f.features.robot is robot and f.alpha_ is not loop.model.alpha_
+
+
+class FailingWorld(TruthWorld):
+    """The true world, except that fusing observations raises at the chosen calls."""
+
+    def __init__(self, scene, fail_at):
+        super().__init__(scene.obstacles)
+        self.fail_at, self.calls = set(fail_at), 0
+
+    def advance(self, t):
+        self.calls += 1
+        if self.calls in self.fail_at:
+            raise RuntimeError(f"sensor dropout at call {self.calls}")
+
+
+def test_failing_cycle_is_logged_and_survived(crossing, caplog):
+    scene, robot = crossing
+    world = FailingWorld(scene, fail_at={3})                 # call 1: initialise; call 3: the second cycle
+    loop = ReplanningLoop(scene, robot, LoopSettings(model="fastron", replan_period=0), seed=0,
+                          world=world).initialise(1.0)
+    recs = [loop.tick(1.0 + 0.1 * k, RobotState(1.0, scene.start, scene.start[None, :])) for k in range(1, 5)]
+    assert [r.ok for r in recs] == [True, False, True, True]
+    assert "sensor dropout" in recs[1].error and "sensor dropout" in caplog.text
+    assert [r.version for r in recs] == [1, -1, 2, 3]         # the loop kept publishing after the failure
+    assert loop.n_failures == 1
+
+
+def test_stale_model_rule_everything_unsafe(crossing):
+    scene, robot = crossing
+    now = [0.0]
+    handle = ModelHandle(clock=lambda: now[0], stale_after=0.3)
+    handle.publish(GroundTruthModel(GroundTruthChecker.from_scene(scene, robot)), t=0.0)
+    q = np.array([scene.start])
+    v, p = handle.query(q)
+    assert v == 0 and p[0] == 0.0
+    now[0] = 0.31
+    v, p = handle.query(q)
+    assert v == -1 and p[0] == 1.0 and isinstance(handle.view()[1], AllUnsafe)
+    # in the loop: every cycle fails -> after the limit the plan's risk is 1, no plan is possible, hold
+    world = FailingWorld(scene, fail_at=range(2, 100))
+    loop = ReplanningLoop(scene, robot, LoopSettings(model="fastron", replan_period=0, stale_after=0.25), seed=0,
+                          world=world).initialise(1.0)
+    assert not loop.plan().hold
+    state = RobotState(1.0, scene.start, loop.plan().path)
+    recs = [loop.tick(1.0 + 0.1 * k, state) for k in range(1, 5)]
+    assert [r.stale for r in recs] == [False, False, True, True]
+    assert recs[2].risk == 1.0 and recs[2].replanned == "risk failed"
+    assert loop.plan().hold
+
+
+def test_bounded_queue_and_clean_start_stop(crossing):
+    scene, robot = crossing
+    now = [1.0]
+    loop = ReplanningLoop(scene, robot, LoopSettings(model="fastron", queue_size=4, replan_period=0), seed=0,
+                          world=FailingWorld(scene, fail_at={4}), clock=lambda: now[0]).initialise(1.0)
+    with pytest.raises(InputError, match="already started"):
+        loop.start().start()
+    try:
+        for k in range(100):
+            loop.submit(RobotState(1.0, scene.start, scene.start[None, :]))
+        assert loop.n_dropped >= 96 - 4                       # bounded: the oldest states were dropped
+        for k in range(1, 6):                                 # advance the clock: one cycle per period
+            now[0] = 1.0 + 0.1 * k
+            deadline = time.monotonic() + 60
+            while len(loop.records) < k and time.monotonic() < deadline:
+                time.sleep(0.01)
+        assert loop.running
+    finally:
+        loop.stop()
+    assert not loop.running
+    recs = list(loop.records)
+    assert len(recs) >= 5 and loop.n_failures >= 1
+    assert any(not r.ok for r in recs) and recs[-1].ok         # a failure, then the loop went on
+    assert loop.latest_state is not None
+
+
+def test_space_time_validity_judges_the_time_the_robot_is_there(crossing):
+    scene, robot = crossing
+    times = [1.0, 2.0, 3.0]
+    models = [GroundTruthModel(GroundTruthChecker.from_scene(scene, robot, t=t)) for t in times]
+    hz = HorizonModel(times, models)
+    Q = robot.sample_uniform(3000, np.random.default_rng(5))
+    P = hz.all_probabilities(Q)
+    k = np.flatnonzero((P[0] == 0) & (P[2] == 1) & (P[1] == 0))[0]    # free at 1 s and 2 s, hit at 3 s
+    q = Q[k:k + 1]
+    assert hz.collision_probability(q)[0] == 1.0                     # conservative default: max over horizon
+    assert hz.probability_at(q, [1.0])[0] == 0.0
+    assert hz.probability_at(q, [2.0])[0] == 0.0
+    assert hz.probability_at(q, [2.5])[0] == 1.0                     # between steps: the larger of the two
+    assert hz.probability_at(q, [9.0])[0] == 1.0                     # beyond the horizon: the max
+    with pytest.raises(InputError, match="times"):
+        hz.probability_at(q, [1.0, 2.0])
+    with pytest.raises(InputError, match="horizon.times"):
+        HorizonModel([2.0, 1.0], models[:2])
+
+
+def test_predicted_horizon_moves_with_the_obstacle(crossing):
+    scene, robot = crossing
+    loop = ReplanningLoop(scene, robot, LoopSettings(model="probabilistic", horizon=1.0, horizon_steps=4),
+                          seed=0, world=TruthWorld.from_scene(scene)).initialise(1.0)
+    loop.tick(1.1)
+    hz = loop.handle.snapshot().model
+    assert len(hz.models) == 5 and np.allclose(hz.times, [1.2, 1.45, 1.7, 1.95, 2.2])
+    # where the truth changes between the model's time and +1 s, the prediction for +1 s is nearer
+    # the truth at +1 s than the current model is
+    Q = robot.sample_uniform(6000, np.random.default_rng(6))
+    y_now = GroundTruthChecker.from_scene(scene, robot, t=1.2).collides(Q)
+    y_later = GroundTruthChecker.from_scene(scene, robot, t=2.2).collides(Q)
+    changed = y_now != y_later
+    assert changed.sum() > 50
+    p_now = hz.models[0].collision_probability(Q[changed])
+    p_pred = hz.models[-1].collision_probability(Q[changed])
+    err_now = np.mean(np.abs(p_now - y_later[changed]))
+    err_pred = np.mean(np.abs(p_pred - y_later[changed]))
+    assert err_pred < err_now
+
+
+def test_settings_errors_name_the_field():
+    with pytest.raises(InputError, match="p_max"):
+        LoopSettings(p_max=1.5)
+    with pytest.raises(InputError, match="variant"):
+        LoopSettings(variant="magic")
+    with pytest.raises(InputError, match="queue_size"):
+        LoopSettings(queue_size=0)
+    with pytest.raises(InputError, match="stale_after"):
+        ModelHandle(stale_after=-1)
+
+
+def test_path_times_respect_velocity_limits(crossing):
+    _, robot = crossing
+    P = np.array([[0.0, 0.0], [1.0, -0.5], [1.0, 1.5]])
+    t = path_times(robot, P, speed=0.5)
+    assert np.allclose(t, [0.0, 1.0, 2.0])                           # v_max = 2 rad/s, half speed
