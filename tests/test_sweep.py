@@ -1,0 +1,96 @@
+"""Sweeps: plain-data tasks through the process pool and a local Dask cluster (loopback), append-only
+CSV with resume after interruption, Wilson intervals, summary table, plot."""
+import csv
+
+import numpy as np
+import pytest
+
+from fastron_ompl.cli import main
+from fastron_ompl.errors import InputError
+from fastron_ompl.scene import scenes_dir
+from planners.sweep import (Task, make_tasks, read_rows, row_key, run_sweep, run_task, summarise, wilson)
+
+SCENE = str(scenes_dir() / "planar_2dof_crossing.yaml")
+
+
+def _tasks():
+    return make_tasks([SCENE], [0.05, 0.2], 2, variants=("ik",), model="fastron", seconds=2.0)
+
+
+def test_tasks_are_plain_data_and_a_task_is_reproducible():
+    tasks = _tasks()
+    assert len(tasks) == 4 and all(isinstance(t, Task) for t in tasks)
+    assert [t.seed for t in tasks] == [0, 0, 1, 1]                       # seed-major
+    from dataclasses import asdict
+    d = asdict(tasks[0])
+    assert set(d) == {"scene", "p_max", "seed", "variant", "model", "seconds"}
+    assert all(isinstance(v, (str, int, float)) for v in d.values())
+    a, b = run_task(d), run_task(d)
+    assert a["error"] == "" and row_key(a) == tasks[0].key()
+    for k in ("collision", "success", "reached_goal", "min_clearance", "n_replans", "path_length"):
+        assert a[k] == b[k]
+    bad = run_task({**d, "scene": "missing.yaml"})                       # an error is a row
+    assert "missing.yaml" in bad["error"]
+    with pytest.raises(InputError, match="variants"):
+        make_tasks([SCENE], [0.1], 1, variants=("nope",))
+
+
+def test_process_pool_sweep_resumes_after_interruption(tmp_path):
+    out = tmp_path / "sweep.csv"
+    tasks = _tasks()
+    c1 = run_sweep(tasks, out, workers=2, progress=False, limit=2)       # interrupted after 2 episodes
+    assert c1 == {"skipped": 0, "ran": 2, "errors": 0}
+    with open(out, "a") as f:                                            # a torn line from a killed run
+        f.write(SCENE + ",planar_2dof_cross")
+    first = {row_key(r) for r in read_rows(out)}
+    assert len(first) == 2
+    c2 = run_sweep(tasks, out, workers=2, progress=False)
+    assert c2 == {"skipped": 2, "ran": 2, "errors": 0}
+    rows = read_rows(out)
+    assert sorted(row_key(r) for r in rows) == sorted(t.key() for t in tasks)   # each once, none lost
+    c3 = run_sweep(tasks, out, workers=2, progress=False)
+    assert c3["ran"] == 0 and c3["skipped"] == 4
+    with open(out) as f:
+        assert sum(1 for _ in csv.reader(f)) == 1 + 4 + 1                # header, rows, the torn line
+    s = summarise(rows)
+    assert [x["p_max"] for x in s] == [0.05, 0.2] and all(x["n"] == 2 for x in s)
+
+
+def test_dask_local_cluster_sweep_matches_the_pool(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    tasks = _tasks()[:2]
+    pool_csv, dask_csv = tmp_path / "pool.csv", tmp_path / "dask.csv"
+    run_sweep(tasks, pool_csv, workers=1, progress=False)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                  dashboard_address=None) as cluster:
+        assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
+        c = run_sweep(tasks, dask_csv, dask=cluster.scheduler_address, progress=False)
+    assert c == {"skipped": 0, "ran": 2, "errors": 0}
+    key = lambda r: row_key(r)                                            # noqa: E731
+    a = {key(r): r for r in read_rows(pool_csv)}
+    b = {key(r): r for r in read_rows(dask_csv)}
+    assert a.keys() == b.keys()
+    for k in a:                                                           # same task, same episode
+        for f in ("collision", "success", "min_clearance", "n_replans", "path_length"):
+            assert a[k][f] == b[k][f]
+
+
+def test_wilson_interval():
+    lo, hi = wilson(0, 200)
+    assert lo == 0.0 and 0.015 < hi < 0.02                               # the "rule of three"-like bound
+    lo, hi = wilson(50, 100)
+    assert np.isclose(0.5 - lo, hi - 0.5) and 0.40 < lo < 0.41
+    assert np.isnan(wilson(0, 0)[0])
+
+
+def test_sweep_cli_table_and_plot(tmp_path, capsys):
+    out = tmp_path / "s.csv"
+    png = tmp_path / "s.png"
+    rc = main(["sweep", SCENE, "--p-max", "0.1", "--seeds", "1", "--workers", "1", "--model", "fastron",
+               "--seconds", "2", "--csv", str(out), "--plot", str(png), "--no-progress", "--markdown"])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "| planar_2dof_crossing | ik | fastron | 0.1 | 1 |" in text
+    assert png.stat().st_size > 5000
+    assert main(["sweep", SCENE, "--p-max", "0.1,x", "--csv", str(out)]) == 2
+    assert "--p-max" in capsys.readouterr().err
