@@ -143,6 +143,41 @@ def run_case(name, speed, omega, budgets, seeds, cycles, dt, n_test, n_boundary,
     return out, meta
 
 
+def diagnose(name, speed, omega=0.0, seed=0, cycles=20, dt=0.1, budget=100, sigma=0.02, near=0.05):
+    """Does the shift put the centres on the moved boundary? For the support points near a moving
+    obstacle at ``t`` (|signed distance| < ``near``, per-link parts restricted to their link), the
+    signed distance at ``t + dt`` of the unshifted and of the IK-shifted support point (the
+    Gaussian and the IK centre). Returns per-quantity medians of |d| (m) and the share within 2 cm."""
+    from fastron_ompl.dynamic import support_set
+    scene = scene_with_motion(name, speed, omega)
+    robot = scene.build_robot()
+    checker = GroundTruthChecker.from_scene(scene, robot, t=0.0)
+    nearest = NearestPairs(robot, scene.obstacles)
+    model = initial_model(scene.model, robot, checker, np.random.default_rng(seed))
+    heur, settings = variant_settings("ik", budget, sigma, scene.model.exploration, robot.nq)
+    upd = DynamicUpdater(model, robot, checker, TruthWorld.from_scene(scene), heur, settings,
+                         np.random.default_rng([seed, budget, 7]))
+    d0, d_un, d_sh = [], [], []
+    for c in range(cycles):
+        t = c * dt
+        S, allowed, _ = support_set(model)
+        info = nearest.query(S, scene.obstacle_poses(t), allowed=allowed)
+        upd.step(t, dt)
+        keep = (np.abs(info.distance) < near) & np.array([scene.obstacles[k].moving for k in info.obstacle])
+        if not keep.any():
+            continue
+        A = None if allowed is None else allowed[keep]
+        d0.append(np.abs(info.distance[keep]))
+        d_un.append(np.abs(nearest.query(S[keep], scene.obstacle_poses(t + dt), allowed=A).distance))
+        d_sh.append(np.abs(nearest.query(upd.shifted_support_[keep], scene.obstacle_poses(t + dt), allowed=A).distance))
+    out = {}
+    for k, v in (("support at t", d0), ("unshifted at t+dt", d_un), ("IK-shifted at t+dt", d_sh)):
+        v = np.concatenate(v)
+        out[k] = dict(median=float(np.median(v)), p90=float(np.quantile(v, 0.9)), within_2cm=float(np.mean(v <= 0.02)),
+                      n=int(len(v)))
+    return out
+
+
 # ------------------------------------------------------------------------------------- report
 
 def _sel(runs, **kw):
@@ -184,6 +219,32 @@ def budget_needed(runs, test, target, variant, crit="worst", **kw):
     return None, None, False
 
 
+def _paired_diff(rs, test, speed, budget, ikv):
+    """Best IK variant minus best Gaussian (each at its best sigma), mean accuracy over cycles,
+    paired by seed: ``mean +- standard error``."""
+    bg = best(rs, test, variant="gaussian", speed=speed, budget=budget)
+    cand = [(v, best(rs, test, variant=v, speed=speed, budget=budget)) for v in ikv]
+    cand = [(v, b) for v, b in cand if b is not None]
+    if bg is None or not cand:
+        return ""
+    v, bi = max(cand, key=lambda x: x[1][1][0])
+    g = {r["seed"]: np.mean(r["accuracy"][test]) for r in _sel(rs, variant="gaussian", speed=speed, budget=budget, sigma=bg[0])}
+    i = {r["seed"]: np.mean(r["accuracy"][test]) for r in _sel(rs, variant=v, speed=speed, budget=budget, sigma=bi[0])}
+    d = np.array([i[k] - g[k] for k in g if k in i])
+    se = d.std(ddof=1) / np.sqrt(len(d)) if len(d) > 1 else np.nan
+    return f"{d.mean():+.4f} +- {se:.4f}"
+
+
+def _ratio(need, variants, bmin, bmax):
+    g = need["gaussian"][0]
+    iks = [need[v][0] for v in variants if v != "gaussian" and need[v][0] is not None]
+    if g is not None and iks:
+        return ("<= " if min(iks) == bmin else "") + f"{min(iks) / g:.2f}"
+    if g is None and iks:
+        return f"< {min(iks) / bmax:.2f}"
+    return "n/a"
+
+
 def _motion(omega):
     return "translate" if omega == 0 else f"translate+rotate {omega:g} rad/s"
 
@@ -198,7 +259,7 @@ def tables(runs) -> str:
                  f"collision recall:")
         L.append("")
         L.append("| scene | motion | speed m/s | budget | " + " | ".join(NAMES[v] for v in variants) +
-                 " | best IK - best Gaussian (mean) | seeds |")
+                 " | best IK - best Gaussian (mean acc, paired by seed, +- s.e.) | seeds |")
         L.append("|---|---|---|---|" + "---|" * len(variants) + "---|---|")
         for scene, omega in keys:
             rs = _sel(runs, scene=scene, omega=omega)
@@ -214,14 +275,14 @@ def tables(runs) -> str:
                         bests[v] = m
                         sig = "" if v == "ik_exact" else f" ({s:g})"
                         cells.append(f"{m:.4f} / {w:.4f} / {rc:.3f}{sig}")
-                    ik_best = max(bests[v] for v in bests if v != "gaussian") if len(bests) > 1 else np.nan
+                    diff = _paired_diff(rs, test, speed, budget, [v for v in variants if v != "gaussian"])
                     n = len(_sel(rs, speed=speed, budget=budget, variant=variants[0], sigma=_sel(rs, variant=variants[0])[0]["sigma"]))
                     L.append(f"| {scene} | {_motion(omega)} | {speed:g} | {budget} | " + " | ".join(cells) +
-                             f" | {ik_best - bests.get('gaussian', np.nan):+.4f} | {n} |")
+                             f" | {diff} | {n} |")
         L.append("")
     # curve over sigma
     L.append("Accuracy over sigma (mean over cycles and seeds; boundary test set accuracy / recall, then uniform "
-             "accuracy), at the middle budget of the grid:")
+             "accuracy), at the middle budget of the grid ('IK, all exact' does not use sigma: one entry):")
     L.append("")
     sig_all = sorted({r["sigma"] for r in runs if r["variant"] != "ik_exact"})
     L.append("| scene | motion | speed m/s | budget | heuristic | " + " | ".join(f"sigma {s:g}" for s in sig_all) + " |")
@@ -235,6 +296,8 @@ def tables(runs) -> str:
                 cells = []
                 for s in sig_all:
                     sel = _sel(rs, speed=speed, budget=b_mid, variant=v, sigma=0.0 if v == "ik_exact" else s)
+                    if v == "ik_exact" and s != sig_all[0]:
+                        sel = []
                     if not sel:
                         cells.append("")
                         continue
@@ -243,42 +306,56 @@ def tables(runs) -> str:
                     cells.append(f"{mb:.3f} / {rb:.3f} / {mu:.4f}")
                 L.append(f"| {scene} | {_motion(omega)} | {speed:g} | {b_mid} | {NAMES[v]} | " + " | ".join(cells) + " |")
     L.append("")
-    # budget needed
+    # budget needed, fixed targets
     L.append("Budget (new labels per cycle, support re-labelling on top) each heuristic needs at its best sigma "
              "(chosen per budget) to hold the target in every cycle (worst cycle of the seed-mean curve), "
              "log-linearly interpolated between grid budgets ('> b': not reached in the grid, '<= b': already at "
-             "the smallest). Targets: uniform 0.97 for the planar arms, else the t = 0 accuracy; boundary: the "
-             "model's t = 0 accuracy on the boundary set minus 0.05 (the planar arms) :")
+             "the smallest). Target: 0.97 for the planar arms, the t = 0 accuracy for Panda (uniform test set):")
     L.append("")
-    L.append("| scene | motion | speed m/s | test set | target | " + " | ".join(NAMES[v] for v in variants) +
+    L.append("| scene | motion | speed m/s | target | " + " | ".join(NAMES[v] for v in variants) +
              " | best IK / Gaussian |")
-    L.append("|---|---|---|---|---|" + "---|" * len(variants) + "---|")
+    L.append("|---|---|---|---|" + "---|" * len(variants) + "---|")
     for scene, omega in keys:
         rs = _sel(runs, scene=scene, omega=omega)
+        acc0 = float(np.mean([r["acc0"]["uniform"] for r in rs]))
+        target = DEFAULTS[scene][2] if DEFAULTS[scene][2] is not None else acc0
+        bmax = max(r["budget"] for r in rs)
+        bmin = min(r["budget"] for r in rs)
+        for speed in sorted({r["speed"] for r in rs}):
+            need = {v: budget_needed(rs, "uniform", target, v, speed=speed) for v in variants}
+            cells = [f"> {bmax}" if need[v][0] is None else (f"<= {bmin}" if need[v][2] else f"{need[v][0]:.0f}")
+                     for v in variants]
+            L.append(f"| {scene} | {_motion(omega)} | {speed:g} | {target:.4f} | " + " | ".join(cells) +
+                     f" | {_ratio(need, variants, bmin, bmax)} |")
+    L.append("")
+    # budget needed to match the Gaussian heuristic
+    L.append("Budget the IK variants need (best sigma per budget, interpolated) to match the *mean* accuracy over "
+             "the cycles that the Gaussian heuristic reaches at its best sigma with budget B; ratio = IK budget / B "
+             "(the issue's claim: <= 0.5 at the fastest speed). '<= b' = already matched at the smallest budget "
+             "(ratio an upper bound), '> b' = not matched in the grid:")
+    L.append("")
+    ikv = [v for v in variants if v != "gaussian"]
+    L.append("| scene | motion | speed m/s | test set | B | Gaussian mean acc at B | " +
+             " | ".join(NAMES[v] for v in ikv) + " | best ratio |")
+    L.append("|---|---|---|---|---|---|" + "---|" * len(ikv) + "---|")
+    for scene, omega in keys:
+        rs = _sel(runs, scene=scene, omega=omega)
+        bs = sorted({r["budget"] for r in rs})
         for test in TESTS:
-            acc0 = float(np.mean([r["acc0"][test] for r in rs]))
-            if test == "uniform":
-                target = DEFAULTS[scene][2] if DEFAULTS[scene][2] is not None else acc0
-            else:
-                target = acc0 - 0.05
-            bmax = max(r["budget"] for r in rs)
-            bmin = min(r["budget"] for r in rs)
             for speed in sorted({r["speed"] for r in rs}):
-                need = {v: budget_needed(rs, test, target, v, speed=speed) for v in variants}
-                cells = []
-                for v in variants:
-                    val, _, at_min = need[v]
-                    cells.append(f"> {bmax}" if val is None else (f"<= {bmin}" if at_min else f"{val:.0f}"))
-                g = need["gaussian"][0]
-                iks = [need[v][0] for v in variants if v != "gaussian" and need[v][0] is not None]
-                if g is not None and iks:
-                    ratio = f"{min(iks) / g:.2f}" + (" (upper bound)" if any(need[v][2] for v in variants if v != "gaussian" and need[v][0] == min(iks)) else "")
-                elif g is None and iks:
-                    ratio = f"< {min(iks) / bmax:.2f}"
-                else:
-                    ratio = "n/a"
-                L.append(f"| {scene} | {_motion(omega)} | {speed:g} | {test} | {target:.4f} | " + " | ".join(cells) +
-                         f" | {ratio} |")
+                for B in bs[1:]:
+                    target = best(rs, test, "mean", variant="gaussian", speed=speed, budget=B)[1][0]
+                    need = {v: budget_needed(rs, test, target, v, crit="mean", speed=speed) for v in ikv}
+                    cells = [f"> {bs[-1]}" if need[v][0] is None else (f"<= {bs[0]}" if need[v][2] else f"{need[v][0]:.0f}")
+                             for v in ikv]
+                    vals = [need[v][0] for v in ikv if need[v][0] is not None]
+                    if vals:
+                        m = min(vals)
+                        ratio = ("<= " if m == bs[0] else "") + f"{m / B:.2f}"
+                    else:
+                        ratio = f"> {bs[-1] / B:.2f}"
+                    L.append(f"| {scene} | {_motion(omega)} | {speed:g} | {test} | {B} | {target:.4f} | " +
+                             " | ".join(cells) + f" | {ratio} |")
     return "\n".join(L)
 
 
@@ -299,7 +376,8 @@ def plot(runs, path):
         for row, (test, what) in enumerate((("boundary", 0), ("boundary", 2))):
             ax = axes[row, j]
             for v in VARIANTS:
-                for speed, ls in zip(sorted({r["speed"] for r in rs}), (":", "--", "-")):
+                sp = sorted({r["speed"] for r in rs})
+                for speed, ls in zip(sorted({sp[0], sp[-1]}), (":", "-") if len(sp) > 1 else ("-",)):
                     if v == "ik_exact":
                         sel = _sel(rs, variant=v, speed=speed, budget=b_mid)
                         if sel:
@@ -310,9 +388,13 @@ def plot(runs, path):
                     ax.plot(sig_all, ys, ls, color=cols[v], marker="o", ms=3,
                             label=f"{NAMES[v]} {speed:g} m/s" if row == 0 else None)
             ax.set_xscale("log")
+            ax.set_xticks(sig_all)
+            ax.set_xticklabels([f"{x:g}" for x in sig_all])
+            ax.minorticks_off()
             ax.set_xlabel("sigma (normalised joint units)")
             ax.set_ylabel(("mean accuracy" if what == 0 else "mean collision recall") + " (boundary set)")
-            ax.set_title(f"{scene}, budget {b_mid}" + ("\n(ik_exact: horizontal lines)" if row == 0 else ""), fontsize=9)
+            ax.set_title(f"{scene}, budget {b_mid}, dotted slowest / solid fastest speed" +
+                         ("\n(IK all exact: horizontal lines)" if row == 0 else ""), fontsize=8)
             if row == 0:
                 ax.legend(fontsize=5, ncol=2)
         ax = axes[2, j]
@@ -322,6 +404,9 @@ def plot(runs, path):
                       if _sel(rs, variant=v, speed=vmax, budget=b) else np.nan for b in bs]
                 ax.plot(bs, ys, ls, color=cols[v], marker="o", ms=3, label=f"{NAMES[v]} {test}")
         ax.set_xscale("log")
+        ax.set_xticks(bs)
+        ax.set_xticklabels([str(b) for b in bs])
+        ax.minorticks_off()
         ax.set_xlabel("labels per cycle (allowance)")
         ax.set_ylabel(f"worst-cycle accuracy at best sigma, {vmax:g} m/s")
         ax.legend(fontsize=5)
@@ -344,13 +429,25 @@ def main(argv=None) -> int:
     p.add_argument("--boundary", type=int, default=1000, help="boundary test configurations per cycle")
     p.add_argument("--band", type=float, default=0.02, help="boundary test set: |signed distance| <= band (m)")
     p.add_argument("--out", default=None, help="json file (default bench/results/dynamic_sigma_<scene>.json)")
+    p.add_argument("--diagnose", action="store_true", help="signed distance of unshifted / shifted support "
+                   "points at t + dt (seed 0, 20 cycles, per scene and speed); writes dynamic_sigma_diagnose.json")
     p.add_argument("--table", action="store_true")
     p.add_argument("--plot", action="store_true")
     args = p.parse_args(argv)
     RESULTS.mkdir(parents=True, exist_ok=True)
+    if args.diagnose:
+        res = []
+        for name in args.scenes:
+            for omega in args.omega:
+                for speed in args.speeds:
+                    d = diagnose(name, speed, omega)
+                    res.append(dict(scene=name, speed=speed, omega=omega, **d))
+                    print(name, speed, omega, json.dumps(d), flush=True)
+        (RESULTS / "dynamic_sigma_diagnose.json").write_text(json.dumps(res, indent=1))
+        return 0
     if args.table or args.plot:
         runs = []
-        for f in sorted(RESULTS.glob("dynamic_sigma_*.json")):
+        for f in sorted(RESULTS.glob("dynamic_sigma_planar*.json")) + sorted(RESULTS.glob("dynamic_sigma_panda*.json")):
             d = json.loads(f.read_text())
             runs += d["runs"]
             print({k: v for k, v in d.items() if k != "runs"})
