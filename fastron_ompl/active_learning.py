@@ -65,8 +65,15 @@ def train_model(settings, robot, checker, rng: np.random.Generator, progress=Non
     each is labelled along with ``n_focus`` Gaussian samples (``sigma``) around it, so the model is
     right where a wrong answer would make the problem look unsolvable.
     ``progress(done, total)`` is called after each stage with labelled-sample counts.
+    ``settings.label_margin > 0``: labels come from ``checker.with_margin(label_margin)``, so the
+    model learns obstacles grown by that margin -- a conservative bias in metres (the recall it buys
+    costs specificity only on configurations closer than the margin). The operating point, if any,
+    is still set against true labels.
     Returns the fitted model; ``model.n_labels_`` counts the ground-truth checks spent.
     """
+    true_checker = checker
+    if settings.label_margin > 0:
+        checker = checker.with_margin(settings.label_margin)
     focus = np.zeros((0, robot.nq)) if focus is None else robot.check_q(focus, "focus")
     n_extra = len(focus) * (1 + n_focus)
     total = settings.n_initial + n_extra + settings.rounds * settings.allowance + \
@@ -88,11 +95,13 @@ def train_model(settings, robot, checker, rng: np.random.Generator, progress=Non
             progress(done, total)
     if settings.recall > 0:
         Qc = robot.sample_uniform(settings.n_calibration, rng)
-        yc = checker.labels(Qc)
+        yc = true_checker.labels(Qc)
         set_operating_point(model, Qc, yc, settings.recall)
         done += len(Qc)
         if progress:
             progress(done, total)
+    if checker is not true_checker:
+        true_checker.n_checks += checker.n_checks
     model.n_labels_ = done
     return model
 

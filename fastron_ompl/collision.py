@@ -94,9 +94,15 @@ class GroundTruthChecker:
     set for a world state with :meth:`set_poses`; ``n_checks`` counts labelled configurations.
     """
 
-    def __init__(self, robot, obstacles, backend: str = "coal", poses=None):
+    def __init__(self, robot, obstacles, backend: str = "coal", poses=None, margin: float = 0.0):
         if backend not in BACKENDS:
             raise InputError(f"backend: expected one of {BACKENDS}, got {backend!r}")
+        if not (np.isfinite(margin) and margin >= 0):
+            raise InputError(f"margin: expected a finite distance >= 0, got {margin}")
+        if margin > 0 and backend != "coal":
+            raise InputError("margin: only the coal backend supports a safety margin (security_margin)")
+        # collision = closer than `margin` (coal's security_margin): labels for a conservative model
+        self.margin = float(margin)
         self.robot = robot
         self.obstacles = list(obstacles)
         self.backend = backend
@@ -106,7 +112,7 @@ class GroundTruthChecker:
         # per-primitive moving joint (0 = base); used for per-link labels
         self.prim_joint = np.array([p.joint for p in robot.primitives])
         # broad phase: bounding spheres of the primitives against bounding boxes of the obstacles
-        self._prim_radius = np.array([bounding_radius(p.shape, p.dims) for p in robot.primitives])
+        self._prim_radius = np.array([bounding_radius(p.shape, p.dims) for p in robot.primitives]) + self.margin
         self._obs_half = np.array([half_extents(o.shape, o.dims) for o in self.obstacles]).reshape(-1, 3)
         if backend == "coal":
             self._init_coal()
@@ -118,6 +124,11 @@ class GroundTruthChecker:
     def from_scene(cls, scene, robot=None, backend: str = "coal", t: float = 0.0):
         robot = robot if robot is not None else scene.build_robot()
         return cls(robot, scene.obstacles, backend=backend, poses=scene.obstacle_poses(t))
+
+    def with_margin(self, margin: float) -> "GroundTruthChecker":
+        """A checker of the same world that reports collision closer than ``margin`` (metres)."""
+        return GroundTruthChecker(self.robot, self.obstacles, backend=self.backend, poses=self.poses,
+                                  margin=margin)
 
     # ------------------------------------------------------------------ set-up
     def _init_coal(self):
@@ -134,6 +145,8 @@ class GroundTruthChecker:
             for oid in self._obs_ids:
                 self._gm.addCollisionPair(pin.CollisionPair(i, oid))
         self._gd = self._gm.createData()
+        for req in self._gd.collisionRequests:
+            req.security_margin = self.margin
         self._model, self._data = self.robot.model, self.robot.model.createData()
 
     def _init_fcl(self):

@@ -86,6 +86,7 @@ class ModelSettings:
     exploration: float = 0.5         # share of the allowance given to uniform exploration
     per_link: bool = False           # one model per rigid body of the arm, combined by OR
     split: str = "link"              # per_link parts: one per URDF link, or one per moving joint
+    label_margin: float = 0.0        # m; training labels call "collision" closer than this (conservative)
     recall: float = 0.0              # > 0: set the operating point for this held-out collision recall
     n_calibration: int = 5000        # labels spent on that held-out set
 

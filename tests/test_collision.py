@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 from fastron_ompl.collision import GroundTruthChecker
+from fastron_ompl.errors import InputError
 
 
 @pytest.mark.slow
@@ -73,3 +74,14 @@ def test_broad_phase_never_drops_a_touching_pair(panda, rng):
     assert not np.any(fcl_pairs & ~cand)
     assert cand.mean() < 0.2  # and it does prune
     assert np.array_equal(checker.pair_collisions(Q), fcl_pairs)
+
+
+def test_safety_margin_labels_near_misses_as_collisions(planar2, rng):
+    scene, robot, checker = planar2
+    Q = robot.sample_uniform(600, rng)
+    d = checker.distances(Q).distance
+    grown = checker.with_margin(0.02)
+    assert np.array_equal(grown.labels(Q) == 1, d < 0.02)
+    assert np.array_equal(grown.pair_collisions(Q).any(axis=(1, 2)), d < 0.02)
+    with pytest.raises(InputError, match="margin"):
+        GroundTruthChecker.from_scene(scene, robot, backend="fcl").with_margin(0.01)

@@ -172,3 +172,15 @@ def test_per_link_fused_collides_matches_its_parts(planar4, kernel):
     model.threshold_ = -0.05
     assert np.array_equal(model.collides(Qt), model.margin(Qt) > -0.05)
     assert model.collides(Qt).mean() > (model.link_decision_function(Qt) > 0).any(axis=1).mean()
+
+
+def test_label_margin_makes_the_model_conservative(planar4):
+    scene, robot, checker = planar4
+    base = dataclasses.replace(scene.model, n_initial=3000, rounds=1, allowance=300)
+    plain = train_model(base, robot, checker, np.random.default_rng(6))
+    n0 = checker.n_checks
+    grown = train_model(dataclasses.replace(base, label_margin=0.01), robot, checker, np.random.default_rng(6))
+    assert checker.n_checks - n0 == grown.n_labels_      # the margin checker's labels are counted
+    acc_p, rec_p = _accuracy(plain, checker, robot)
+    acc_g, rec_g = _accuracy(grown, checker, robot)
+    assert rec_g > rec_p and rec_g > 0.99, (rec_p, rec_g)
