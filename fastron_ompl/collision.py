@@ -40,7 +40,7 @@ class Contact:
     depth: float
 
 
-def _coal_shape(shape: str, dims: dict):
+def coal_shape(shape: str, dims: dict):
     if shape == "box":
         return coal.Box(*map(float, dims["size"]))
     if shape == "sphere":
@@ -139,7 +139,7 @@ class GroundTruthChecker:
         for k, o in enumerate(self.obstacles):
             self._obs_ids.append(self._gm.addGeometryObject(
                 pin.GeometryObject(f"obstacle:{getattr(o, 'name', k)}", 0, pin.SE3.Identity(),
-                                   _coal_shape(o.shape, o.dims))))
+                                   coal_shape(o.shape, o.dims))))
         # pair index = primitive * n_obs + obstacle
         for i in range(self.n_prim):
             for oid in self._obs_ids:
