@@ -411,6 +411,13 @@ class ReplanningLoop:
                    time_limit=self.s.plan_time, seed=seed, resolution=self.s.check_resolution)
         return res.path if res.solved and len(res.path) >= 2 else None
 
+    def _plan_relaxed(self, model, q, seed: int, p_max: float):
+        from .setup import plan
+
+        res = plan(self.robot, model, q, self.goal, planner=self.s.planner, p_max=p_max,
+                   time_limit=self.s.plan_time, seed=seed, resolution=self.s.check_resolution)
+        return res.path if res.solved and len(res.path) >= 2 else None
+
     def tick_replan(self, state: RobotState, reason: str, sec: dict, current_duration: float = np.inf) -> str:
         """Plan from ``state.q``; publish the new plan when it is needed (``reason`` 'risk' /
         'no plan') or, for 'periodic', when it reaches the goal sooner. Returns the outcome."""
@@ -420,8 +427,13 @@ class ReplanningLoop:
             q = np.asarray(state.q, dtype=float)
             seed = self.seed * 100_003 + self.n_cycles
             P = None
-            if float(model.collision_probability(q[None, :])[0]) <= self.s.p_max:
+            p_here = float(model.collision_probability(q[None, :])[0])
+            if p_here <= self.s.p_max:
                 P = self._plan(model, q, seed)
+            elif p_here < 0.5 and not isinstance(model, AllUnsafe):
+                # escape: the robot's own state is already above p_max (the obstacle came to it);
+                # standing still is no refuge, so plan with the threshold relaxed to just above here
+                P = self._plan_relaxed(model, q, seed, min(0.5, 1.05 * p_here + 1e-6))
                 if P is None and isinstance(model, HorizonModel) and len(model.models) > 1:
                     # the max over the horizon may close every passage: plan on the current model and
                     # keep the path only if it passes the space-time check
@@ -436,6 +448,11 @@ class ReplanningLoop:
             if P is None:
                 if reason == "periodic":
                     return "periodic failed"
+                # no new plan: stop (hold) unless holding here is riskier than the current path
+                rem = np.atleast_2d(np.asarray(state.remaining, dtype=float))
+                if reason == "risk" and len(rem) >= 2 and \
+                        self.path_risk(model, rem, state.t)[0] < float(model.collision_probability(q[None, :])[0]):
+                    return "risk failed, kept"
                 self._set_plan(np.zeros((0, self.robot.nq)), state.t, reason + " failed")
                 return reason + " failed"
             self._set_plan(P, state.t, reason)

@@ -222,4 +222,4 @@ def test_path_times_respect_velocity_limits(crossing):
     _, robot = crossing
     P = np.array([[0.0, 0.0], [1.0, -0.5], [1.0, 1.5]])
     t = path_times(robot, P, speed=0.5)
-    assert np.allclose(t, [0.0, 1.0, 2.0])                           # v_max = 2 rad/s, half speed
+    assert np.allclose(t, [0.0, 1.0, 3.0])                           # v_max = 2 rad/s, half speed: 1 rad/s
