@@ -271,7 +271,7 @@ def plot_summary(summary, out) -> Path:
             y = np.array([s[f"{key}_rate"] for s in ss])
             lo = np.array([s[f"{key}_ci"][0] for s in ss])
             hi = np.array([s[f"{key}_ci"][1] for s in ss])
-            ax.errorbar(x, y, yerr=[y - lo, hi - y], marker="o", capsize=3, label=label)
+            ax.errorbar(x, y, yerr=[np.maximum(y - lo, 0), np.maximum(hi - y, 0)], marker="o", capsize=3, label=label)
     xs = sorted({s["p_max"] for s in summary})
     if xs:
         axes[0].plot(xs, xs, "k--", lw=1, label="rate = p_max")
