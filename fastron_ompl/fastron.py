@@ -15,6 +15,7 @@ import numpy as np
 
 from . import kernels
 from .errors import InputError
+from .features import apply_features
 
 KERNELS = ("rbf", "rq")
 
@@ -69,12 +70,7 @@ class Fastron:
 
     # ------------------------------------------------------------------ helpers
     def _phi(self, Q) -> np.ndarray:
-        Q = np.asarray(Q, dtype=float)
-        if Q.ndim == 1:
-            Q = Q[None, :]
-        if not np.all(np.isfinite(Q)):
-            raise InputError("Q: non-finite configuration value")
-        return Q if self.features is None else self.features(Q)
+        return apply_features(self.features, Q)
 
     @staticmethod
     def _check_labels(y, n) -> np.ndarray:

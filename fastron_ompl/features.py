@@ -9,6 +9,24 @@ from __future__ import annotations
 
 import numpy as np
 
+from .errors import InputError
+
+
+def as_configurations(Q) -> np.ndarray:
+    """A batch (N, nq) of finite configurations from ``Q`` ((N, nq) or one (nq,) row)."""
+    Q = np.asarray(Q, dtype=float)
+    if Q.ndim == 1:
+        Q = Q[None, :]
+    if not np.all(np.isfinite(Q)):
+        raise InputError("Q: non-finite configuration value")
+    return Q
+
+
+def apply_features(features, Q) -> np.ndarray:
+    """Kernel inputs of a configuration batch: ``features(Q)``, or ``Q`` itself when ``None``."""
+    Q = as_configurations(Q)
+    return Q if features is None else features(Q)
+
 
 class JointFeatures:
     name = "joint"

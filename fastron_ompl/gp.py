@@ -33,6 +33,7 @@ from scipy.optimize import minimize
 from scipy.special import ndtr
 
 from .errors import InputError
+from .features import apply_features
 
 
 def _sqdist(A, B):
@@ -87,12 +88,7 @@ class SignedDistanceGP:
 
     # ------------------------------------------------------------------ helpers
     def _phi(self, Q):
-        Q = np.asarray(Q, dtype=float)
-        if Q.ndim == 1:
-            Q = Q[None, :]
-        if not np.all(np.isfinite(Q)):
-            raise InputError("Q: non-finite configuration value")
-        return Q if self.features is None else self.features(Q)
+        return apply_features(self.features, Q)
 
     def _k(self, A, B):
         return self.signal_std_ ** 2 * np.exp(-0.5 * _sqdist(A, B) / self.lengthscale_ ** 2)

@@ -14,7 +14,7 @@ import numpy as np
 from . import kernels
 from .errors import InputError
 from .fastron import Fastron
-from .features import FKFeatures, JointFeatures
+from .features import FKFeatures, JointFeatures, apply_features
 
 
 class PerLinkFastron:
@@ -69,12 +69,7 @@ class PerLinkFastron:
 
     def all_features(self, Q) -> np.ndarray:
         """Features of every link model for a batch, from one FK pass: (N, D_total)."""
-        Q = np.asarray(Q, dtype=float)
-        if Q.ndim == 1:
-            Q = Q[None, :]
-        if not np.all(np.isfinite(Q)):
-            raise InputError("Q: non-finite configuration value")
-        return self._fk(Q)
+        return apply_features(self._fk, Q)
 
     def get_params(self) -> dict:
         return {"features": self.features, "gamma": self.gamma, "beta": self.beta, "kernel": self.kernel,
