@@ -16,6 +16,8 @@ import math
 import time
 from dataclasses import dataclass, field
 
+from pathlib import Path
+
 import numpy as np
 from ompl import base as ob
 from ompl import geometric as og
@@ -190,6 +192,8 @@ class PlanResult:
             out["joint_names"] = list(robot.joint_names)
         if scene is not None:
             out["scene"] = scene.name
+            if scene.path is not None:  # lets `fastron-ompl viz` find a scene that is not shipped
+                out["scene_path"] = str(Path(scene.path).resolve())
         return out
 
 
