@@ -55,7 +55,7 @@ Labels: ``+1`` = collision. Everything is batched over rows of ``Q`` and evaluat
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import cho_factor, cho_solve
+from scipy.linalg import cho_factor, cho_solve, cholesky, solve_triangular
 from scipy.special import expit, log_ndtr, ndtr
 
 from .errors import InputError
@@ -63,6 +63,7 @@ from .fastron import Fastron, kernel_matrix
 from .features import FKFeatures, JointFeatures
 
 LINKS = ("probit", "logistic")
+SOLVERS = ("auto", "primal", "dual")
 _LOG_2PI_HALF = 0.5 * np.log(2.0 * np.pi)
 
 
@@ -110,31 +111,97 @@ def _check_link(link):
 
 # ------------------------------------------------------------------------- uncertain support points
 
+class ExpectedRBF:
+    """The factors of ``E[exp(-gamma ||x - s_j||^2)]``, ``s_j ~ N(m_j, C_j)``, computed once per
+    support distribution (:func:`expected_rbf_kernel` without re-factorising on every query).
+
+    Full rank (``covs`` (M, D, D)): with ``A_j = I + 2 gamma C_j = L_j L_j^T`` the exponent is
+    ``||z_j||^2``, ``z_j = L_j^-1 x - L_j^-1 m_j``; the rows of every ``L_j^-1`` are stacked into one
+    (D, M D) matrix, so a block of queries costs one matrix product (BLAS) instead of a batched einsum
+    over (n, M, D). ``A_j >= I``, so ``L_j^-1`` has norm <= 1 and the subtraction loses nothing
+    noticeable.
+
+    Low rank (``factor`` (M, D, r) with ``C_j = G_j G_j^T``, ``r < D``: the forward-kinematics
+    features, where ``C_x = J C_q J^T`` has rank ``nq``): with ``S_j = sqrt(2 gamma) G_j`` and
+    ``K_j = I_r + S_j^T S_j = R_j R_j^T`` (matrix inversion lemma and the determinant lemma),
+
+        (x - m)^T A_j^-1 (x - m) = ||x - m||^2 - ||R_j^-1 S_j^T (x - m)||^2,   |A_j| = |K_j|,
+
+    an (r, r) factorisation per support point and an (n, M r) product per query block.
+    Tests compare both forms with the direct one.
+    """
+
+    def __init__(self, means, covs=None, gamma: float = 1.0, factor=None, block: int = 1 << 22):
+        means = np.atleast_2d(np.asarray(means, dtype=float))
+        M, D = means.shape
+        self.gamma, self.M, self.D = float(gamma), M, D
+        self.means = means
+        if factor is not None:
+            factor = np.asarray(factor, dtype=float)
+            if factor.ndim != 3 or factor.shape[:2] != (M, D):
+                raise InputError(f"factor: expected shape {(M, D)} + (r,), got {factor.shape}")
+            if factor.shape[2] >= D:
+                covs, factor = factor @ factor.transpose(0, 2, 1), None
+        if factor is not None:
+            r = factor.shape[2]
+            S = np.sqrt(2.0 * gamma) * factor                                  # (M, D, r)
+            K = np.eye(r)[None] + S.transpose(0, 2, 1) @ S                     # (M, r, r)
+            R = np.linalg.cholesky(K)
+            self.logdet_half = np.log(np.diagonal(R, axis1=1, axis2=2)).sum(axis=1)
+            U = np.linalg.solve(R, S.transpose(0, 2, 1))                        # (M, r, D): R^-1 S^T
+            self.r, self.low_rank = r, True
+            self.m2 = np.einsum("md,md->m", means, means)
+        else:
+            covs = np.asarray(covs, dtype=float)
+            if covs.shape != (M, D, D):
+                raise InputError(f"covs: expected shape {(M, D, D)}, got {covs.shape}")
+            A = np.eye(D)[None] + 2.0 * gamma * covs
+            L = np.linalg.cholesky(A)                              # (M, D, D); A_j = L_j L_j^T
+            self.logdet_half = np.log(np.diagonal(L, axis1=1, axis2=2)).sum(axis=1)   # log |A_j|^1/2
+            U = np.linalg.inv(L)                                   # (M, D, D); A_j^-1 = U^T U
+            self.r, self.low_rank = D, False
+        self.W = U.transpose(2, 0, 1).reshape(D, M * self.r)                      # (D, M r)
+        self.c = np.einsum("mab,mb->ma", U, means).reshape(M * self.r)            # (M r,)
+        self.rows = max(1, int(block) // max(M * self.r, 1))      # query rows per block (bounded memory)
+
+    def __call__(self, X) -> np.ndarray:
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        if X.shape[1] != self.D:
+            raise InputError(f"X: expected {self.D} feature columns, got {X.shape[1]}")
+        M, r = self.M, self.r
+        out = np.empty((len(X), M))
+        for s in range(0, len(X), self.rows):
+            Xb = X[s:s + self.rows]
+            Z = Xb @ self.W                                        # (n, M r)
+            Z -= self.c
+            np.square(Z, out=Z)
+            z2 = Z.reshape(len(Z), M, r).sum(axis=2)
+            if self.low_rank:                                      # ||x - m||^2 - ||R^-1 S^T (x - m)||^2
+                q = (Xb * Xb).sum(axis=1)[:, None] + self.m2[None, :] - 2.0 * (Xb @ self.means.T)
+                q -= z2
+                np.maximum(q, 0.0, out=q)
+            else:
+                q = z2
+            q *= -self.gamma
+            q -= self.logdet_half
+            out[s:s + self.rows] = np.exp(q, out=q)
+        return out
+
+
 def expected_rbf_kernel(X, means, covs, gamma: float, chunk: int = 2048) -> np.ndarray:
     """``E[exp(-gamma ||x - s||^2)]`` for ``s ~ N(m_j, C_j)`` (closed form), shape (N, M).
 
     ``X`` (N, D) query features, ``means`` (M, D), ``covs`` (M, D, D) in the same feature space.
     ``E = |I + 2 gamma C|^-1/2 exp(-gamma (x - m)^T (I + 2 gamma C)^-1 (x - m))``; the second
-    moment ``E[k^2]`` is this function with ``2 gamma``.
+    moment ``E[k^2]`` is this function with ``2 gamma``. (``chunk`` is kept for compatibility; the
+    blocks are sized by :class:`ExpectedRBF`.) Repeated queries on one distribution: build an
+    :class:`ExpectedRBF` once.
     """
     X = np.atleast_2d(np.asarray(X, dtype=float))
     means = np.atleast_2d(np.asarray(means, dtype=float))
-    covs = np.asarray(covs, dtype=float)
-    M, D = means.shape
-    if covs.shape != (M, D, D):
-        raise InputError(f"covs: expected shape {(M, D, D)}, got {covs.shape}")
-    if X.shape[1] != D:
-        raise InputError(f"X: expected {D} feature columns, got {X.shape[1]}")
-    A = np.eye(D)[None] + 2.0 * gamma * covs
-    L = np.linalg.cholesky(A)                              # (M, D, D); A_j = L_j L_j^T
-    logdet_half = np.log(np.diagonal(L, axis1=1, axis2=2)).sum(axis=1)   # log |A_j|^1/2
-    Linv = np.linalg.inv(L)                                # (M, D, D); A_j^-1 = Linv^T Linv
-    out = np.empty((len(X), M))
-    for s in range(0, len(X), chunk):
-        diff = X[s:s + chunk, None, :] - means[None]      # (n, M, D)
-        z = np.einsum("mab,nmb->nma", Linv, diff)
-        out[s:s + chunk] = np.exp(-gamma * np.einsum("nma,nma->nm", z, z) - logdet_half[None])
-    return out
+    if X.shape[1] != means.shape[1]:
+        raise InputError(f"X: expected {means.shape[1]} feature columns, got {X.shape[1]}")
+    return ExpectedRBF(means, covs, gamma)(X)
 
 
 def unscented_kernel_moments(X, means_q, covs_q, features, gamma: float, kind: str,
@@ -184,6 +251,23 @@ def _check_covs(covs, M, n, name):
     return covs
 
 
+def _feature_jacobians(features, means_q):
+    """Feature means (M, D) and the linear(ised) map (M, D, nq) of joint-space deviations."""
+    M, n = means_q.shape
+    if features is None:
+        return means_q.copy(), np.broadcast_to(np.eye(n), (M, n, n))
+    if isinstance(features, JointFeatures):
+        r = features.robot
+        Dm = np.diag(2.0 / (r.upper - r.lower))[features.columns]      # (D, n)
+        return features(means_q), np.broadcast_to(Dm, (M,) + Dm.shape)
+    if isinstance(features, FKFeatures):
+        r = features.robot
+        J = np.concatenate([r.point_jacobians(means_q, np.full(M, j), np.tile(o, (M, 1)))
+                            for j, o in zip(features.joints, features.offsets)], axis=1) / features.scale
+        return features(means_q), J
+    raise InputError(f"features: no covariance map for {type(features).__name__} (use method='ut')")
+
+
 def feature_gaussians(features, means_q, covs_q) -> tuple[np.ndarray, np.ndarray]:
     """Joint-space Gaussians ``N(m_j, C_j)`` mapped to the kernel's feature space: means (M, D), covs (M, D, D).
 
@@ -195,18 +279,18 @@ def feature_gaussians(features, means_q, covs_q) -> tuple[np.ndarray, np.ndarray
     means_q = np.atleast_2d(np.asarray(means_q, dtype=float))
     M, n = means_q.shape
     covs_q = _check_covs(covs_q, M, n, "covs")
-    if features is None:
-        return means_q.copy(), covs_q.copy()
-    if isinstance(features, JointFeatures):
-        r = features.robot
-        Dm = np.diag(2.0 / (r.upper - r.lower))[features.columns]      # (D, n)
-        return features(means_q), np.einsum("ai,mij,bj->mab", Dm, covs_q, Dm)
-    if isinstance(features, FKFeatures):
-        r = features.robot
-        J = np.concatenate([r.point_jacobians(means_q, np.full(M, j), np.tile(o, (M, 1)))
-                            for j, o in zip(features.joints, features.offsets)], axis=1) / features.scale
-        return features(means_q), np.einsum("mai,mij,mbj->mab", J, covs_q, J)
-    raise InputError(f"features: no covariance map for {type(features).__name__} (use method='ut')")
+    mx, J = _feature_jacobians(features, means_q)
+    return mx, J @ covs_q @ J.transpose(0, 2, 1)
+
+
+def feature_gaussian_factors(features, means_q, covs_q) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`feature_gaussians` as means (M, D) and factors ``G_j = J_j L_j`` (M, D, nq) with
+    ``C_x = G G^T`` (``L_j L_j^T = C_j``): rank ``nq`` when the features have more dimensions."""
+    means_q = np.atleast_2d(np.asarray(means_q, dtype=float))
+    M, n = means_q.shape
+    covs_q = _check_covs(covs_q, M, n, "covs")
+    mx, J = _feature_jacobians(features, means_q)
+    return mx, J @ _psd_sqrt(covs_q)
 
 
 # ----------------------------------------------------------------------------- the model
@@ -226,6 +310,10 @@ class ProbabilisticFastron:
         the evidence keeps lowering ``a`` and the weights grow without end, the same failure as no
         prior at all; the floor plays the role of the RVM's Gamma hyperprior on ``a``.
     max_newton, tol : Newton (IRLS) iterations per mode search and the stopping tolerance on the step.
+    solver : ``'auto'`` (default), ``'primal'`` or ``'dual'``: how the Newton steps and the covariance
+        are computed (the same mode and ``Sigma`` either way, see :meth:`fit`).
+    init_weights : optional starting point ``[b, w_1..w_M]`` of the Newton search (a warm start; the
+        mode does not depend on it, only the number of steps does).
 
     Fitted: ``w_`` (M + 1,) = ``[b, w_1..w_M]`` (posterior mean), ``Sigma_`` (M + 1, M + 1),
     ``prior_precision_``, ``n_newton_``, and a snapshot of the basis (``support_``,
@@ -235,7 +323,7 @@ class ProbabilisticFastron:
     def __init__(self, model: Fastron, link: str = "probit", prior_precision: float = 1.0,
                  bias_precision: float = 1e-2, evidence_iters: int = 10, min_precision: float = 1e-2,
                  max_precision: float = 1e4, max_newton: int = 50,
-                 tol: float = 1e-6, chunk: int = 2048):
+                 tol: float = 1e-6, chunk: int = 2048, solver: str = "auto", init_weights=None):
         if not isinstance(model, Fastron):
             raise InputError(f"model: expected a fitted Fastron, got {type(model).__name__} "
                              "(per-link models are combined by OR and have no single weight posterior)")
@@ -256,6 +344,10 @@ class ProbabilisticFastron:
         self.max_newton = int(max_newton)
         self.tol = float(tol)
         self.chunk = int(chunk)
+        if solver not in SOLVERS:
+            raise InputError(f"solver: expected one of {SOLVERS}, got {solver!r}")
+        self.solver = solver
+        self.init_weights = init_weights
         self.support_means_ = None
         self.support_covs_ = None
         self._uncertain = None
@@ -303,6 +395,20 @@ class ProbabilisticFastron:
         collision frequencies); ``sample_weight`` (N,) optional weights per point (weighted labels;
         a soft target ``t`` is the same objective as the label +1 with weight ``t`` plus -1 with
         weight ``1 - t``). Without ``Q`` the support points with their own labels are the data.
+
+        Two exact ways to the same mode and covariance (``solver``; ``solver_`` says which ran):
+        ``'primal'`` factorises the (M+1) x (M+1) Hessian ``Phi^T B Phi + A`` per Newton step;
+        ``'dual'`` works in the N x N data space with the matrix inversion lemma (as GP
+        classification does, Rasmussen & Williams alg. 3.1): with ``W = diag(weights * b)``,
+        ``K = Phi A^-1 Phi^T`` (one Gram matrix per fit, rescaled when the evidence changes ``a``)
+        and ``C = I + W^1/2 K W^1/2 = Lc Lc^T``,
+
+            H^-1 v = A^-1 v - A^-1 Phi^T W^1/2 C^-1 W^1/2 Phi A^-1 v,
+            Sigma  = A^-1 - V^T V,   V = Lc^-1 W^1/2 Phi A^-1        (N x (M+1), kept instead of Sigma)
+
+        so a Newton step costs O(N^3 + N M) instead of O(N M^2 + M^3). ``'auto'`` picks the one
+        with fewer flops per step (dual when ``N^3/3 < N P^2 + P^3/3``, ``P = M + 1``: the Panda's
+        1158 support points against a few hundred labels).
         """
         m = self.model
         if Q is None:
@@ -318,18 +424,32 @@ class ProbabilisticFastron:
         self.support_ = m.support_.copy()                      # snapshot: the basis of this posterior
         self.support_features_ = m.support_features_.copy()
         Phi = self._design(X)
-        P = Phi.shape[1]
+        N, P = Phi.shape
+        solver = self.solver
+        if solver == "auto":
+            solver = "dual" if N ** 3 / 3.0 < N * P * P + P ** 3 / 3.0 else "primal"
+        self.solver_ = solver
+        self._Sigma = self._V = None
+        G = Phi[:, 1:] @ Phi[:, 1:].T if solver == "dual" else None     # (N, N), once per fit
         a = self.prior_precision
-        w = np.zeros(P)
+        w = np.zeros(P) if self.init_weights is None else self._initial_weights(P)
         self.n_newton_ = 0
         self.evidence_log_ = [a]
         for _ in range(max(self.evidence_iters, 0)):
-            w, H = self._mode(Phi, t, wts, self._prior(P, a), w)
-            if P == 1:
-                break
-            Sigma = cho_solve(cho_factor(H, lower=True), np.eye(P))
+            if solver == "primal":
+                w, H = self._mode(Phi, t, wts, self._prior(P, a), w)
+                if P == 1:
+                    break
+                Sigma = cho_solve(cho_factor(H, lower=True), np.eye(P))
+                tr = float(np.trace(Sigma) - Sigma[0, 0])
+            else:
+                Adiag = self._prior(P, a)
+                w, V = self._mode_dual(Phi, t, wts, Adiag, w, G / a + 1.0 / self.bias_precision)
+                if P == 1:
+                    break
+                tr = float((1.0 / Adiag[1:]).sum() - np.einsum("ij,ij->", V[:, 1:], V[:, 1:]))
             # MacKay / RVM evidence update of the shared precision (support weights only)
-            g_eff = (P - 1) - a * float(np.trace(Sigma) - Sigma[0, 0])
+            g_eff = (P - 1) - a * tr
             a_new = float(np.clip(max(g_eff, 1e-6) / max(float(w[1:] @ w[1:]), 1e-12),
                                   self.min_precision, self.max_precision))
             self.evidence_log_.append(a_new)
@@ -337,27 +457,63 @@ class ProbabilisticFastron:
             a = a_new
             if converged:
                 break
-        w, H = self._mode(Phi, t, wts, self._prior(P, a), w)
-        Sigma = cho_solve(cho_factor(H, lower=True), np.eye(P))
-        self.Sigma_ = 0.5 * (Sigma + Sigma.T)
+        Adiag = self._prior(P, a)
+        if solver == "primal":
+            w, H = self._mode(Phi, t, wts, Adiag, w)
+            Sigma = cho_solve(cho_factor(H, lower=True), np.eye(P))
+            self._Sigma = 0.5 * (Sigma + Sigma.T)
+            self._L = np.linalg.cholesky(self._Sigma + 1e-12 * np.eye(P))
+            # Var[F] = phi^T Sigma phi = ||phi L||^2
+            self._var_diag, self._var_factor, self._var_sign = None, self._L, 1.0
+            self._Sigma_diag = np.diag(self._Sigma).copy()
+        else:
+            w, V = self._mode_dual(Phi, t, wts, Adiag, w, G / a + 1.0 / self.bias_precision)
+            self._V = V
+            # Var[F] = phi^T A^-1 phi - ||V phi||^2
+            self._var_diag, self._var_factor, self._var_sign = 1.0 / Adiag, np.ascontiguousarray(V.T), -1.0
+            self._Sigma_diag = 1.0 / Adiag - np.einsum("ij,ij->j", V, V)
         self.w_ = w
         self.prior_precision_ = a
-        self._L = np.linalg.cholesky(self.Sigma_ + 1e-12 * np.eye(P))
         self.n_support_ = P - 1
         self.train_loglik_ = float((wts * link_loglik(Phi @ w, t, self.link)).sum())
         return self
+
+    @property
+    def Sigma_(self) -> np.ndarray:
+        """Posterior covariance (M + 1, M + 1) of ``[b, w_1..w_M]`` (built on first use after a dual fit)."""
+        if getattr(self, "_Sigma", None) is None:
+            if getattr(self, "_V", None) is None:
+                raise AttributeError("Sigma_")
+            S = np.diag(self._var_diag) - self._V.T @ self._V
+            self._Sigma = 0.5 * (S + S.T)
+        return self._Sigma
+
+    def _initial_weights(self, P):
+        w0 = np.asarray(self.init_weights, dtype=float).reshape(-1)
+        if w0.size != P or not np.all(np.isfinite(w0)):
+            raise InputError(f"init_weights: expected {P} finite values ([b, w_1..w_M]), got {w0.size}")
+        return w0.copy()
 
     def _prior(self, P, a):
         Adiag = np.full(P, a)
         Adiag[0] = self.bias_precision
         return Adiag
 
+    def _objective(self, Phi, t, wts, Adiag, w_):
+        return float((wts * link_loglik(Phi @ w_, t, self.link)).sum() - 0.5 * (Adiag * w_ * w_).sum())
+
+    def _line_search(self, Phi, t, wts, Adiag, w, obj, step):
+        lr = 1.0
+        while True:
+            w_new = w + lr * step
+            obj_new = self._objective(Phi, t, wts, Adiag, w_new)
+            if obj_new >= obj - 1e-12 * abs(obj) or lr < 1e-6:
+                return w_new, obj_new, lr
+            lr *= 0.5
+
     def _mode(self, Phi, t, wts, Adiag, w):
         """Newton (IRLS) ascent to the posterior mode; returns (w, Hessian of minus the log posterior)."""
-        def objective(w_):
-            return float((wts * link_loglik(Phi @ w_, t, self.link)).sum() - 0.5 * (Adiag * w_ * w_).sum())
-
-        obj = objective(w)
+        obj = self._objective(Phi, t, wts, Adiag, w)
         H = None
         for _ in range(self.max_newton):
             self.n_newton_ += 1
@@ -366,20 +522,44 @@ class ProbabilisticFastron:
             grad = Phi.T @ (wts * g) - Adiag * w
             H = (Phi * (wts * b)[:, None]).T @ Phi + np.diag(Adiag)
             step = cho_solve(cho_factor(H, lower=True), grad)
-            lr = 1.0
-            while True:
-                w_new = w + lr * step
-                obj_new = objective(w_new)
-                if obj_new >= obj - 1e-12 * abs(obj) or lr < 1e-6:
-                    break
-                lr *= 0.5
-            w, obj = w_new, obj_new
+            w, obj, lr = self._line_search(Phi, t, wts, Adiag, w, obj, step)
             if np.max(np.abs(lr * step)) < self.tol * (1.0 + np.max(np.abs(w))):
                 break
         F = Phi @ w
         _, b = link_grad_hess(F, t, self.link)
         H = (Phi * (wts * b)[:, None]).T @ Phi + np.diag(Adiag)
         return w, H
+
+    def _mode_dual(self, Phi, t, wts, Adiag, w, K):
+        """:meth:`_mode` in data space: the same Newton steps through ``K = Phi A^-1 Phi^T`` (N, N).
+        Returns (w, V) with ``Sigma = A^-1 - V^T V`` at the mode (see :meth:`fit`)."""
+        Ainv = 1.0 / Adiag
+        N = len(Phi)
+        eye = np.eye(N)
+
+        def factor(F):
+            _, b = link_grad_hess(F, t, self.link)
+            sW = np.sqrt(np.maximum(wts * b, 0.0))
+            C = eye + sW[:, None] * K * sW[None, :]
+            return sW, cholesky(C, lower=True)
+
+        obj = self._objective(Phi, t, wts, Adiag, w)
+        for _ in range(self.max_newton):
+            self.n_newton_ += 1
+            F = Phi @ w
+            g, b = link_grad_hess(F, t, self.link)
+            grad = Phi.T @ (wts * g) - Adiag * w
+            sW = np.sqrt(np.maximum(wts * b, 0.0))
+            Lc = cholesky(eye + sW[:, None] * K * sW[None, :], lower=True)
+            u = Ainv * grad
+            r = cho_solve((Lc, True), sW * (Phi @ u))
+            step = u - Ainv * (Phi.T @ (sW * r))                # H^-1 grad
+            w, obj, lr = self._line_search(Phi, t, wts, Adiag, w, obj, step)
+            if np.max(np.abs(lr * step)) < self.tol * (1.0 + np.max(np.abs(w))):
+                break
+        sW, Lc = factor(Phi @ w)
+        V = solve_triangular(Lc, sW[:, None] * Phi * Ainv[None, :], lower=True)
+        return w, V
 
     # ------------------------------------------------------------------ uncertain support points
     def set_support_distribution(self, means, covs, method: str = "auto") -> "ProbabilisticFastron":
@@ -408,7 +588,10 @@ class ProbabilisticFastron:
             raise InputError("method: the closed form exists for the RBF kernel only (use 'ut' for 'rq')")
         self.support_means_, self.support_covs_, self.support_method_ = means, covs, method
         if method == "closed":
-            self._uncertain = ("closed",) + feature_gaussians(self.model.features, means, covs)
+            mx, Gx = feature_gaussian_factors(self.model.features, means, covs)
+            # factorised once here, not on every query (the planner asks many small batches)
+            self._uncertain = ("closed", mx, Gx, ExpectedRBF(mx, gamma=self.gamma, factor=Gx),
+                               ExpectedRBF(mx, gamma=2.0 * self.gamma, factor=Gx))
         else:
             self._uncertain = ("ut",)
         return self
@@ -422,9 +605,8 @@ class ProbabilisticFastron:
         """``E[k(x, s_j)]``, ``E[k(x, s_j)^2]`` (N, M) under the current support distribution."""
         kind = self._uncertain[0]
         if kind == "closed":
-            _, mx, Cx = self._uncertain
-            return (expected_rbf_kernel(X, mx, Cx, self.gamma, self.chunk),
-                    expected_rbf_kernel(X, mx, Cx, 2.0 * self.gamma, self.chunk))
+            _, _, _, e1, e2 = self._uncertain
+            return e1(X), e2(X)
         return unscented_kernel_moments(X, self.support_means_, self.support_covs_, self.model.features,
                                         self.gamma, self.kernel, self.chunk)
 
@@ -440,8 +622,8 @@ class ProbabilisticFastron:
         X = self._phi(Q) if X is None else np.asarray(X, dtype=float)
         mu = np.empty(len(X))
         var = np.empty(len(X))
-        w, L = self.w_, self._L
-        dvar = np.diag(self.Sigma_)[1:] + w[1:] ** 2
+        w, Fv, sign, d = self.w_, self._var_factor, self._var_sign, self._var_diag
+        dvar = self._Sigma_diag[1:] + w[1:] ** 2
         for s in range(0, len(X), self.chunk):
             Xb = X[s:s + self.chunk]
             if self._uncertain is None:
@@ -452,17 +634,21 @@ class ProbabilisticFastron:
                 Phi = np.hstack([np.ones((len(Ek), 1)), Ek])
                 extra = np.maximum(Ek2 - Ek * Ek, 0.0) @ dvar
             mu[s:s + self.chunk] = Phi @ w
-            Z = Phi @ L
-            var[s:s + self.chunk] = np.einsum("ij,ij->i", Z, Z) + extra
+            Z = Phi @ Fv                    # Var_w[F] = phi^T Sigma phi (see fit: primal or dual form)
+            vw = sign * np.einsum("ij,ij->i", Z, Z)
+            if d is not None:
+                vw += (Phi * Phi) @ d
+            var[s:s + self.chunk] = vw + extra
         return mu, var
 
     def decision_function(self, Q) -> np.ndarray:
         """Posterior mean of ``F(q)`` (> 0: collision more likely than not)."""
         return self.moments(Q)[0]
 
-    def collision_probability(self, Q) -> np.ndarray:
-        """``P(collision | q)`` (N,): the OMPL adapters' protocol (eq. 40 with the model's link)."""
-        mu, var = self.moments(Q)
+    def collision_probability(self, Q, X=None) -> np.ndarray:
+        """``P(collision | q)`` (N,): the OMPL adapters' protocol (eq. 40 with the model's link).
+        ``X``: the features of ``Q`` when the caller has them already (predicted models share them)."""
+        mu, var = self.moments(Q, X)
         return predictive_probability(mu, var, self.link)
 
     def predict_proba(self, Q) -> np.ndarray:

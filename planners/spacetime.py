@@ -51,9 +51,22 @@ class HorizonModel:
         return float(self.times[-1] - self.times[0])
 
     def all_probabilities(self, Q) -> np.ndarray:
-        """(H + 1, N): every model's answer."""
+        """(H + 1, N): every model's answer. Predicted models made by :func:`predict_horizon` share
+        their Fastron, so the features of ``Q`` (forward kinematics) are computed once for all."""
+        from fastron_ompl.probabilistic import ProbabilisticFastron
+
         Q = np.atleast_2d(np.asarray(Q, dtype=float))
-        return np.stack([np.asarray(m.collision_probability(Q), dtype=float) for m in self.models])
+        feats: dict = {}
+        out = []
+        for m in self.models:
+            if isinstance(m, ProbabilisticFastron):
+                key = id(m.model)
+                if key not in feats:
+                    feats[key] = m._phi(Q)
+                out.append(np.asarray(m.collision_probability(Q, X=feats[key]), dtype=float))
+            else:
+                out.append(np.asarray(m.collision_probability(Q), dtype=float))
+        return np.stack(out)
 
     def collision_probability(self, Q) -> np.ndarray:
         """Maximum over the horizon (conservative: the adapters' protocol)."""
