@@ -11,10 +11,16 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import sys
 import time
 from pathlib import Path
+
+# one BLAS thread (before numpy loads): the matrices here are small, where OpenBLAS' thread pool
+# costs more than it gives on this 2-core machine (see BENCHMARKS.md, Replanning and sweeps)
+for _k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_k, "1")
 
 import numpy as np
 

@@ -11,8 +11,14 @@ append-only: rerun with more seeds to extend it.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
+
+# one BLAS thread (before numpy loads): the matrices here are small, where OpenBLAS' thread pool
+# costs more than it gives on this 2-core machine (see BENCHMARKS.md, Replanning and sweeps)
+for _k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_k, "1")
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))

@@ -24,6 +24,11 @@ from fastron_ompl.errors import InputError
 from .execution import SUMMARY_FIELDS
 
 KEY_FIELDS = ("scene", "variant", "model", "p_max", "seed", "seconds")
+#: BLAS threads per episode process (set for the process-pool workers unless the caller set them):
+#: the matrices of an episode have a few hundred rows, where OpenBLAS' thread pool costs more than
+#: it gives (posterior fits 7-10x slower with 2 threads on a 2-core machine), and the workers
+#: already use the cores.
+WORKER_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 CSV_FIELDS = ("scene_path",) + SUMMARY_FIELDS + ("seconds", "model_requested", "error")
 
 
@@ -176,19 +181,25 @@ def run_sweep(tasks, csv_path, workers: int = 2, dask=None, progress: bool = Tru
 
             if int(workers) < 1:
                 raise InputError(f"workers: expected an integer >= 1, got {workers!r}")
-            with ProcessPoolExecutor(max_workers=int(workers), mp_context=mp.get_context("spawn")) as ex:
-                futures = [ex.submit(run_task, asdict(t)) for t in todo]
-                try:
-                    for fut in as_completed(futures):
-                        row = fut.result()
-                        n_err += bool(row.get("error"))
-                        out.write(row)
-                        if bar is not None:
-                            bar.update(1)
-                except KeyboardInterrupt:
-                    for fut in futures:
-                        fut.cancel()
-                    raise
+            added = {k: v for k, v in WORKER_ENV.items() if k not in os.environ}
+            os.environ.update(added)                        # inherited by the spawned workers
+            try:
+                with ProcessPoolExecutor(max_workers=int(workers), mp_context=mp.get_context("spawn")) as ex:
+                    futures = [ex.submit(run_task, asdict(t)) for t in todo]
+                    try:
+                        for fut in as_completed(futures):
+                            row = fut.result()
+                            n_err += bool(row.get("error"))
+                            out.write(row)
+                            if bar is not None:
+                                bar.update(1)
+                    except KeyboardInterrupt:
+                        for fut in futures:
+                            fut.cancel()
+                        raise
+            finally:
+                for k in added:
+                    os.environ.pop(k, None)
     finally:
         out.close()
         if bar is not None:
