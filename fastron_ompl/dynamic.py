@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .active_learning import label_for, train_model
+from .collision import bounding_radius
 from .errors import InputError
 from .exploitation import NearestPairs, exploitation_samples, make_heuristic
 from .per_link import PerLinkFastron
@@ -52,6 +53,20 @@ class CycleSettings:
     ``Cov(dtheta)``) or only the 'sampled' centres (cheaper); ``relabel_support``: re-label the
     support set against the new world (the report's Theta_support); ``target``: 'centroid' |
     'deepest'; ``damping``: DLS lambda (m).
+
+    Label memory (the reference Fastron keeps none: each update sees only the support set and the
+    new labels): ``memory_cycles`` = k > 0 keeps the new labelled configurations of the last k
+    cycles and trains on them again; ``memory_relabel``: re-label them against the new world every
+    cycle (counted in ``n_relabel``, so it spends labels) or keep their labels as they were (free,
+    stale by up to k cycles of motion) and drop them after k cycles.
+
+    ``skip_unchanged``: re-label only the support points whose label *can* have changed: a support
+    point whose robot bounding spheres miss the bounding sphere of every obstacle that moved, both where
+    the checker last labelled and at ``t + dt``, keeps its label (against the unchanged obstacles
+    nothing changed; against the moved ones it is free before and after). Exact, so the update is the
+    same as with every support point re-labelled; the support labels are taken to be those of the
+    world the checker holds when :meth:`DynamicUpdater.step` starts. Off with stale memory (a stale
+    label can become a support label).
     """
 
     allowance: int = 200
@@ -62,9 +77,12 @@ class CycleSettings:
     relabel_support: bool = True
     target: str = "centroid"
     damping: float = 0.01
+    memory_cycles: int = 0
+    memory_relabel: bool = False
+    skip_unchanged: bool = True
 
     def __post_init__(self):
-        for name in ("allowance",):
+        for name in ("allowance", "memory_cycles"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
                 raise InputError(f"{name}: expected a non-negative integer, got {v!r}")
@@ -92,13 +110,15 @@ class CycleReport:
     n_explore: int
     n_relabel: int
     n_targets: int
+    n_memory: int = 0                                # remembered configurations trained on again
+    n_kept: int = 0                                  # support configurations whose label provably did not change
     seconds: dict = field(default_factory=dict)      # COST_KEYS -> s
     mean_shift: float = 0.0                          # mean |dtheta| (normalised units) of shifted points
     scores: dict = field(default_factory=dict)       # filled by evaluate(): accuracy, recall, ...
 
     @property
     def n_labels(self) -> int:
-        """Ground-truth labels spent: new samples plus re-labelled support points."""
+        """Ground-truth labels spent: new samples plus re-labelled support (and memory) points."""
         return self.n_exploit + self.n_explore + self.n_relabel
 
     @property
@@ -202,6 +222,12 @@ class DynamicUpdater:
         self.rng = rng
         self.nearest = NearestPairs(robot, checker.obstacles) if heuristic.needs_motion else None
         self.reports: list[CycleReport] = []
+        self._memory: list[tuple[np.ndarray, np.ndarray]] = []     # (Q, labels) of recent cycles, oldest first
+        prims = robot.primitives                                     # bounding spheres for skip_unchanged
+        self._prim_joint = np.array([p.joint for p in prims], dtype=np.int64)
+        self._prim_offset = np.array([p.placement[:3, 3] for p in prims], dtype=float).reshape(-1, 3)
+        self._prim_radius = np.array([bounding_radius(p.shape, p.dims) for p in prims]) + checker.margin
+        self._obs_radius = np.array([bounding_radius(o.shape, o.dims) for o in checker.obstacles])
         self.support_ = self.support_parts_ = self.shift_index_ = None
         self.shifted_support_ = self.dtheta_ = self.shift_covariance_ = None
 
@@ -222,6 +248,32 @@ class DynamicUpdater:
                 counts[pick[n_full]] = rest
         n_explore = s.allowance - int(counts.sum())
         return counts, n_explore
+
+    def _may_change(self, Q, old_poses, new_poses) -> np.ndarray:
+        """Boolean (N,): rows of ``Q`` whose label can differ between the two obstacle poses. A row is
+        certainly unchanged when the bounding sphere of every robot primitive misses the bounding
+        sphere of every obstacle that moved, at both poses (one batched FK of the primitive centres)."""
+        moved = [k for k, (a, b) in enumerate(zip(old_poses, new_poses)) if not np.array_equal(a, b)]
+        if not moved:
+            return np.zeros(len(Q), dtype=bool)
+        c = self.robot.points(Q, self._prim_joint, self._prim_offset)                 # (N, P, 3)
+        O = np.array([old_poses[k][:3, 3] for k in moved] + [new_poses[k][:3, 3] for k in moved])
+        r = np.concatenate([self._obs_radius[moved]] * 2)
+        d2 = (c * c).sum(-1)[..., None] + (O * O).sum(-1) - 2.0 * (c @ O.T)           # (N, P, 2K)
+        reach = self._prim_radius[:, None] + r[None, :] + 1e-6
+        return (d2 <= reach * reach).any(axis=(1, 2))
+
+    def _remembered(self, support):
+        """The remembered configurations and their stored labels, oldest cycle first, without those that
+        are support points now (they are trained on, and re-labelled, as support points)."""
+        if not self._memory:
+            return np.zeros((0, self.robot.nq)), None
+        Q = np.vstack([q for q, _ in self._memory])
+        Y = np.concatenate([y for _, y in self._memory])
+        S = np.ascontiguousarray(support, dtype=float)
+        sv = {r.tobytes() for r in S}
+        keep = np.array([np.ascontiguousarray(r).tobytes() not in sv for r in Q], dtype=bool)
+        return Q[keep], Y[keep]
 
     def step(self, t: float, dt: float) -> CycleReport:
         """One cycle: move the model from the world at ``t`` to the world at ``t + dt``."""
@@ -263,33 +315,61 @@ class DynamicUpdater:
         Qa = np.vstack([Qx, Qe])
         sec["sampling"] = time.perf_counter() - t0
 
-        # 4: labels against the world at t + dt
+        # 4: labels against the world at t + dt (new samples, support set, memory if re-labelled)
+        t0 = time.perf_counter()
+        old_poses = [np.array(T) for T in checker.poses]
+        # (stale memory can make a stale label a support label: then every support point is re-labelled)
+        skip = s.relabel_support and s.skip_unchanged and M and not (s.memory_cycles and not s.memory_relabel)
+        sec["labelling"] = time.perf_counter() - t0
         world.next_state(t, dt).apply(checker)
         t0 = time.perf_counter()
         support_labels = None
-        n_relabel = 0
+        n_relabel = n_kept = 0
+        Qm, Ym_stale = self._remembered(support)
+        relabel_mem = s.memory_relabel and len(Qm) > 0
+        batch = [Qa] + ([Qm] if relabel_mem else [])
         if s.relabel_support and M:
-            uniq, inv = np.unique(support, axis=0, return_inverse=True)
+            need = self._may_change(support, old_poses, checker.poses) if skip else np.ones(M, dtype=bool)
+            uniq, inv = np.unique(support[need], axis=0, return_inverse=True)
             inv = inv.reshape(-1)
-            Y = label_for(self.model, checker, np.vstack([uniq, Qa]))
-            Ys, Ya = Y[:len(uniq)], Y[len(uniq):]
+            batch = [uniq] + batch
             n_relabel = len(uniq)
+            # distinct configurations kept (a per-link model can hold one in several parts)
+            n_kept = 0 if need.all() else len(np.unique(support, axis=0)) - n_relabel
+        Y = label_for(self.model, checker, np.vstack(batch))
+        if s.relabel_support and M:
+            Ys, Y = Y[:len(uniq)], Y[len(uniq):]
+            ps = model_parts(self.model)
+            full = np.concatenate([m.support_labels_ for _, m, _ in ps]).astype(np.int8)   # rows of `support`
+            rows = np.flatnonzero(need)
             if isinstance(self.model, PerLinkFastron):
-                support_labels = {key: Ys[inv[sl], c] for c, (key, sl) in enumerate(parts)}
+                part_of_row = np.empty(M, dtype=int)
+                for c, (_, sl) in enumerate(parts):
+                    part_of_row[sl] = c
+                full[rows] = Ys[inv, part_of_row[rows]]
+                support_labels = {key: full[sl] for key, sl in parts}
             else:
-                support_labels = Ys[inv]
+                full[rows] = Ys[inv]
+                support_labels = full
+        Ya = Y[:len(Qa)]
+        if relabel_mem:
+            Ym = Y[len(Qa):]
+            n_relabel += len(Qm)
         else:
-            Ya = label_for(self.model, checker, Qa)
-        sec["labelling"] = time.perf_counter() - t0
+            Ym = Ym_stale if len(Qm) else Ya[:0]
+        sec["labelling"] += time.perf_counter() - t0
 
-        # 5: warm-start update
+        # 5: warm-start update (on the memory too), then remember this cycle's new labels
         t0 = time.perf_counter()
-        self.model.update(Qa, Ya, support_labels=support_labels)
+        self.model.update(np.vstack([Qa, Qm]), np.concatenate([Ya, Ym]), support_labels=support_labels)
         sec["update"] = time.perf_counter() - t0
+        if s.memory_cycles > 0:
+            self._memory.append((Qa, Ya))
+            del self._memory[:-s.memory_cycles]
 
         rep = CycleReport(t=float(t + dt), heuristic=self.heuristic.name, n_support=M, n_exploit=len(Qx),
                           n_explore=len(Qe), n_relabel=n_relabel,
-                          n_targets=len(idx) if self.heuristic.needs_motion else 0, seconds=sec,
+                          n_targets=len(idx) if self.heuristic.needs_motion else 0, n_memory=len(Qm), n_kept=n_kept, seconds=sec,
                           mean_shift=mean_shift)
         self.reports.append(rep)
         return rep

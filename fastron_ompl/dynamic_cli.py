@@ -27,6 +27,11 @@ def add_arguments(p) -> None:
     p.add_argument("--exploration", type=float, default=None, help="exploration share (scene's)")
     p.add_argument("--target", choices=TARGET_MODES, default="centroid")
     p.add_argument("--shift", choices=("all", "sampled"), default="all")
+    p.add_argument("--memory-cycles", type=int, default=0,
+                   help="train on the new labels of the last k cycles again (default 0: none)")
+    p.add_argument("--memory-relabel", action="store_true", help="re-label the memory every cycle (spends labels)")
+    p.add_argument("--relabel-all", action="store_true",
+                   help="re-label every support point, also those no moving obstacle can have changed")
     p.add_argument("--test", type=int, default=5000, help="uniform test configurations per cycle (default 5000)")
     p.add_argument("--seed", type=int, default=0)
 
@@ -47,7 +52,8 @@ def run(args) -> int:
         allowance=ms.allowance if args.allowance is None else args.allowance, per_point=args.per_point,
         sigma=ms.sigma if args.sigma is None else args.sigma,
         exploration=ms.exploration if args.exploration is None else args.exploration,
-        target=args.target, shift=args.shift)
+        target=args.target, shift=args.shift, memory_cycles=args.memory_cycles,
+        memory_relabel=args.memory_relabel, skip_unchanged=not args.relabel_all)
     rng = np.random.default_rng(args.seed)
     world = make_world(scene, args.world, rng=np.random.default_rng([args.seed, 1]))
     world.advance(args.t0)

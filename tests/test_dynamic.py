@@ -82,7 +82,7 @@ def test_cycle_update_keeps_accuracy_on_a_slowly_moving_obstacle():
     assert accs[-3:].mean() >= accs[:3].mean() - 0.005, accs
     for r in reps:           # equal budget bookkeeping: exploitation + exploration = allowance
         assert r.n_exploit + r.n_explore == 100
-        assert r.n_relabel == r.n_support == r.n_targets
+        assert r.n_relabel + r.n_kept == r.n_support == r.n_targets
     assert upd.shifted_support_.shape == upd.support_.shape
     assert upd.shift_covariance_ is None          # truth-driven: dx is exact
 
@@ -157,6 +157,9 @@ def test_cli_dynamic(capsys):
     assert cli.main(["dynamic", str(SCENE2), "--cycles", "2", "--test", "300", "--heuristic", "gaussian"]) == 0
     out = capsys.readouterr().out
     assert "mean accuracy" in out and "heuristic gaussian" in out
+    assert cli.main(["dynamic", str(SCENE2), "--cycles", "2", "--test", "300", "--memory-cycles", "2",
+                     "--memory-relabel", "--relabel-all"]) == 0
+    assert cli.main(["dynamic", str(SCENE2), "--cycles", "1", "--memory-cycles", "-1"]) == 2
     assert cli.main(["dynamic", str(SCENE2), "--cycles", "0"]) == 2
     assert cli.main(["dynamic", str(scenes_dir() / "planar_2dof.yaml"), "--cycles", "1"]) == 2
 
@@ -175,3 +178,98 @@ def test_orbit_motion_keeps_radius_and_speed():
     assert spun.pose(np.pi / 2)[0, 1] == pytest.approx(-1.0)
     with pytest.raises(InputError, match="axis_point"):
         OrbitMotion(make_pose((0.0, 0.0, 0.2)))
+
+
+def _memory_run(relabel, k=2, cycles=4, allowance=40):
+    """Planar 2-DOF, 0.3 m/s: record what every update is trained on."""
+    scene = _scene(0.3, t_mid=0.3)
+    robot = scene.build_robot()
+    checker = GroundTruthChecker.from_scene(scene, robot, t=0.0)
+    rng = np.random.default_rng(4)
+    model = initial_model(scene.model, robot, checker, rng)
+    seen = []
+    update = model.update
+
+    def spy(Q, y, support_labels=None):
+        seen.append((np.array(Q), np.array(y)))
+        return update(Q, y, support_labels=support_labels)
+
+    model.update = spy
+    upd = DynamicUpdater(model, robot, checker, TruthWorld.from_scene(scene), "gaussian",
+                         CycleSettings(allowance=allowance, memory_cycles=k, memory_relabel=relabel), rng)
+    reps = [upd.step(0.1 * c, 0.1) for c in range(cycles)]
+    return scene, robot, seen, reps
+
+
+@pytest.mark.parametrize("relabel", [False, True])
+def test_label_memory_keeps_the_last_k_cycles(relabel):
+    """memory_cycles = 2: each update trains on this cycle's new labels plus the previous two cycles'
+    (same configurations, minus those that are support points now); re-labelled memory carries the
+    labels of the new world and is counted as labels spent, stale memory keeps the labels it was given."""
+    k, A = 2, 40
+    scene, robot, seen, reps = _memory_run(relabel, k=k, allowance=A)
+    truth = GroundTruthChecker.from_scene(scene, robot)
+    for c, ((Q, y), rep) in enumerate(zip(seen, reps)):
+        truth.set_poses(scene.obstacle_poses(rep.t))
+        old = np.vstack([seen[c - j][0][:A] for j in range(min(c, k), 0, -1)] or [np.zeros((0, 2))])
+        old_y = np.concatenate([seen[c - j][1][:A] for j in range(min(c, k), 0, -1)] or [np.zeros(0)])
+        Qm, ym = Q[A:], y[A:]
+        assert len(Qm) == rep.n_memory <= len(old)
+        assert len(old) - rep.n_memory <= rep.n_support       # only current support points left out
+        pos = [int(np.flatnonzero(np.all(old == q, axis=1))[0]) for q in Qm]   # each one was remembered
+        assert pos == sorted(pos)                              # oldest first
+        np.testing.assert_array_equal(ym, truth.labels(Qm) if relabel else old_y[pos])
+        assert rep.n_relabel == rep.n_support - rep.n_kept + (rep.n_memory if relabel else 0)
+        assert rep.n_kept == 0 or relabel                     # stale memory: every support point re-labelled
+    assert reps[-1].n_memory > A              # two cycles' worth, less the few that became support
+    if not relabel:                           # the stale labels really are stale somewhere
+        assert np.any(seen[-1][1][A:] != truth.labels(seen[-1][0][A:]))
+
+
+def test_no_memory_by_default():
+    _, _, seen, reps = _memory_run(False, k=0, allowance=30)
+    assert all(len(Q) == 30 for Q, _ in seen) and all(r.n_memory == 0 for r in reps)
+    with pytest.raises(InputError, match="memory_cycles"):
+        CycleSettings(memory_cycles=-1)
+
+
+def test_skipping_unchanged_support_labels_changes_nothing_but_the_labels_spent():
+    """Support points far from the moving box keep their labels without a check: the model after 6
+    cycles is the same as with every support point re-labelled, for fewer labels."""
+    out = {}
+    for skip in (False, True):
+        scene = _scene(0.3, omega=0.5, name=scenes_dir() / "planar_4dof_moving.yaml")
+        robot = scene.build_robot()
+        checker = GroundTruthChecker.from_scene(scene, robot, t=0.0)
+        rng = np.random.default_rng(2)
+        model = initial_model(scene.model, robot, checker, rng)
+        upd = DynamicUpdater(model, robot, checker, TruthWorld.from_scene(scene), "ik",
+                             CycleSettings(allowance=100, skip_unchanged=skip), rng)
+        reps = [upd.step(0.1 * c, 0.1) for c in range(6)]
+        S, _, _ = support_set(model)
+        out[skip] = (S, model.decision_function(robot.sample_uniform(500, np.random.default_rng(1))), reps)
+    np.testing.assert_array_equal(out[True][0], out[False][0])
+    np.testing.assert_array_equal(out[True][1], out[False][1])
+    kept = sum(r.n_kept for r in out[True][2])
+    assert kept > 0 and all(r.n_kept == 0 for r in out[False][2])
+    assert sum(r.n_labels for r in out[True][2]) == sum(r.n_labels for r in out[False][2]) - kept
+
+
+@pytest.mark.parametrize("name", ["planar_2dof_moving.yaml", "panda_moving.yaml"])
+def test_may_change_is_conservative(name):
+    """Every configuration whose ground-truth label differs between two obstacle poses is flagged."""
+    scene = _scene(0.5, omega=1.0, name=scenes_dir() / name, t_mid=0.5)
+    robot = scene.build_robot()
+    checker = GroundTruthChecker.from_scene(scene, robot)
+    upd = DynamicUpdater(None, robot, checker, TruthWorld.from_scene(scene), "gaussian", CycleSettings(),
+                         np.random.default_rng(0))
+    Q = robot.sample_uniform(1500, np.random.default_rng(9))
+    a, b = scene.obstacle_poses(0.0), scene.obstacle_poses(0.3)
+    checker.set_poses(a)
+    ya = checker.labels(Q)
+    checker.set_poses(b)
+    yb = checker.labels(Q)
+    flag = upd._may_change(Q, a, b)
+    assert np.any(ya != yb) and np.all(flag[ya != yb])
+    assert not flag.all()                                   # and it does leave some out
+    assert not upd._may_change(Q, a, a).any()        # nothing moved: nothing can change
