@@ -160,8 +160,9 @@ class ExpectedRBF:
             self.logdet_half = np.log(np.diagonal(L, axis1=1, axis2=2)).sum(axis=1)   # log |A_j|^1/2
             U = np.linalg.inv(L)                                   # (M, D, D); A_j^-1 = U^T U
             self.r, self.low_rank = D, False
-        self.W = U.transpose(2, 0, 1).reshape(D, M * self.r)                      # (D, M r)
-        self.c = np.einsum("mab,mb->ma", U, means).reshape(M * self.r)            # (M r,)
+        # column k M + j holds row k of U_j: the sum over k is then over contiguous blocks (fast)
+        self.W = np.ascontiguousarray(U.transpose(2, 1, 0)).reshape(D, self.r * M)            # (D, r M)
+        self.c = np.ascontiguousarray(np.einsum("mab,mb->am", U, means)).reshape(self.r * M)  # (r M,)
         self.rows = max(1, int(block) // max(M * self.r, 1))      # query rows per block (bounded memory)
 
     def __call__(self, X) -> np.ndarray:
@@ -172,10 +173,10 @@ class ExpectedRBF:
         out = np.empty((len(X), M))
         for s in range(0, len(X), self.rows):
             Xb = X[s:s + self.rows]
-            Z = Xb @ self.W                                        # (n, M r)
+            Z = Xb @ self.W                                        # (n, r M)
             Z -= self.c
             np.square(Z, out=Z)
-            z2 = Z.reshape(len(Z), M, r).sum(axis=2)
+            z2 = _sum_blocks(Z, r)
             if self.low_rank:                                      # ||x - m||^2 - ||R^-1 S^T (x - m)||^2
                 q = (Xb * Xb).sum(axis=1)[:, None] + self.m2[None, :] - 2.0 * (Xb @ self.means.T)
                 q -= z2
@@ -186,6 +187,16 @@ class ExpectedRBF:
             q -= self.logdet_half
             out[s:s + self.rows] = np.exp(q, out=q)
         return out
+
+
+def _sum_blocks(Z, r):
+    """``Z`` (n, r K) -> (n, K): the sum of its r column blocks (a plain reduction over a short
+    last axis is an order of magnitude slower in numpy)."""
+    K = Z.shape[1] // r
+    out = Z[:, :K].copy()
+    for k in range(1, r):
+        out += Z[:, k * K:(k + 1) * K]
+    return out
 
 
 def expected_rbf_kernel(X, means, covs, gamma: float, chunk: int = 2048) -> np.ndarray:
@@ -696,3 +707,85 @@ def make_probability_model(kind: str, model, robot, checker, rng: np.random.Gene
         return ProbabilisticFastron(model).fit(Q, checker.labels(Q))
     features = model.features if isinstance(model, Fastron) else JointFeatures(robot)
     return SignedDistanceGP(features, rng=rng).fit(Q, checker.distances(Q).distance)
+
+
+# ----------------------------------------------------------------------------- predicted models together
+
+class SharedPosteriorStack:
+    """Collision probabilities of several :class:`ProbabilisticFastron` that share one weight
+    posterior and carry closed-form support distributions (the predicted models of a horizon,
+    :func:`planners.spacetime.predict_horizon`), all computed with one matrix product per block.
+
+    The same formulas as :meth:`ProbabilisticFastron.moments` (the expected kernels of every model
+    and both moments come from one (D, 2 H M r) product instead of 2 H small ones); it only saves
+    the per-call overhead that dominates when the planner checks a handful of states at a time.
+    :meth:`applies` says whether a list of models qualifies.
+    """
+
+    def __init__(self, models, block: int = 1 << 22):
+        if not self.applies(models):
+            raise InputError("models: expected fitted ProbabilisticFastron sharing one posterior, "
+                             "each with a closed-form support distribution")
+        ref = models[0]
+        self.H, self.M = len(models), ref.n_support_
+        es = [e for m in models for e in m._uncertain[3:5]]             # per model: E[k], E[k^2]
+        self.low_rank, self.r, self.D = es[0].low_rank, es[0].r, es[0].D
+        D, r, M = self.D, self.r, self.M                                 # columns: (k, model, moment, j)
+        self.W = np.ascontiguousarray(np.stack([e.W.reshape(D, r, M) for e in es], axis=2)).reshape(D, -1)
+        self.c = np.ascontiguousarray(np.stack([e.c.reshape(r, M) for e in es], axis=1)).reshape(-1)
+        self.gamma = np.array([e.gamma for e in es]).reshape(self.H, 2, 1)
+        self.logdet = np.stack([e.logdet_half for e in es]).reshape(self.H, 2, self.M)
+        if self.low_rank:
+            means = np.concatenate([m._uncertain[3].means for m in models])     # (H M, D)
+            self.meansT = np.ascontiguousarray(means.T)
+            self.m2 = np.einsum("md,md->m", means, means).reshape(self.H, 1, self.M)
+        w = ref.w_
+        self.w0, self.w = float(w[0]), w[1:]
+        self.F0, self.F = ref._var_factor[0], ref._var_factor[1:]            # Var_w: sign ||phi F||^2 (+ phi^2 d)
+        self.sign = ref._var_sign
+        self.d0, self.d = (None, None) if ref._var_diag is None else (float(ref._var_diag[0]), ref._var_diag[1:])
+        self.dvar = ref._Sigma_diag[1:] + w[1:] ** 2
+        self.link = ref.link
+        self.rows = max(1, int(block) // max(2 * self.H * self.M * max(self.r, 1), 1))
+
+    @staticmethod
+    def applies(models) -> bool:
+        if len(models) < 2 or not all(isinstance(m, ProbabilisticFastron) and hasattr(m, "w_") for m in models):
+            return False
+        ref = models[0]
+        if not all(m._uncertain is not None and m._uncertain[0] == "closed" for m in models):
+            return False
+        e = ref._uncertain[3]
+        return all(m.w_ is ref.w_ and m._var_factor is ref._var_factor and m.model is ref.model
+                   and m._uncertain[3].low_rank == e.low_rank and m._uncertain[3].r == e.r
+                   and m._uncertain[3].M == e.M for m in models)
+
+    def collision_probability(self, X) -> np.ndarray:
+        """(H, N) ``P(collision)`` of the feature rows ``X`` under every model."""
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        H, M, r = self.H, self.M, self.r
+        out = np.empty((H, len(X)))
+        for s in range(0, len(X), self.rows):
+            Xb = X[s:s + self.rows]
+            n = len(Xb)
+            Z = Xb @ self.W
+            Z -= self.c
+            np.square(Z, out=Z)
+            q = _sum_blocks(Z, r).reshape(n, H, 2, M)                          # (n, H, 2, M)
+            if self.low_rank:
+                d2 = (Xb * Xb).sum(axis=1)[:, None] - 2.0 * (Xb @ self.meansT)  # (n, H M)
+                d2 = d2.reshape(n, H, 1, M) + self.m2
+                q = d2 - q
+                np.maximum(q, 0.0, out=q)
+            q *= -self.gamma
+            q -= self.logdet
+            E = np.exp(q, out=q)
+            Ek, Ek2 = E[:, :, 0, :], E[:, :, 1, :]                              # (n, H, M)
+            mu = self.w0 + Ek @ self.w                                         # (n, H)
+            Zv = Ek @ self.F + self.F0                                         # (n, H, r')
+            var = self.sign * np.einsum("nhk,nhk->nh", Zv, Zv)
+            if self.d is not None:
+                var += self.d0 + (Ek * Ek) @ self.d
+            var += np.maximum(Ek2 - Ek * Ek, 0.0) @ self.dvar
+            out[:, s:s + n] = predictive_probability(mu, var, self.link).T
+        return out

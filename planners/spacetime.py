@@ -41,6 +41,10 @@ class HorizonModel:
             raise InputError("horizon.times: expected finite, increasing times")
         self.times = times
         self.models = list(models)
+        # the predicted models share one posterior: answer them together (one product per block)
+        from fastron_ompl.probabilistic import SharedPosteriorStack
+
+        self._stack = SharedPosteriorStack(self.models[1:]) if SharedPosteriorStack.applies(self.models[1:]) else None
 
     @property
     def t(self) -> float:
@@ -58,7 +62,16 @@ class HorizonModel:
         Q = np.atleast_2d(np.asarray(Q, dtype=float))
         feats: dict = {}
         out = []
-        for m in self.models:
+        models = self.models
+        if self._stack is not None:
+            m0 = models[0]
+            X = m0._phi(Q) if isinstance(m0, ProbabilisticFastron) else self.models[1]._phi(Q)
+            if isinstance(m0, ProbabilisticFastron) and m0.model is self.models[1].model:
+                first = np.asarray(m0.collision_probability(Q, X=X), dtype=float)
+            else:
+                first = np.asarray(m0.collision_probability(Q), dtype=float)
+            return np.vstack([first[None, :], self._stack.collision_probability(X)])
+        for m in models:
             if isinstance(m, ProbabilisticFastron):
                 key = id(m.model)
                 if key not in feats:
