@@ -292,6 +292,7 @@ class ReplanningLoop:
         self.n_failures = 0
         self.n_cycles = 0
         self.n_replans = 0
+        self.n_goal_rejected = 0                 # plans skipped because the model rejects the goal
         self.t_last_replan = -np.inf
         self.train_seconds = 0.0
         self._prior_precision = None
@@ -405,15 +406,17 @@ class ReplanningLoop:
         return (float(p.max()) if len(p) else 0.0), D, p
 
     def _plan(self, model, q, seed: int):
-        from .setup import plan
-
-        res = plan(self.robot, model, q, self.goal, planner=self.s.planner, p_max=self.s.p_max,
-                   time_limit=self.s.plan_time, seed=seed, resolution=self.s.check_resolution)
-        return res.path if res.solved and len(res.path) >= 2 else None
+        return self._plan_relaxed(model, q, seed, self.s.p_max)
 
     def _plan_relaxed(self, model, q, seed: int, p_max: float):
         from .setup import plan
 
+        # the goal is a single state: when the model rejects it the planner cannot succeed and only
+        # waits for its time limit (RRTConnect keeps sampling for a goal tree), so skip the call
+        # (same answer, judged by the same model call the validity checker makes)
+        if float(model.collision_probability(self.goal[None, :])[0]) > p_max:
+            self.n_goal_rejected += 1
+            return None
         res = plan(self.robot, model, q, self.goal, planner=self.s.planner, p_max=p_max,
                    time_limit=self.s.plan_time, seed=seed, resolution=self.s.check_resolution)
         return res.path if res.solved and len(res.path) >= 2 else None
