@@ -1,0 +1,57 @@
+"""Summary of a sweep CSV without running anything (safe while the sweep is still appending to it):
+the Markdown table of ``fastron-ompl sweep`` plus the issue's two checks per cell, and the plot.
+
+    .venv/bin/python bench/sweep_report.py --csv bench/results/sweep.csv --plot bench/results/sweep.png
+
+Checks: ``collision <= p_max`` holds when the upper end of the Wilson 95 % interval of the collision
+rate is at or below ``p_max``; ``success >= 90 %`` is reported on the point estimate and on the
+interval (``yes`` when the lower end is >= 0.9, ``no`` when the upper end is below, else ``open``).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from planners.sweep import format_table, plot_summary, read_rows, summarise  # noqa: E402
+
+
+def checks_table(summary) -> str:
+    lines = ["| variant | p_max | episodes | collision upper 95 % | <= p_max? | success [95% CI] | >= 90 %? |",
+             "|---|---|---|---|---|---|---|"]
+    for s in summary:
+        hi = s["collision_ci"][1]
+        slo, shi = s["success_ci"]
+        ok_c = "yes" if hi <= s["p_max"] else "no"
+        ok_s = "yes" if slo >= 0.9 else ("no" if shi < 0.9 else "open")
+        lines.append(f"| {s['variant']} | {s['p_max']:g} | {s['n']} | {hi:.3f} | {ok_c} | "
+                     f"{s['success_rate']:.3f} [{slo:.3f}, {shi:.3f}] | {ok_s} |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--csv", default=str(ROOT / "bench" / "results" / "sweep.csv"))
+    p.add_argument("--plot", default=str(ROOT / "bench" / "results" / "sweep.png"))
+    p.add_argument("--p-max", default=None, help="only these thresholds (comma-separated)")
+    a = p.parse_args(argv)
+    rows = [r for r in read_rows(a.csv) if not r.get("error")]
+    if a.p_max:
+        keep = {float(v) for v in a.p_max.split(",")}
+        rows = [r for r in rows if float(r["p_max"]) in keep]
+    n_err = sum(1 for r in read_rows(a.csv) if r.get("error"))
+    summary = summarise(rows)
+    print(f"{len(rows)} episodes ({n_err} error rows left out) from {a.csv}\n")
+    print(format_table(summary, markdown=True))
+    print()
+    print(checks_table(summary))
+    if a.plot:
+        print(f"\nwrote {plot_summary(summary, a.plot)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
