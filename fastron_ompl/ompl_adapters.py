@@ -177,13 +177,23 @@ class BatchedMotionValidator(ob.MotionValidator):
     motion is rejected when any of them is above ``p_max`` (the first such state is the failure
     point reported by :meth:`check_motion_last_valid`).
 
+    ``stride`` (default 8): coarse to fine in two batches, the way OMPL's validator checks the end
+    state and bisects before it reaches neighbouring states: first every ``stride``-th state and the
+    end state, then, only if they all pass, the rest. An obstacle that blocks the motion over
+    ``stride`` or more states is found by the first, small batch (most rejected motions of a
+    sampling planner), a valid motion costs one extra call. ``stride=1``: a single batch. The verdict
+    is the same either way.
+
     Counters: ``n_motions``, ``n_invalid``, ``n_states`` (states evaluated), ``n_model_calls``.
     """
 
-    def __init__(self, si, model, p_max: float = 0.05):
+    def __init__(self, si, model, p_max: float = 0.05, stride: int = 8):
         super().__init__(si)
         self.model = _check_model(model)
         self.p_max = check_p_max(p_max)
+        if int(stride) < 1:
+            raise InputError(f"stride: expected a positive integer, got {stride!r}")
+        self.stride = int(stride)
         self._space = si.getStateSpace()  # not si: see the module notes (reference cycle)
         self.nq = int(si.getStateDimension())
         self.n_motions = 0
@@ -205,10 +215,34 @@ class BatchedMotionValidator(ob.MotionValidator):
         self.n_states += len(Q)
         return np.asarray(self.model.collision_probability(Q), dtype=float)
 
+    def _first_invalid(self, Q, exact_first: bool) -> int:
+        """Index of a state of ``Q`` above ``p_max`` (the first one if ``exact_first``), -1 if none."""
+        n = len(Q)
+        coarse = np.zeros(n, dtype=bool)
+        coarse[self.stride - 1::self.stride] = True
+        coarse[-1] = True
+        idx = np.flatnonzero(coarse)
+        if len(idx) < n:
+            bad = np.flatnonzero(self._probabilities(Q[idx]) > self.p_max)
+            if bad.size:
+                k = int(idx[bad[0]])
+                if not exact_first:
+                    return k
+                rest = np.flatnonzero(~coarse[:k])  # an earlier failure can only be a fine state
+            else:
+                k, rest = -1, np.flatnonzero(~coarse)
+        else:
+            k, rest = -1, idx
+        if len(rest):
+            bad = np.flatnonzero(self._probabilities(Q[rest]) > self.p_max)
+            if bad.size:
+                return int(rest[bad[0]])
+        return k
+
     def checkMotion(self, s1, s2, *rest) -> bool:
         self.n_motions += 1
         _, _, Q = self._segment(s1, s2)
-        ok = bool(np.all(self._probabilities(Q) <= self.p_max))
+        ok = self._first_invalid(Q, exact_first=False) < 0
         if not ok:
             self.n_invalid += 1
         return ok
@@ -221,13 +255,11 @@ class BatchedMotionValidator(ob.MotionValidator):
         """
         self.n_motions += 1
         qa, qb, Q = self._segment(s1, s2)
-        bad = np.flatnonzero(self._probabilities(Q) > self.p_max)
-        if bad.size == 0:
+        k = self._first_invalid(Q, exact_first=True)
+        if k < 0:
             return True, qb, 1.0
         self.n_invalid += 1
-        k = int(bad[0])
-        n = len(Q)
-        return False, (qa if k == 0 else Q[k - 1]), k / n
+        return False, (qa if k == 0 else Q[k - 1]), k / len(Q)
 
     def segment_risk(self, s1, s2) -> float:
         """Union bound on the probability that the motion collides: ``min(1, sum_j p_j)``."""

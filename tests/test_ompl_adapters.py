@@ -111,7 +111,7 @@ def test_check_motion_is_one_batched_call_at_space_resolution(planar4, rng):
     scene, robot, gt = planar4
     space, si = _si(robot, resolution=0.005)
     model = CountingModel(gt)
-    mv = BatchedMotionValidator(si, model, p_max=0.05)
+    mv = BatchedMotionValidator(si, model, p_max=0.05, stride=1)
     si.setMotionValidator(mv)
     si.setStateValidityChecker(ProbabilisticValidityChecker(si, GroundTruthModel(gt)))
     si.setup()
@@ -135,6 +135,33 @@ def test_check_motion_is_one_batched_call_at_space_resolution(planar4, rng):
         n_bad += not ok
     assert n_ok and n_bad
     assert mv.n_motions == 80 and mv.n_invalid == 2 * n_bad
+
+
+def test_coarse_to_fine_motion_check_same_verdict_fewer_states(planar4, rng):
+    """stride 8: every 8th state and the end first, the rest only if they pass; same verdicts and the
+    same first invalid state as one batch, at most two model calls, and fewer states on rejections."""
+    scene, robot, gt = planar4
+    space, si = _si(robot, resolution=0.002)
+    one, two = CountingModel(gt), CountingModel(gt)
+    mv1 = BatchedMotionValidator(si, one, p_max=0.05, stride=1)
+    mv8 = BatchedMotionValidator(si, two, p_max=0.05, stride=8)
+    si.setMotionValidator(mv8)
+    si.setup()
+    n_bad = 0
+    for _ in range(60):
+        qa, qb = robot.sample_uniform(2, rng)
+        a, b = array_to_state(space, qa), array_to_state(space, qb)
+        calls = len(two.batches)
+        ok = mv8.checkMotion(a, b)
+        assert ok == mv1.checkMotion(a, b)
+        assert len(two.batches) - calls in (1, 2)
+        assert mv8.check_motion_last_valid(a, b)[2] == mv1.check_motion_last_valid(a, b)[2]
+        n_bad += not ok
+    assert n_bad >= 10
+    states = lambda m: sum(len(q) for q in m.batches)  # noqa: E731
+    assert states(two) < 0.8 * states(one)
+    with pytest.raises(InputError, match="stride"):
+        BatchedMotionValidator(si, one, stride=0)
 
 
 def test_last_valid_and_segment_risk(planar4):
