@@ -17,16 +17,24 @@ from . import kernels
 from .errors import InputError
 from .features import apply_features
 
-KERNELS = ("rbf", "rq")
+KERNELS = ("rbf", "rq", "crbf")
+CRBF_P = 4  # compact RBF exponent: (1 - gamma r^2 / p)^p -> exp(-gamma r^2) as p grows
 
 
 def kernel_matrix(A: np.ndarray, B: np.ndarray, gamma: float, kind: str = "rbf") -> np.ndarray:
-    """K[i, j] = k(A_i, B_j): RBF ``exp(-gamma r^2)`` or rational quadratic ``(1 + gamma/2 r^2)^-2``."""
+    """K[i, j] = k(A_i, B_j): RBF ``exp(-gamma r^2)``, rational quadratic ``(1 + gamma/2 r^2)^-2``,
+    or compact RBF ``max(0, 1 - gamma r^2 / p)^p`` (p = :data:`CRBF_P`): the RBF's shape near 0 with
+    support radius ``sqrt(p / gamma)``, so far support points cost nothing at query time."""
     r2 = (A * A).sum(1)[:, None] + (B * B).sum(1)[None, :] - 2.0 * (A @ B.T)
     np.maximum(r2, 0.0, out=r2)
     if kind == "rbf":
         np.multiply(r2, -gamma, out=r2)
         return np.exp(r2, out=r2)
+    if kind == "crbf":
+        np.multiply(r2, -gamma / CRBF_P, out=r2)
+        r2 += 1.0
+        np.maximum(r2, 0.0, out=r2)
+        return np.power(r2, CRBF_P, out=r2)
     r2 *= 0.5 * gamma
     r2 += 1.0
     np.square(r2, out=r2)
@@ -204,15 +212,26 @@ class Fastron:
         self._ST = np.ascontiguousarray(self._S.T, dtype=np.float32)
         self._a = self.alpha_.astype(self.dtype)
         self._cutoff = kernels.cutoff_for(self._a)
+        if self.kernel == "crbf":
+            # cell list on a 3-D projection of the support features (their top principal axes)
+            self._P = projection3(self._S)
+            self._cells = kernels.cell_list(self._S @ self._P.T, support_radius(self.gamma))
 
     # ------------------------------------------------------------------ queries
     @property
     def n_support_(self) -> int:
         return len(self.alpha_)
 
+    def _compiled_decision(self, X, with_mass=False):
+        if self.kernel == "crbf":
+            return kernels.decision_compact(X, self._S, self._a, self._P, self._cells,
+                                            self.gamma / CRBF_P, CRBF_P, with_mass)
+        return kernels.decision(X, self._ST, self._a, self.gamma, self.kernel, with_mass=with_mass,
+                                cutoff=self._cutoff)
+
     def _decision_features(self, X) -> np.ndarray:
         if kernels.COMPILED and self.dtype == np.float32:
-            return kernels.decision(X, self._ST, self._a, self.gamma, self.kernel, cutoff=self._cutoff)
+            return self._compiled_decision(X)
         out = np.empty(len(X))
         S, a = self._S, self._a
         if len(a) == 0:
@@ -229,8 +248,7 @@ class Fastron:
         self._check_fitted()
         X = self._phi(Q) if X is None else X
         if kernels.COMPILED and self.dtype == np.float32:
-            F, M = kernels.decision(X, self._ST, self._a, self.gamma, self.kernel, with_mass=True,
-                                    cutoff=self._cutoff)
+            F, M = self._compiled_decision(X, with_mass=True)
         else:
             K = kernel_matrix(np.asarray(X, dtype=float), self.support_features_, self.gamma, self.kernel)
             F, M = K @ self.alpha_, K @ np.abs(self.alpha_)
@@ -269,3 +287,23 @@ class Fastron:
     def get_params(self) -> dict:
         return {"gamma": self.gamma, "beta": self.beta, "kernel": self.kernel, "memory": self.memory,
                 "max_updates": self.max_updates, "max_support_points": self.max_support_points}
+
+
+def support_radius(gamma: float) -> float:
+    """Radius in feature space beyond which the compact RBF kernel is exactly 0."""
+    return float(np.sqrt(CRBF_P / gamma))
+
+
+def projection3(S: np.ndarray) -> np.ndarray:
+    """(3, D) float32 with orthonormal rows: the top principal axes of the rows of ``S`` (padded
+    with zero rows when D < 3). Projections never increase distances, so a cell list on ``S P^T``
+    finds every support point within any radius."""
+    S = np.asarray(S, dtype=np.float64)
+    D = S.shape[1]
+    P = np.zeros((3, D))
+    if len(S) > 1:
+        _, _, Vt = np.linalg.svd(S - S.mean(0), full_matrices=False)
+        P[:min(3, len(Vt))] = Vt[:3]
+    else:
+        P[:min(3, D), :min(3, D)] = np.eye(min(3, D))
+    return np.ascontiguousarray(P, dtype=np.float32)

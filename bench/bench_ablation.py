@@ -1,0 +1,99 @@
+"""What each modelling choice buys on Panda (issue 2): accuracy, recall and query cost per variant.
+
+    .venv/bin/python bench/bench_ablation.py [--variants shipped rbf ...] [--test 20000]
+
+Every variant is the scene's own model settings (``panda_shelf``) with a few overrides, trained with
+the same seed and scored on the same held-out uniform configurations against coal; query cost is
+batched ``collides`` on 5 000 of them, with coal on the same configurations in the same run (the
+ratio is what to compare; this machine is shared). Prints a markdown table and writes JSON.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from fastron_ompl.active_learning import train_model  # noqa: E402
+from fastron_ompl.collision import GroundTruthChecker  # noqa: E402
+from fastron_ompl.scene import load_scene, scenes_dir  # noqa: E402
+
+# name -> (ModelSettings overrides, what it shows)
+VARIANTS = {
+    "shipped": ({}, "per URDF link, FK points, RQ kernel, gamma 20, 6 mm label margin"),
+    "rbf": ({"kernel": "rbf"}, "RBF instead of RQ"),
+    "rbf_beta10": ({"kernel": "rbf", "beta": 10.0}, "RBF, conditional bias 10 instead of 100"),
+    "no_margin": ({"label_margin": 0.0}, "labels without the safety margin"),
+    "crbf": ({"kernel": "crbf"}, "compact RBF (0 beyond sqrt(4/gamma)): cell-list queries"),
+    "crbf_gamma60": ({"kernel": "crbf", "gamma": 60.0}, "compact RBF, narrower"),
+    "rbf_gamma60": ({"kernel": "rbf", "gamma": 60.0}, "RBF, narrower"),
+    "cap1500": ({"max_support_points": 1500}, "at most 1 500 support points per link"),
+    "split_joint": ({"split": "joint"}, "one model per moving joint instead of per link"),
+    "one_model": ({"per_link": False, "kernel": "rbf"}, "one FK model over the whole arm (reference-like)"),
+}
+
+
+def per_config_us(fn, Q, repeat=3) -> float:
+    best = np.inf
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn(Q)
+        best = min(best, time.perf_counter() - t)
+    return best / len(Q) * 1e6
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--scene", default="panda_shelf")
+    ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    ap.add_argument("--test", type=int, default=20000)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "ablation.json"))
+    args = ap.parse_args(argv)
+
+    scene = load_scene(scenes_dir() / f"{args.scene}.yaml")
+    robot = scene.build_robot()
+    coal = GroundTruthChecker.from_scene(scene, robot, backend="coal")
+    Qt = robot.sample_uniform(args.test, np.random.default_rng(args.seed + 1))
+    yt = coal.labels(Qt)
+    coll = yt == 1
+    Qs = Qt[:5000]
+    rows = []
+    print(f"# {args.scene}: {args.test} held-out, {coll.mean():.3f} colliding; {platform.node()}, "
+          f"{time.strftime('%Y-%m-%d')}", flush=True)
+    print("| variant | what | accuracy | recall | specificity | support pts | labels | train s "
+          "| model us/q | coal us/q | coal/model |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for name in args.variants:
+        over, what = VARIANTS[name]
+        settings = dataclasses.replace(scene.model, **over)
+        t = time.perf_counter()
+        model = train_model(settings, robot, coal, np.random.default_rng(args.seed))
+        train_s = time.perf_counter() - t
+        p = model.predict(Qt)
+        model.collides(Qs[:10])  # compile / pack outside the timing
+        m_us = per_config_us(model.collides, Qs)
+        c_us = per_config_us(coal.collides, Qs)
+        row = dict(variant=name, what=what, accuracy=float(np.mean(p == yt)), recall=float(np.mean(p[coll] == 1)),
+                   specificity=float(np.mean(p[~coll] == -1)), support=int(model.n_support_),
+                   labels=int(model.n_labels_), train_s=train_s, model_us=m_us, coal_us=c_us)
+        rows.append(row)
+        print(f"| {name} | {what} | {row['accuracy']:.4f} | {row['recall']:.4f} | {row['specificity']:.4f} "
+              f"| {row['support']} | {row['labels']} | {train_s:.0f} | {m_us:.1f} | {c_us:.1f} | "
+              f"{c_us / m_us:.2f}x |", flush=True)
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps({"scene": args.scene, "test": args.test, "seed": args.seed,
+                                          "date": time.strftime("%Y-%m-%d"), "rows": rows}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
