@@ -41,22 +41,6 @@ def kernel_matrix(A: np.ndarray, B: np.ndarray, gamma: float, kind: str = "rbf")
     return np.reciprocal(r2, out=r2)
 
 
-def gram_column(X: np.ndarray, sq: np.ndarray, i: int, gamma: float, kind: str = "rbf") -> np.ndarray:
-    """``kernel_matrix(X, X[i:i+1])[:, 0]`` (the same numbers) with the row norms ``sq = (X*X).sum(1)``
-    given (RBF and RQ; any other kind goes through ``kernel_matrix``)."""
-    if kind not in ("rbf", "rq"):
-        return kernel_matrix(X, X[i:i + 1], gamma, kind)[:, 0]
-    r2 = sq + sq[i:i + 1] - 2.0 * (X @ X[i:i + 1].T)[:, 0]
-    np.maximum(r2, 0.0, out=r2)
-    if kind == "rbf":
-        np.multiply(r2, -gamma, out=r2)
-        return np.exp(r2, out=r2)
-    r2 *= 0.5 * gamma
-    r2 += 1.0
-    np.square(r2, out=r2)
-    return np.reciprocal(r2, out=r2)
-
-
 class Fastron:
     """Sparse kernel perceptron collision model, scikit-learn style.
 
@@ -151,14 +135,15 @@ class Fastron:
     def _train(self, Q, X, y, alpha, F):
         n = len(X)
         Xk = X.astype(self.dtype)
-        sq = (Xk * Xk).sum(1)         # row norms once, not per Gram column
         cache: dict[int, np.ndarray] = {}
         budget = int(self.cache_mb * 2**20 / (n * np.dtype(self.dtype).itemsize)) if n else 0
 
         def column(i):
             c = cache.get(i)
             if c is None:
-                c = gram_column(Xk, sq, i, self.gamma, self.kernel)
+                # kernel_matrix's own row norms: X is often F-ordered here (column selections), where
+                # norms summed once over the whole X differ in the last bit and change the training path
+                c = kernel_matrix(Xk, Xk[i:i + 1], self.gamma, self.kernel)[:, 0]
                 if len(cache) < budget:
                     cache[i] = c
             return c

@@ -1,18 +1,8 @@
-"""Fastron training computes Gram columns with the row norms precomputed: the same numbers as
-kernel_matrix, so training is unchanged."""
+"""Fastron training takes its Gram columns from kernel_matrix."""
 import numpy as np
 import pytest
 
-from fastron_ompl.fastron import KERNELS, Fastron, gram_column, kernel_matrix
-
-
-@pytest.mark.parametrize("kind", KERNELS)
-@pytest.mark.parametrize("dim", [2, 7, 21])
-def test_gram_column_equals_kernel_matrix(kind, dim):
-    X = np.random.default_rng(dim).standard_normal((300, dim)).astype(np.float32)
-    sq = (X * X).sum(1)
-    for i in (0, 17, 299):
-        np.testing.assert_array_equal(gram_column(X, sq, i, 4.0, kind), kernel_matrix(X, X[i:i + 1], 4.0, kind)[:, 0])
+from fastron_ompl.fastron import Fastron, kernel_matrix
 
 
 def test_training_matches_a_kernel_matrix_reference():
