@@ -11,6 +11,8 @@ Labels: ``+1`` = collision, ``-1`` = free.
 """
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from . import kernels
@@ -195,7 +197,14 @@ class Fastron:
         """Query-time copies of the support set: float32, support points column-wise."""
         self._S = self.support_features_.astype(self.dtype)
         self._ST = np.ascontiguousarray(self._S.T, dtype=np.float32)
-        self._a = self.alpha_.astype(self.dtype)
+        if self.alpha_.size and np.abs(self.alpha_).max() > np.finfo(self.dtype).max / 10:
+            # unregularised perceptron updates on a near-singular Gram matrix (close support points
+            # with opposite labels, a narrow or compact kernel, a large beta): the model is unusable
+            warnings.warn(f"Fastron: weights reached {np.abs(self.alpha_).max():.3g}, beyond {self.dtype.__name__} "
+                          f"(training diverged; try a smaller beta or gamma, or kernel='rbf')",
+                          RuntimeWarning, stacklevel=3)
+        with np.errstate(over="ignore"):
+            self._a = self.alpha_.astype(self.dtype)
         self._cutoff = kernels.cutoff_for(self._a)
         if self.kernel == "crbf":
             # cell list on a 3-D projection of the support features (their top principal axes)

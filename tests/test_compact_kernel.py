@@ -61,3 +61,12 @@ def test_per_link_compact_model_matches_its_parts(planar4):
     got = model.collides(Q)
     assert np.mean(got == dense) > 0.999          # float32 sums vs float64: ties at F ~ 0 only
     assert np.mean(np.where(got, 1, -1) == gt.labels(Q)) > 0.9
+
+
+def test_weights_beyond_float32_warn_instead_of_silently_overflowing():
+    rng = np.random.default_rng(0)
+    Q = rng.uniform(-1, 1, (200, 2))
+    m = Fastron(gamma=1.0).fit(Q, np.where(Q[:, 0] > 0, 1, -1))
+    m.alpha_ = m.alpha_ * 1e40          # what a diverged training run leaves behind
+    with pytest.warns(RuntimeWarning, match="training diverged"):
+        m._set_query_arrays()
