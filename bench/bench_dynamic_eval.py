@@ -16,12 +16,14 @@ Set-up otherwise as ``bench_dynamic.py`` / ``bench_dynamic_sigma.py`` (same ``sc
 orbit motions, same initial model per seed, per-run rng ``[seed, budget, 7]``, truth-driven world,
 exploration share of the scene, support re-labelled on top of the budget). Heuristics: ``gaussian``
 and ``ik`` (``N(theta + J^+ dx, sigma^2 I)``, 2 nq samples per support point, the first one at the
-shifted point). Memory specs (``--memory``): ``0`` (none, the reference Fastron), ``stale:k`` (the last k
+shifted point); ``oracle`` (a reference, not a heuristic: every exploitation label within +-2 cm of
+the true boundary at t + dt, see :class:`OracleBoundary`). Memory specs (``--memory``): ``0`` (none, the reference Fastron), ``stale:k`` (the last k
 cycles' new labels trained on again, labels not refreshed, dropped after k cycles), ``relabel:k``
 (the same, re-labelled against the new world every cycle: extra labels, counted).
 
-Output ``bench/results/dynamic_eval_<scene>.json``; ``--table`` / ``--plot`` read every
-``dynamic_eval_*.json`` and print the markdown tables / write ``bench/results/dynamic_eval.png``.
+Output ``bench/results/dynamic_eval_<scene>.json``; ``--summary`` / ``--table`` / ``--plot`` read every
+``dynamic_eval_*.json`` (``--glob``) and print the one-row-per-case summary / all markdown tables /
+write ``bench/results/dynamic_eval.png``.
 
     .venv/bin/python bench/bench_dynamic_eval.py --scenes planar_2dof_moving --seeds 10
     .venv/bin/python bench/bench_dynamic_eval.py --table --plot
@@ -428,9 +430,9 @@ def summary(runs, memory="0") -> str:
     keys = sorted({(r["scene"], r["omega"]) for r in runs}, key=lambda k: (list(DEFAULTS).index(k[0]), k[1]))
     has_oracle = any(r["heuristic"] == "oracle" for r in runs)
     L = ["| scene | motion | speed m/s | target | budget to target: Gaussian / IK (IK / Gaussian) | "
-         "IK budget / Gaussian budget at equal mean accuracy, uniform set, B = grid[1:] | same, boundary set |" +
-         (" oracle, boundary set |" if has_oracle else ""),
-         "|---|---|---|---|---|---|---|" + ("---|" if has_oracle else "")]
+         "IK budget / B at equal mean accuracy, uniform set (B = 2nd ... last grid budget) | same, boundary set |" +
+         (" oracle, uniform set | oracle, boundary set |" if has_oracle else ""),
+         "|---|---|---|---|---|---|---|" + ("---|---|" if has_oracle else "")]
     for scene, omega in keys:
         rs = _sel(runs, scene=scene, omega=omega)
         bs = sorted({r["budget"] for r in rs})
@@ -448,7 +450,7 @@ def summary(runs, memory="0") -> str:
             g, i = need["gaussian"][0], need["ik"][0]
             ratio = f"{i / g:.2f}" if g and i else "n/a"
             cells = []
-            for h, test in (("ik", "uniform"), ("ik", "boundary"), ("oracle", "boundary")):
+            for h, test in (("ik", "uniform"), ("ik", "boundary"), ("oracle", "uniform"), ("oracle", "boundary")):
                 if h == "oracle" and not has_oracle:
                     continue
                 ri = _sel(rs, speed=speed, heuristic=h)
@@ -483,6 +485,7 @@ def plot(runs, path, memory="0"):
         vmax, omax = speeds[-1], omegas[-1]
         b_mid = bs[(len(bs) - 1) // 2]
         ax = axes[0, j]
+        n_seeds = len(_sel(rs, speed=vmax, omega=omax, budget=b_mid, heuristic="gaussian"))
         for h in cols:
             sel = _sel(rs, speed=vmax, omega=omax, budget=b_mid, heuristic=h)
             if sel:
@@ -492,7 +495,7 @@ def plot(runs, path, memory="0"):
                 ax.plot(x, m, color=cols[h], label=f"{NAMES[h]} (sigma {sel[0]['sigma']:g})")
                 ax.fill_between(x, m - 2 * se, m + 2 * se, color=cols[h], alpha=0.2)
         ax.set_title(f"{scene}: {vmax:g} m/s, {_motion(omax)}, budget {b_mid}\nuniform test set, "
-                     f"{len(sel)}-seed mean +- 2 s.e.", fontsize=8)
+                     f"{n_seeds}-seed mean +- 2 s.e.", fontsize=8)
         ax.set_xlabel("cycle")
         ax.set_ylabel("accuracy")
         ax.legend(fontsize=7)
