@@ -23,11 +23,15 @@ KERNELS = ("rbf", "rq", "crbf")
 CRBF_P = 4  # compact RBF exponent: (1 - gamma r^2 / p)^p -> exp(-gamma r^2) as p grows
 
 
-def kernel_matrix(A: np.ndarray, B: np.ndarray, gamma: float, kind: str = "rbf") -> np.ndarray:
+def kernel_matrix(A: np.ndarray, B: np.ndarray, gamma: float, kind: str = "rbf", sq_a=None) -> np.ndarray:
     """K[i, j] = k(A_i, B_j): RBF ``exp(-gamma r^2)``, rational quadratic ``(1 + gamma/2 r^2)^-2``,
     or compact RBF ``max(0, 1 - gamma r^2 / p)^p`` (p = :data:`CRBF_P`): the RBF's shape near 0 with
-    support radius ``sqrt(p / gamma)``, so far support points cost nothing at query time."""
-    r2 = (A * A).sum(1)[:, None] + (B * B).sum(1)[None, :] - 2.0 * (A @ B.T)
+    support radius ``sqrt(p / gamma)``, so far support points cost nothing at query time.
+
+    ``sq_a``: ``(A * A).sum(1)`` when the caller already has it (training asks for many columns
+    against the same ``A``); the result is the same, bit for bit."""
+    sa = (A * A).sum(1) if sq_a is None else sq_a
+    r2 = sa[:, None] + (B * B).sum(1)[None, :] - 2.0 * (A @ B.T)
     np.maximum(r2, 0.0, out=r2)
     if kind == "rbf":
         np.multiply(r2, -gamma, out=r2)
@@ -137,15 +141,16 @@ class Fastron:
     def _train(self, Q, X, y, alpha, F):
         n = len(X)
         Xk = X.astype(self.dtype)
+        sq = (Xk * Xk).sum(1)   # kernel_matrix's own row norms of Xk (same expression), once per fit
         cache: dict[int, np.ndarray] = {}
         budget = int(self.cache_mb * 2**20 / (n * np.dtype(self.dtype).itemsize)) if n else 0
 
         def column(i):
             c = cache.get(i)
             if c is None:
-                # kernel_matrix's own row norms: X is often F-ordered here (column selections), where
-                # norms summed once over the whole X differ in the last bit and change the training path
-                c = kernel_matrix(Xk, Xk[i:i + 1], self.gamma, self.kernel)[:, 0]
+                # X is often F-ordered here (column selections): the row norm of X[i] alone is summed in
+                # another order than inside (X * X).sum(1), so kernel_matrix still computes that one
+                c = kernel_matrix(Xk, Xk[i:i + 1], self.gamma, self.kernel, sq_a=sq)[:, 0]
                 if len(cache) < budget:
                     cache[i] = c
             return c

@@ -1,8 +1,23 @@
-"""Fastron training takes its Gram columns from kernel_matrix."""
+"""Fastron training takes its Gram columns from kernel_matrix (row norms of the training features
+computed once per fit and passed in: the same numbers)."""
 import numpy as np
 import pytest
 
-from fastron_ompl.fastron import Fastron, kernel_matrix
+from fastron_ompl.fastron import KERNELS, Fastron, kernel_matrix
+
+
+@pytest.mark.parametrize("kind", KERNELS)
+@pytest.mark.parametrize("dim", [2, 7, 21])
+@pytest.mark.parametrize("order", ["C", "F"])
+def test_precomputed_row_norms_give_the_same_columns(kind, dim, order):
+    """Also for F-ordered features (per-link column selections), where summing the norm of one row
+    alone differs in the last bit from the same row inside (X * X).sum(1)."""
+    X = np.asarray(np.random.default_rng(dim).standard_normal((300, dim)), dtype=np.float32, order=order)
+    X = X[:, ::-1] if order == "F" else X           # a column selection, as PerLinkFastron makes
+    sq = (X * X).sum(1)
+    for i in (0, 17, 299):
+        np.testing.assert_array_equal(kernel_matrix(X, X[i:i + 1], 4.0, kind, sq_a=sq),
+                                      kernel_matrix(X, X[i:i + 1], 4.0, kind))
 
 
 def test_training_matches_a_kernel_matrix_reference():
