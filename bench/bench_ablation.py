@@ -32,8 +32,6 @@ VARIANTS = {
     "rbf": ({"kernel": "rbf"}, "RBF instead of RQ"),
     "rbf_beta10": ({"kernel": "rbf", "beta": 10.0}, "RBF, conditional bias 10 instead of 100"),
     "no_margin": ({"label_margin": 0.0}, "labels without the safety margin"),
-    "crbf": ({"kernel": "crbf"}, "compact RBF (0 beyond sqrt(4/gamma)): cell-list queries"),
-    "crbf_gamma60": ({"kernel": "crbf", "gamma": 60.0}, "compact RBF, narrower"),
     "rbf_gamma60": ({"kernel": "rbf", "gamma": 60.0}, "RBF, narrower"),
     "cap1500": ({"max_support_points": 1500}, "at most 1 500 support points per link"),
     "split_joint": ({"split": "joint"}, "one model per moving joint instead of per link"),

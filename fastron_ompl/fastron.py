@@ -19,14 +19,11 @@ from . import kernels
 from .errors import InputError
 from .features import apply_features
 
-KERNELS = ("rbf", "rq", "crbf")
-CRBF_P = 4  # compact RBF exponent: (1 - gamma r^2 / p)^p -> exp(-gamma r^2) as p grows
+KERNELS = ("rbf", "rq")
 
 
 def kernel_matrix(A: np.ndarray, B: np.ndarray, gamma: float, kind: str = "rbf", sq_a=None) -> np.ndarray:
-    """K[i, j] = k(A_i, B_j): RBF ``exp(-gamma r^2)``, rational quadratic ``(1 + gamma/2 r^2)^-2``,
-    or compact RBF ``max(0, 1 - gamma r^2 / p)^p`` (p = :data:`CRBF_P`): the RBF's shape near 0 with
-    support radius ``sqrt(p / gamma)``, so far support points cost nothing at query time.
+    """K[i, j] = k(A_i, B_j): RBF ``exp(-gamma r^2)`` or rational quadratic ``(1 + gamma/2 r^2)^-2``.
 
     ``sq_a``: ``(A * A).sum(1)`` when the caller already has it (training asks for many columns
     against the same ``A``); the result is the same, bit for bit."""
@@ -36,11 +33,6 @@ def kernel_matrix(A: np.ndarray, B: np.ndarray, gamma: float, kind: str = "rbf",
     if kind == "rbf":
         np.multiply(r2, -gamma, out=r2)
         return np.exp(r2, out=r2)
-    if kind == "crbf":
-        np.multiply(r2, -gamma / CRBF_P, out=r2)
-        r2 += 1.0
-        np.maximum(r2, 0.0, out=r2)
-        return np.power(r2, CRBF_P, out=r2)
     r2 *= 0.5 * gamma
     r2 += 1.0
     np.square(r2, out=r2)
@@ -204,17 +196,13 @@ class Fastron:
         self._ST = np.ascontiguousarray(self._S.T, dtype=np.float32)
         if self.alpha_.size and np.abs(self.alpha_).max() > np.finfo(self.dtype).max / 10:
             # unregularised perceptron updates on a near-singular Gram matrix (close support points
-            # with opposite labels, a narrow or compact kernel, a large beta): the model is unusable
+            # with opposite labels, a non-positive-definite or very narrow kernel): the model is unusable
             warnings.warn(f"Fastron: weights reached {np.abs(self.alpha_).max():.3g}, beyond {self.dtype.__name__} "
                           f"(training diverged; try a smaller beta or gamma, or kernel='rbf')",
                           RuntimeWarning, stacklevel=3)
         with np.errstate(over="ignore"):
             self._a = self.alpha_.astype(self.dtype)
         self._cutoff = kernels.cutoff_for(self._a)
-        if self.kernel == "crbf":
-            # cell list on a 3-D projection of the support features (their top principal axes)
-            self._P = projection3(self._S)
-            self._cells = kernels.cell_list(self._S @ self._P.T, support_radius(self.gamma))
 
     # ------------------------------------------------------------------ queries
     @property
@@ -222,9 +210,6 @@ class Fastron:
         return len(self.alpha_)
 
     def _compiled_decision(self, X, with_mass=False):
-        if self.kernel == "crbf":
-            return kernels.decision_compact(X, self._S, self._a, self._P, self._cells,
-                                            self.gamma / CRBF_P, CRBF_P, with_mass)
         return kernels.decision(X, self._ST, self._a, self.gamma, self.kernel, with_mass=with_mass,
                                 cutoff=self._cutoff)
 
@@ -286,23 +271,3 @@ class Fastron:
     def get_params(self) -> dict:
         return {"gamma": self.gamma, "beta": self.beta, "kernel": self.kernel, "memory": self.memory,
                 "max_updates": self.max_updates, "max_support_points": self.max_support_points}
-
-
-def support_radius(gamma: float) -> float:
-    """Radius in feature space beyond which the compact RBF kernel is exactly 0."""
-    return float(np.sqrt(CRBF_P / gamma))
-
-
-def projection3(S: np.ndarray) -> np.ndarray:
-    """(3, D) float32 with orthonormal rows: the top principal axes of the rows of ``S`` (padded
-    with zero rows when D < 3). Projections never increase distances, so a cell list on ``S P^T``
-    finds every support point within any radius."""
-    S = np.asarray(S, dtype=np.float64)
-    D = S.shape[1]
-    P = np.zeros((3, D))
-    if len(S) > 1:
-        _, _, Vt = np.linalg.svd(S - S.mean(0), full_matrices=False)
-        P[:min(3, len(Vt))] = Vt[:3]
-    else:
-        P[:min(3, D), :min(3, D)] = np.eye(min(3, D))
-    return np.ascontiguousarray(P, dtype=np.float32)

@@ -135,122 +135,6 @@ def parts_collide(X, col_ptr, cols, sv_ptr, ST, a, cutoffs, gamma, rq, use_margi
     return out
 
 
-def _cell_sum(x, d, S, s_off, a, a_off, P, p_off, o, h, dims, starts, st_off, items, i_off, g, nsq,
-              want_mass):
-    """Compact-kernel sum ``sum_j a_j k(x, s_j)`` over one model's support points near ``x``.
-
-    Row j of the model (d features) is ``S[s_off + j d : s_off + (j+1) d]``, its weight
-    ``a[a_off + j]``. Only the points listed in the cell of ``P x`` -- a 3-D orthonormal projection,
-    so ``|P(x - s)| <= |x - s|`` -- can lie inside the kernel's support ``g r^2 < 1``; the cell list
-    is CSR: ``starts[st_off + cell] .. starts[st_off + cell + 1]`` index ``items[i_off + ...]``.
-    k = (1 - g r^2)^(2^nsq) inside the support, 0 outside.
-    """
-    z0 = np.float32(0.0)
-    z1 = np.float32(0.0)
-    z2 = np.float32(0.0)
-    for c in range(d):
-        z0 += P[p_off + c] * x[c]
-        z1 += P[p_off + d + c] * x[c]
-        z2 += P[p_off + 2 * d + c] * x[c]
-    acc = np.float32(0.0)
-    macc = np.float32(0.0)
-    f0 = np.floor((z0 - o[0]) / h)
-    f1 = np.floor((z1 - o[1]) / h)
-    f2 = np.floor((z2 - o[2]) / h)
-    # the grid covers every point within the support radius of a support point: outside it, F = 0
-    if f0 < 0 or f1 < 0 or f2 < 0 or f0 >= dims[0] or f1 >= dims[1] or f2 >= dims[2]:
-        return acc, macc
-    cell = (int(f0) * dims[1] + int(f1)) * dims[2] + int(f2)
-    for q in range(starts[st_off + cell], starts[st_off + cell + 1]):
-        j = items[i_off + q]
-        row = s_off + j * d
-        r2 = np.float32(0.0)
-        for c in range(d):
-            t = x[c] - S[row + c]
-            r2 += t * t
-        t = np.float32(1.0) - g * r2
-        if t > 0:
-            for _ in range(nsq):
-                t = t * t
-            acc += a[a_off + j] * t
-            if want_mass:
-                macc += abs(a[a_off + j]) * t
-    return acc, macc
-
-
-def decision_cells(X, S, a, P, o, h, dims, starts, items, g, nsq, out, mass, want_mass):
-    """F_i = sum_j a_j k(X_i, S_j) for the compact kernel through a cell list (one model)."""
-    d = X.shape[1]
-    x = np.empty(d, dtype=np.float32)
-    for i in range(X.shape[0]):
-        for c in range(d):
-            x[c] = X[i, c]
-        acc, macc = _cell_sum(x, d, S, 0, a, 0, P, 0, o, h, dims, starts, 0, items, 0, g, nsq, want_mass)
-        out[i] = acc
-        if want_mass:
-            mass[i] = macc
-    return out
-
-
-def parts_collide_cells(X, col_ptr, cols, sv_ptr, S, a, P, O, H, D, cell_ptr, starts, item_ptr, items,
-                        g, nsq, use_margin, threshold, out):
-    """:func:`parts_collide` for the compact kernel, each part through its own cell list.
-
-    Part k: feature columns ``cols[col_ptr[k]:col_ptr[k+1]]`` (d_k), support rows row-major in ``S``
-    block after block, weights ``a[sv_ptr[k]:sv_ptr[k+1]]``, projection (3 x d_k) at ``3 col_ptr[k]``
-    in ``P``, grid origin/cell size/shape ``O[k], H[k], D[k]``, cell starts at ``cell_ptr[k]`` in
-    ``starts`` (local item indices) and items at ``item_ptr[k]`` in ``items``.
-    """
-    n = X.shape[0]
-    nparts = col_ptr.shape[0] - 1
-    x = np.empty(max(cols.shape[0], 1), dtype=np.float32)
-    for i in range(n):
-        hit = False
-        s_off = 0
-        for k in range(nparts):
-            c0, c1 = col_ptr[k], col_ptr[k + 1]
-            d = c1 - c0
-            if sv_ptr[k + 1] > sv_ptr[k]:
-                for c in range(d):
-                    x[c] = X[i, cols[c0 + c]]
-                acc, macc = _cell_sum(x, d, S, s_off, a, sv_ptr[k], P, 3 * c0, O[k], H[k], D[k], starts,
-                                      cell_ptr[k], items, item_ptr[k], g, nsq, use_margin)
-                hit = acc / (macc + np.float32(1e-3)) > threshold if use_margin else acc > 0
-            if hit:
-                break
-            s_off += d * (sv_ptr[k + 1] - sv_ptr[k])
-        out[i] = hit
-    return out
-
-
-def cell_list(Z, radius):
-    """CSR cell list over projected support points ``Z`` (m, 3) for a kernel of support ``radius``:
-    cell size ``radius / 2``; point j is listed in every cell whose box lies within ``radius`` of
-    ``Z_j``, so a query's candidates are its cell's list. Returns (origin, h, dims, starts, items)."""
-    Z = np.asarray(Z, dtype=np.float64).reshape(-1, 3)
-    h = radius / 2.0
-    if len(Z):  # a very narrow kernel would need a huge grid: cap it at ~2M cells (longer lists)
-        h = max(h, float((Z.max(0) - Z.min(0)).max() + 2 * radius) / 128.0)
-    if len(Z) == 0:
-        return (np.zeros(3, np.float32), np.float32(h), np.ones(3, np.int64), np.zeros(2, np.int64),
-                np.zeros(0, np.int64))
-    origin = Z.min(0) - radius - 1e-6 * max(radius, 1.0)
-    dims = np.floor((Z.max(0) + radius - origin) / h).astype(np.int64) + 1
-    span = int(np.ceil(2 * radius / h)) + 1
-    off = np.stack(np.meshgrid(*[np.arange(span)] * 3, indexing="ij"), -1).reshape(-1, 3)
-    lo = np.floor((Z - radius - origin) / h).astype(np.int64)
-    cells = lo[:, None, :] + off[None]                                  # (m, span^3, 3)
-    box_lo = origin + cells * h
-    gap = np.maximum(np.maximum(box_lo - Z[:, None], Z[:, None] - (box_lo + h)), 0.0)
-    keep = ((gap ** 2).sum(-1) <= radius ** 2) & (cells >= 0).all(-1) & (cells < dims).all(-1)
-    j = np.broadcast_to(np.arange(len(Z))[:, None], keep.shape)[keep]
-    flat = np.ravel_multi_index(tuple(cells[keep].T), tuple(dims))
-    order = np.lexsort((j, flat))
-    starts = np.zeros(int(np.prod(dims)) + 1, dtype=np.int64)
-    np.cumsum(np.bincount(flat, minlength=int(np.prod(dims))), out=starts[1:])
-    return (origin.astype(np.float32), np.float32(h), dims, starts, j[order].astype(np.int64))
-
-
 def joint_transforms(Q, parents, revolute, axes, M_R, M_t, idx_q, R, t):
     """Forward kinematics of a 1-DOF-joint tree for a batch: fills R (N, J, 3, 3) and t (N, J, 3).
 
@@ -321,9 +205,6 @@ if _nb is not None:
     _sqdist_row = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_sqdist_row)
     _decision_rbf = _nb.njit(fastmath=True, cache=True, nogil=True)(_decision_rbf)
     _decision_rq = _nb.njit(fastmath=True, cache=True, nogil=True)(_decision_rq)
-    _cell_sum = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_cell_sum)
-    decision_cells = _nb.njit(fastmath=True, cache=True, nogil=True)(decision_cells)
-    parts_collide_cells = _nb.njit(fastmath=True, cache=True, nogil=True)(parts_collide_cells)
     COMPILED = True
 else:  # pragma: no cover
     COMPILED = False
@@ -349,20 +230,6 @@ def decision(X: np.ndarray, ST: np.ndarray, a: np.ndarray, gamma: float, kind: s
     if len(a) and len(X):
         fn = _decision_rbf if kind == "rbf" else _decision_rq
         fn(X, ST, a, np.float32(gamma), cutoff_for(a) if cutoff is None else cutoff, out, mass, with_mass)
-    if with_mass:
-        return out.astype(np.float64), mass.astype(np.float64)
-    return out.astype(np.float64)
-
-
-def decision_compact(X, S, a, P, cells, g, p, with_mass=False):
-    """Compact-kernel ``K(X, S) @ a`` (and ``K @ |a|``) through a :func:`cell_list`; float64 (N,)."""
-    X = np.ascontiguousarray(X, dtype=np.float32)
-    out = np.zeros(len(X), dtype=np.float32)
-    mass = np.zeros(len(X) if with_mass else 1, dtype=np.float32)
-    if len(a) and len(X):
-        o, h, dims, starts, items = cells
-        decision_cells(X, np.ascontiguousarray(S, dtype=np.float32).reshape(-1), a, P.reshape(-1), o, h,
-                       dims, starts, items, np.float32(g), int(np.log2(p)), out, mass, with_mass)
     if with_mass:
         return out.astype(np.float64), mass.astype(np.float64)
     return out.astype(np.float64)

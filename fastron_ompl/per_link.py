@@ -13,7 +13,7 @@ import numpy as np
 
 from . import kernels
 from .errors import InputError
-from .fastron import CRBF_P, Fastron
+from .fastron import Fastron
 from .features import FKFeatures, JointFeatures, apply_features
 
 
@@ -154,27 +154,12 @@ class PerLinkFastron:
         if getattr(self, "_pack_key", None) != key:
             ms = [self.models_[k] for k in self.parts]
             cols = [self._columns[k] for k in self.parts]
-            common = (np.cumsum([0] + [len(c) for c in cols]).astype(np.int64),
-                      np.concatenate(cols).astype(np.int64),
-                      np.cumsum([0] + [len(m._a) for m in ms]).astype(np.int64))
-            if self.kernel == "crbf":
-                # row-major support blocks, projections, grids and cell lists, part after part
-                cells = [m._cells for m in ms]
-                self._pack = common + (
-                    np.concatenate([m._S.reshape(-1) for m in ms]).astype(np.float32),
-                    np.concatenate([m._a for m in ms]).astype(np.float32),
-                    np.concatenate([m._P.reshape(-1) for m in ms]).astype(np.float32),
-                    np.array([c[0] for c in cells], dtype=np.float32),
-                    np.array([c[1] for c in cells], dtype=np.float32),
-                    np.array([c[2] for c in cells], dtype=np.int64),
-                    np.cumsum([0] + [len(c[3]) for c in cells[:-1]]).astype(np.int64),
-                    np.concatenate([c[3] for c in cells]).astype(np.int64),
-                    np.cumsum([0] + [len(c[4]) for c in cells[:-1]]).astype(np.int64),
-                    np.concatenate([c[4] for c in cells]).astype(np.int64))
-            else:
-                self._pack = common + (np.concatenate([m._ST.reshape(-1) for m in ms]).astype(np.float32),
-                                       np.concatenate([m._a for m in ms]).astype(np.float32),
-                                       np.array([m._cutoff for m in ms], dtype=np.float32))
+            self._pack = (np.cumsum([0] + [len(c) for c in cols]).astype(np.int64),
+                          np.concatenate(cols).astype(np.int64),
+                          np.cumsum([0] + [len(m._a) for m in ms]).astype(np.int64),
+                          np.concatenate([m._ST.reshape(-1) for m in ms]).astype(np.float32),
+                          np.concatenate([m._a for m in ms]).astype(np.float32),
+                          np.array([m._cutoff for m in ms], dtype=np.float32))
             self._pack_key = key
         return self._pack
 
@@ -187,13 +172,9 @@ class PerLinkFastron:
             return out
         if kernels.COMPILED:
             thr = self.threshold_
-            X32 = np.ascontiguousarray(X, dtype=np.float32)
-            use_margin, thr32 = thr is not None, np.float32(0.0 if thr is None else thr)
-            if self.kernel == "crbf":
-                return kernels.parts_collide_cells(X32, *self._packed(), np.float32(self.gamma / CRBF_P),
-                                                   int(np.log2(CRBF_P)), use_margin, thr32, out)
-            return kernels.parts_collide(X32, *self._packed(), np.float32(self.gamma), self.kernel == "rq",
-                                         use_margin, thr32, out)
+            return kernels.parts_collide(np.ascontiguousarray(X, dtype=np.float32), *self._packed(),
+                                         np.float32(self.gamma), self.kernel == "rq", thr is not None,
+                                         np.float32(0.0 if thr is None else thr), out)
         todo = np.arange(len(X))
         for k in self.parts:
             if len(todo) == 0:

@@ -73,7 +73,7 @@ def example_robot_data_dir() -> Path:
 class ModelSettings:
     """Fastron hyperparameters and active-learning budget (DESIGN.md, 'The model')."""
 
-    kernel: str = "rbf"              # rbf | rq | crbf (compact RBF: exactly 0 beyond sqrt(4/gamma))
+    kernel: str = "rbf"              # rbf | rq
     features: str = "joint"          # joint | fk  (FK kernel: stacked workspace points)
     gamma: float = 10.0
     beta: float = 100.0
@@ -90,7 +90,7 @@ class ModelSettings:
     recall: float = 0.0              # > 0: set the operating point for this held-out collision recall
     n_calibration: int = 5000        # labels spent on that held-out set
 
-    KINDS = {"kernel": {"rbf", "rq", "crbf"}, "features": {"joint", "fk"}, "split": {"link", "joint"}}
+    KINDS = {"kernel": {"rbf", "rq"}, "features": {"joint", "fk"}, "split": {"link", "joint"}}
 
 
 @dataclass

@@ -184,3 +184,12 @@ def test_label_margin_makes_the_model_conservative(planar4):
     acc_p, rec_p = _accuracy(plain, checker, robot)
     acc_g, rec_g = _accuracy(grown, checker, robot)
     assert rec_g > rec_p and rec_g > 0.99, (rec_p, rec_g)
+
+
+def test_weights_beyond_float32_warn_instead_of_silently_overflowing():
+    rng = np.random.default_rng(0)
+    Q = rng.uniform(-1, 1, (200, 2))
+    m = Fastron(gamma=1.0).fit(Q, np.where(Q[:, 0] > 0, 1, -1))
+    m.alpha_ = m.alpha_ * 1e40          # what a diverged training run leaves behind
+    with pytest.warns(RuntimeWarning, match="training diverged"):
+        m._set_query_arrays()
