@@ -2,9 +2,9 @@
 for the replanning loop with IK-shift updates, against the same loop with Gaussian exploitation and
 with the model frozen at t = 0 (no updates), on the moving-obstacle scenes.
 
-The issue's target is >= 200 episodes per threshold (``--seeds 200``); on a 2-core machine one
-probabilistic episode costs ~10 s, so the recorded run used fewer (see BENCHMARKS.md). The CSV is
-append-only: rerun with more seeds to extend it.
+The issue's target is >= 200 episodes per threshold (``--seeds 200``): 2400 episodes for four
+thresholds, about 2 h with one worker on a loaded 2-core machine (2-6 s per probabilistic episode;
+see BENCHMARKS.md). The CSV is append-only: an interrupted run resumes, more seeds extend it.
 
     .venv/bin/python bench/bench_sweep.py --seeds 200 --variants ik,gaussian,frozen     # the full set
 """
