@@ -25,6 +25,7 @@ sys.path.insert(0, str(ROOT))
 from fastron_ompl.active_learning import train_model  # noqa: E402
 from fastron_ompl.collision import GroundTruthChecker  # noqa: E402
 from fastron_ompl.scene import load_scene, scenes_dir  # noqa: E402
+from bench_model import per_config_us  # noqa: E402  (same timing as the model benchmark)
 
 # name -> (ModelSettings overrides, what it shows)
 VARIANTS = {
@@ -37,15 +38,6 @@ VARIANTS = {
     "split_joint": ({"split": "joint"}, "one model per moving joint instead of per link"),
     "one_model": ({"per_link": False, "kernel": "rbf"}, "one FK model over the whole arm (reference-like)"),
 }
-
-
-def per_config_us(fn, Q, repeat=3) -> float:
-    best = np.inf
-    for _ in range(repeat):
-        t = time.perf_counter()
-        fn(Q)
-        best = min(best, time.perf_counter() - t)
-    return best / len(Q) * 1e6
 
 
 def main(argv=None) -> int:

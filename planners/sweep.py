@@ -141,6 +141,19 @@ def _dask_client(address: str):
     return Client(address)
 
 
+def _collect(finished, out, bar) -> int:
+    """Append each finished future's row as it arrives (an interrupted sweep keeps them); the number
+    of rows that carry an error."""
+    n_err = 0
+    for fut in finished:
+        row = fut.result()
+        n_err += bool(row.get("error"))
+        out.write(row)
+        if bar is not None:
+            bar.update(1)
+    return n_err
+
+
 def run_sweep(tasks, csv_path, workers: int = 2, dask=None, progress: bool = True, limit: int | None = None) -> dict:
     """Run the tasks not yet in ``csv_path``; append each finished row. ``dask``: an address, a
     scheduler-file path or a ``distributed.Client``; else a process pool of ``workers``.
@@ -164,12 +177,7 @@ def run_sweep(tasks, csv_path, workers: int = 2, dask=None, progress: bool = Tru
             client = _dask_client(dask) if isinstance(dask, str) else dask
             futures = [client.submit(run_task, asdict(t), pure=False) for t in todo]
             try:
-                for fut in as_completed(futures):
-                    row = fut.result()
-                    n_err += bool(row.get("error"))
-                    out.write(row)
-                    if bar is not None:
-                        bar.update(1)
+                n_err = _collect(as_completed(futures), out, bar)
             finally:
                 for fut in futures:
                     fut.cancel()
@@ -187,12 +195,7 @@ def run_sweep(tasks, csv_path, workers: int = 2, dask=None, progress: bool = Tru
                 with ProcessPoolExecutor(max_workers=int(workers), mp_context=mp.get_context("spawn")) as ex:
                     futures = [ex.submit(run_task, asdict(t)) for t in todo]
                     try:
-                        for fut in as_completed(futures):
-                            row = fut.result()
-                            n_err += bool(row.get("error"))
-                            out.write(row)
-                            if bar is not None:
-                                bar.update(1)
+                        n_err = _collect(as_completed(futures), out, bar)
                     except KeyboardInterrupt:
                         for fut in futures:
                             fut.cancel()
