@@ -63,6 +63,7 @@ from .fastron import Fastron, kernel_matrix
 from .features import FKFeatures, JointFeatures
 
 LINKS = ("probit", "logistic")
+BIAS_KINDS = ("fixed", "random")
 SOLVERS = ("auto", "primal", "dual")
 _LOG_2PI_HALF = 0.5 * np.log(2.0 * np.pi)
 
@@ -316,6 +317,12 @@ class ProbabilisticFastron:
     link : ``'probit'`` (default) or ``'logistic'``, used in the likelihood *and* the predictive.
     prior_precision : initial weight precision ``a`` (``A = a I`` on the support weights).
     bias_precision : fixed precision of the bias ``b`` (a broad prior).
+    bias : ``'fixed'`` (default, eq. 40): ``b`` enters the predictive at its posterior mode and the
+        weights' covariance is the one given ``b`` (Laplace: the inverse of the Hessian's weight
+        block), so far from every support point ``P = sigma(b)``, set by the data. ``'random'``:
+        ``b`` is one more Gaussian weight; on separable labels its likelihood is flat and its
+        variance stays near the prior's, so the far field gets ``sigma(b / sqrt(1 + Var b))``, a
+        few per cent set by ``bias_precision`` rather than by the data.
     evidence_iters : MacKay re-estimations of ``a`` (0 keeps ``prior_precision``).
     min_precision, max_precision : bounds on the re-estimated ``a``. On separable data (hard labels)
         the evidence keeps lowering ``a`` and the weights grow without end, the same failure as no
@@ -327,12 +334,13 @@ class ProbabilisticFastron:
         mode does not depend on it, only the number of steps does).
 
     Fitted: ``w_`` (M + 1,) = ``[b, w_1..w_M]`` (posterior mean), ``Sigma_`` (M + 1, M + 1),
-    ``prior_precision_``, ``n_newton_``, and a snapshot of the basis (``support_``,
+    ``prior_precision_``, ``n_newton_`` (with ``bias='fixed'`` the row and column of ``b`` in
+    ``Sigma_`` are zero), and a snapshot of the basis (``support_``,
     ``support_features_``): after the Fastron is updated (new support set) call :meth:`fit` again.
     """
 
     def __init__(self, model: Fastron, link: str = "probit", prior_precision: float = 1.0,
-                 bias_precision: float = 1e-2, evidence_iters: int = 10, min_precision: float = 1e-2,
+                 bias_precision: float = 1e-2, bias: str = "fixed", evidence_iters: int = 10, min_precision: float = 1e-2,
                  max_precision: float = 1e4, max_newton: int = 50,
                  tol: float = 1e-6, chunk: int = 2048, solver: str = "auto", init_weights=None):
         if not isinstance(model, Fastron):
@@ -347,6 +355,9 @@ class ProbabilisticFastron:
                 raise InputError(f"{name}: expected a positive number, got {v}")
         self.prior_precision = float(prior_precision)
         self.bias_precision = float(bias_precision)
+        if bias not in BIAS_KINDS:
+            raise InputError(f"bias: expected one of {BIAS_KINDS}, got {bias!r}")
+        self.bias = bias
         self.evidence_iters = int(evidence_iters)
         if not (0 < min_precision <= max_precision):
             raise InputError(f"min_precision: expected 0 < min_precision <= max_precision, got {min_precision}")
@@ -471,7 +482,11 @@ class ProbabilisticFastron:
         Adiag = self._prior(P, a)
         if solver == "primal":
             w, H = self._mode(Phi, t, wts, Adiag, w)
-            Sigma = cho_solve(cho_factor(H, lower=True), np.eye(P))
+            if self.bias == "fixed":            # Cov(w | b) = (H_ww)^-1; b's row and column are 0
+                Sigma = np.zeros((P, P))
+                Sigma[1:, 1:] = cho_solve(cho_factor(H[1:, 1:], lower=True), np.eye(P - 1))
+            else:
+                Sigma = cho_solve(cho_factor(H, lower=True), np.eye(P))
             self._Sigma = 0.5 * (Sigma + Sigma.T)
             self._L = np.linalg.cholesky(self._Sigma + 1e-12 * np.eye(P))
             # Var[F] = phi^T Sigma phi = ||phi L||^2
@@ -479,6 +494,11 @@ class ProbabilisticFastron:
             self._Sigma_diag = np.diag(self._Sigma).copy()
         else:
             w, V = self._mode_dual(Phi, t, wts, Adiag, w, G / a + 1.0 / self.bias_precision)
+            if self.bias == "fixed":
+                # Cov(w | b) = Sigma - c c^T / c_0 with c = Sigma e_0: one more row of V
+                c = -(V.T @ V[:, 0])
+                c[0] += 1.0 / Adiag[0]
+                V = np.vstack([V, c[None, :] / np.sqrt(c[0])])
             self._V = V
             # Var[F] = phi^T A^-1 phi - ||V phi||^2
             self._var_diag, self._var_factor, self._var_sign = 1.0 / Adiag, np.ascontiguousarray(V.T), -1.0

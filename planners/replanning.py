@@ -173,7 +173,13 @@ class LoopSettings:
     never stale; default 3 cycles); ``replan_period`` (s; 0: only when unsafe); ``planner``,
     ``plan_time`` (s per attempt); ``speed``: fraction of the joint velocity limits; ``queue_size``:
     bounded robot-state queue of the threaded loop; ``allowance`` / ``sigma`` / ``exploration``:
-    cycle budget (None: the scene's model settings).
+    cycle budget (None: the scene's model settings); ``prior_precision``: the weight posterior's
+    prior precision ``a`` (None: MacKay evidence on the first fit, kept afterwards). On separable
+    labels the evidence runs to its floor 0.01 (prior variance 100 per weight); the data then barely
+    constrain the weights, the predicted models multiply that variance by the support points' spread,
+    and P(collision) exceeds 0.01 on free space, the goal included. a = 1 was chosen on seeds 0-29 of
+    ``planar_2dof_crossing`` (success at p_max 0.01 from 15/30 to 30/30, no collision); the recorded
+    sweep uses other seeds.
     """
 
     p_max: float = 0.05
@@ -194,6 +200,7 @@ class LoopSettings:
     exploration: float | None = None
     check_resolution: float = 0.01            # fraction of the joint box diagonal (as OMPL's)
     n_fit: int = 300                          # labelled configurations per posterior fit
+    prior_precision: float | None = 1.0       # weight prior precision a of the posterior (None: evidence)
 
     def __post_init__(self):
         self.p_max = check_p_max(self.p_max)
@@ -210,6 +217,8 @@ class LoopSettings:
                 raise InputError(f"{name}: expected a number > 0, got {v!r}")
         if self.rate is not None and not (np.isfinite(self.rate) and self.rate > 0):
             raise InputError(f"rate: expected a rate in Hz > 0, got {self.rate!r}")
+        if self.prior_precision is not None and not (np.isfinite(self.prior_precision) and self.prior_precision > 0):
+            raise InputError(f"prior_precision: expected a number > 0 or None, got {self.prior_precision!r}")
         if int(self.n_fit) < 10:
             raise InputError(f"n_fit: expected an integer >= 10, got {self.n_fit!r}")
         if int(self.queue_size) < 1:
@@ -375,6 +384,8 @@ class ReplanningLoop:
         n = int(self.s.n_fit) * (1 if self._prior_precision is not None else 5)   # the first fit: 5x the data
         Q = active_samples(self.robot, frozen.support_, n, self.cycle_settings.sigma, 0.5, self.rng)
         y = self.labeller.labels(Q)
+        if self._prior_precision is None and self.s.prior_precision is not None:
+            self._prior_precision = float(self.s.prior_precision)
         if self._prior_precision is None:
             pf = ProbabilisticFastron(frozen).fit(Q, y)
             self._prior_precision = float(pf.prior_precision_)

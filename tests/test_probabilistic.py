@@ -30,7 +30,9 @@ def test_laplace_separable_finite_and_sharp(separable, link):
     assert np.all(np.isfinite(pf.w_)) and np.all(np.isfinite(pf.Sigma_))
     assert np.abs(pf.w_).max() < 1e3
     np.testing.assert_allclose(pf.Sigma_, pf.Sigma_.T)
-    assert np.linalg.eigvalsh(pf.Sigma_).min() > 0
+    # bias='fixed' (eq. 40): b at its mode, Cov(w | b) positive definite, b's row and column zero
+    np.testing.assert_array_equal(pf.Sigma_[0], 0.0)
+    assert np.linalg.eigvalsh(pf.Sigma_[1:, 1:]).min() > 0
     far_free = np.column_stack([np.full(20, -0.6), np.linspace(-0.6, 0.6, 20)])
     far_coll = far_free * [-1, 1]
     boundary = np.column_stack([np.zeros(20), np.linspace(-0.6, 0.6, 20)])
@@ -42,6 +44,40 @@ def test_laplace_separable_finite_and_sharp(separable, link):
     proba = pf.predict_proba(far_free)
     np.testing.assert_allclose(proba.sum(1), 1.0)
     np.testing.assert_array_equal(pf.predict(far_coll), 1)
+
+
+@pytest.mark.parametrize("solver", ["primal", "dual"])
+def test_fixed_bias_far_field_set_by_data_not_by_bias_prior(solver):
+    """Far from every support point F = b. With b random its variance comes from the broad bias
+    prior as much as from the data (the labels there are all free: a flat likelihood), so P there is
+    ``Phi(b / sqrt(1 + Var b))`` (3x ``Phi(b)`` here, 0.01-0.3 in the replanning loop's fits, which
+    rejected free goals at p_max = 0.01). With b fixed (eq. 40) it is ``Phi(b)``. Near the
+    boundary both keep the weights' uncertainty; fixed-b's variance (the conditional one) is never
+    the larger."""
+    from scipy.special import ndtr
+
+    rng = np.random.default_rng(5)
+    X = rng.uniform(-1, 1, (300, 2))
+    y = np.where(np.linalg.norm(X - [0.5, 0.5], axis=1) < 0.3, 1, -1)     # a disc: most space free
+    f = Fastron(gamma=30.0, beta=1.0).fit(X, y)
+    fits = {b: ProbabilisticFastron(f, bias=b, solver=solver).fit(X, y) for b in ("fixed", "random")}
+    fixed, random = fits["fixed"], fits["random"]
+    np.testing.assert_allclose(fixed.w_, random.w_)                       # the same mode
+    far = np.column_stack([np.full(10, -0.9), np.linspace(0.0, 0.9, 10)])
+    assert np.abs(f.decision_function(far)).max() < 1e-6                  # out of every kernel's reach
+    b = fixed.w_[0]
+    np.testing.assert_allclose(fixed.collision_probability(far), ndtr(b), rtol=1e-6)
+    np.testing.assert_allclose(random.collision_probability(far), ndtr(b / np.sqrt(1 + random.Sigma_[0, 0])), rtol=1e-6)
+    assert random.collision_probability(far).min() > 2 * fixed.collision_probability(far).max()
+    Q = rng.uniform(-1, 1, (400, 2))
+    assert np.all(fixed.moments(Q)[1] <= random.moments(Q)[1] + 1e-9)
+    inside = Q[np.linalg.norm(Q - [0.5, 0.5], axis=1) < 0.1]
+    assert fixed.collision_probability(inside).min() > 0.5
+
+
+def test_bias_kind_is_checked(separable):
+    with pytest.raises(InputError, match="bias"):
+        ProbabilisticFastron(separable[2], bias="free")
 
 
 def test_stronger_prior_shrinks_weights_and_softens(separable):

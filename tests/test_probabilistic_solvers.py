@@ -33,14 +33,15 @@ def _direct_expected_rbf(X, means, covs, gamma):
     return out
 
 
+@pytest.mark.parametrize("bias", ["fixed", "random"])
 @pytest.mark.parametrize("link", ["probit", "logistic"])
 @pytest.mark.parametrize("n", [40, 600])
-def test_dual_fit_equals_primal(problem, link, n):
+def test_dual_fit_equals_primal(problem, link, n, bias):
     X, y, f, rng = problem
     assert f.n_support_ > 40                       # n = 40: fewer data than weights (the dual's case)
     idx = np.random.default_rng(n).choice(len(X), n, replace=False)
     wts = np.random.default_rng(1).uniform(0.5, 2.0, n)
-    fits = {s: ProbabilisticFastron(f, link=link, solver=s, evidence_iters=4).fit(X[idx], y[idx], sample_weight=wts)
+    fits = {s: ProbabilisticFastron(f, link=link, solver=s, bias=bias, evidence_iters=4).fit(X[idx], y[idx], sample_weight=wts)
             for s in ("primal", "dual")}
     p, d = fits["primal"], fits["dual"]
     assert (p.solver_, d.solver_) == ("primal", "dual")

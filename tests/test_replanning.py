@@ -207,6 +207,32 @@ def test_predicted_horizon_moves_with_the_obstacle(crossing):
     assert err_pred < err_now
 
 
+def test_fixed_weight_prior_flags_less_free_space_and_misses_no_collision(crossing):
+    """The evidence prior runs to its floor on these separable labels (a = 0.01); the weights keep a
+    prior variance of ~100 and the predicted models flag clearly free configurations at p_max 0.01
+    (16 % of those with 5 cm clearance over the horizon; 5.5 % with a = 1). Neither misses a
+    collision."""
+    from fastron_ompl.collision import GroundTruthChecker
+
+    scene, robot = crossing
+    Q = robot.sample_uniform(3000, np.random.default_rng(6))
+    flagged = {}
+    for a in (None, 1.0):
+        loop = ReplanningLoop(scene, robot, LoopSettings(model="probabilistic", prior_precision=a), seed=0,
+                              world=TruthWorld.from_scene(scene)).initialise(1.0)
+        for k in range(1, 11):
+            loop.tick(1.0 + 0.1 * k)
+        hz = loop.handle.snapshot().model
+        assert len(hz.models) > 1
+        if a is not None:
+            assert loop._prior_precision == a
+        d = np.min([GroundTruthChecker.from_scene(scene, robot, t=t).distances(Q).distance for t in hz.times], axis=0)
+        p = hz.collision_probability(Q)
+        flagged[a] = np.mean(p[d > 0.05] > 0.01)
+        assert np.mean(p[d <= 0] <= 0.01) <= 0.01
+    assert flagged[1.0] < 0.6 * flagged[None]
+
+
 def test_settings_errors_name_the_field():
     with pytest.raises(InputError, match="p_max"):
         LoopSettings(p_max=1.5)
@@ -214,6 +240,8 @@ def test_settings_errors_name_the_field():
         LoopSettings(variant="magic")
     with pytest.raises(InputError, match="queue_size"):
         LoopSettings(queue_size=0)
+    with pytest.raises(InputError, match="prior_precision"):
+        LoopSettings(prior_precision=0.0)
     with pytest.raises(InputError, match="stale_after"):
         ModelHandle(stale_after=-1)
 
