@@ -31,6 +31,7 @@ def cli(argv=None) -> int:
     p.add_argument("--scenes", nargs="+", default=[str(ROOT / "scenes" / "planar_2dof_crossing.yaml")])
     p.add_argument("--p-max", default="0.01,0.05,0.1,0.2")
     p.add_argument("--seeds", type=int, default=200)
+    p.add_argument("--first-seed", type=int, default=1000, help="seeds S..S+N-1 (0-29 were used for tuning)")
     p.add_argument("--variants", default="ik,gaussian,frozen")
     p.add_argument("--seconds", type=float, default=6.0)
     p.add_argument("--workers", type=int, default=2)
@@ -39,7 +40,8 @@ def cli(argv=None) -> int:
     p.add_argument("--plot", default=str(ROOT / "bench" / "results" / "sweep.png"))
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
-    args = ["sweep", *a.scenes, "--p-max", a.p_max, "--seeds", str(a.seeds), "--variants", a.variants,
+    args = ["sweep", *a.scenes, "--p-max", a.p_max, "--seeds", str(a.seeds), "--first-seed", str(a.first_seed),
+            "--variants", a.variants,
             "--seconds", str(a.seconds), "--workers", str(a.workers), "--csv", a.csv, "--plot", a.plot, "--markdown"] + (["--no-progress"] if a.no_progress else [])
     if a.dask:
         args += ["--dask", a.dask]

@@ -23,7 +23,8 @@ def _floats(text: str, name: str) -> list[float]:
 def add_arguments(p) -> None:
     p.add_argument("scenes", nargs="+", help="scene YAML files with moving obstacles")
     p.add_argument("--p-max", default="0.01,0.05,0.1,0.2", help="comma-separated thresholds")
-    p.add_argument("--seeds", type=int, default=10, help="seeds 0..N-1 per scene and threshold (default 10)")
+    p.add_argument("--seeds", type=int, default=10, help="N seeds per scene and threshold (default 10)")
+    p.add_argument("--first-seed", type=int, default=0, help="seeds S..S+N-1 (default 0)")
     p.add_argument("--workers", type=int, default=2, help="process-pool workers (default 2)")
     p.add_argument("--dask", default=None, help="Dask scheduler address (tcp://host:8786) or scheduler file")
     p.add_argument("--variants", default="ik", help=f"comma-separated, from {','.join(VARIANTS)} (default ik)")
@@ -44,7 +45,10 @@ def run(args) -> int:
         if not Path(s).is_file():
             raise InputError(f"scenes: file not found: {s}")
     variants = [v.strip() for v in args.variants.split(",") if v.strip()]
-    tasks = make_tasks(args.scenes, _floats(args.p_max, "--p-max"), args.seeds, variants, args.model, args.seconds)
+    if args.first_seed < 0:
+        raise InputError(f"--first-seed: expected >= 0, got {args.first_seed}")
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
+    tasks = make_tasks(args.scenes, _floats(args.p_max, "--p-max"), seeds, variants, args.model, args.seconds)
     counts = run_sweep(tasks, args.csv, workers=args.workers, dask=args.dask, progress=not args.no_progress)
     keys = {t.key() for t in tasks}
     from .sweep import row_key
