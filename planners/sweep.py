@@ -24,11 +24,13 @@ from fastron_ompl.errors import InputError
 from .execution import SUMMARY_FIELDS
 
 KEY_FIELDS = ("scene", "variant", "model", "p_max", "seed", "seconds")
-#: BLAS threads per episode process (set for the process-pool workers unless the caller set them):
-#: the matrices of an episode have a few hundred rows, where OpenBLAS' thread pool costs more than
-#: it gives (posterior fits 7-10x slower with 2 threads on a 2-core machine), and the workers
-#: already use the cores.
-WORKER_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+def one_blas_thread():
+    """One BLAS thread for an episode, in whatever process runs it (pool or Dask worker): its
+    matrices have a few hundred rows, where OpenBLAS' thread pool costs more than it gives (7-10x
+    slower posterior fits on this 2-core machine, see BENCHMARKS.md)."""
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(limits=1, user_api="blas")
 CSV_FIELDS = ("scene_path",) + SUMMARY_FIELDS + ("seconds", "model_requested", "error")
 
 
@@ -73,8 +75,9 @@ def run_task(task: dict) -> dict:
     t = Task(**task)
     row = {"scene_path": t.scene, "seconds": t.seconds, "model_requested": t.model, "error": ""}
     try:
-        res = simulate_episode(t.scene, settings=LoopSettings(p_max=t.p_max, variant=t.variant, model=t.model),
-                               seed=t.seed, seconds=t.seconds, record=False)
+        with one_blas_thread():
+            res = simulate_episode(t.scene, settings=LoopSettings(p_max=t.p_max, variant=t.variant, model=t.model),
+                                   seed=t.seed, seconds=t.seconds, record=False)
         row.update(res.summary.row())
         row["model"] = t.model                           # the key column: the requested kind
     except Exception as e:                               # a failed episode is a row, not a lost sweep
@@ -189,20 +192,14 @@ def run_sweep(tasks, csv_path, workers: int = 2, dask=None, progress: bool = Tru
 
             if int(workers) < 1:
                 raise InputError(f"workers: expected an integer >= 1, got {workers!r}")
-            added = {k: v for k, v in WORKER_ENV.items() if k not in os.environ}
-            os.environ.update(added)                        # inherited by the spawned workers
-            try:
-                with ProcessPoolExecutor(max_workers=int(workers), mp_context=mp.get_context("spawn")) as ex:
-                    futures = [ex.submit(run_task, asdict(t)) for t in todo]
-                    try:
-                        n_err = _collect(as_completed(futures), out, bar)
-                    except KeyboardInterrupt:
-                        for fut in futures:
-                            fut.cancel()
-                        raise
-            finally:
-                for k in added:
-                    os.environ.pop(k, None)
+            with ProcessPoolExecutor(max_workers=int(workers), mp_context=mp.get_context("spawn")) as ex:
+                futures = [ex.submit(run_task, asdict(t)) for t in todo]
+                try:
+                    n_err = _collect(as_completed(futures), out, bar)
+                except KeyboardInterrupt:
+                    for fut in futures:
+                        fut.cancel()
+                    raise
     finally:
         out.close()
         if bar is not None:

@@ -8,7 +8,8 @@ import pytest
 from fastron_ompl.cli import main
 from fastron_ompl.errors import InputError
 from fastron_ompl.scene import scenes_dir
-from planners.sweep import (Task, make_tasks, read_rows, row_key, run_sweep, run_task, summarise, wilson)
+from planners.sweep import (Task, make_tasks, one_blas_thread, read_rows, row_key, run_sweep, run_task, summarise,
+                            wilson)
 
 SCENE = str(scenes_dir() / "planar_2dof_crossing.yaml")
 
@@ -73,6 +74,21 @@ def test_dask_local_cluster_sweep_matches_the_pool(tmp_path):
     for k in a:                                                           # same task, same episode
         for f in ("collision", "success", "min_clearance", "n_replans", "path_length"):
             assert a[k][f] == b[k][f]
+
+
+def test_an_episode_runs_with_one_blas_thread_whatever_the_executor():
+    """run_task limits BLAS itself, so a Dask worker (whose environment the sweep does not set)
+    gets the same one thread as a pool worker; the caller's setting is restored afterwards."""
+    from threadpoolctl import threadpool_info
+
+    def blas_threads():
+        return {i["filepath"]: i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"}
+
+    before = blas_threads()
+    assert before                                                         # numpy's OpenBLAS is loaded
+    with one_blas_thread():
+        assert set(blas_threads().values()) == {1}
+    assert blas_threads() == before
 
 
 def test_wilson_interval():
