@@ -304,7 +304,8 @@ class ReplanningLoop:
         self.n_goal_rejected = 0                 # plans skipped because the model rejects the goal
         self.t_last_replan = -np.inf
         self.train_seconds = 0.0
-        self._prior_precision = None
+        self._prior_precision = s.prior_precision   # None: estimated by the evidence on the first fit
+        self._n_posterior_fits = 0
         # threaded mode
         self._queue: queue.Queue = queue.Queue(maxsize=int(s.queue_size))
         self.n_dropped = 0
@@ -381,11 +382,10 @@ class ReplanningLoop:
         from fastron_ompl.active_learning import active_samples
         from fastron_ompl.probabilistic import ProbabilisticFastron
 
-        n = int(self.s.n_fit) * (1 if self._prior_precision is not None else 5)   # the first fit: 5x the data
+        n = int(self.s.n_fit) * (5 if self._n_posterior_fits == 0 else 1)   # the first fit: 5x the data
+        self._n_posterior_fits += 1
         Q = active_samples(self.robot, frozen.support_, n, self.cycle_settings.sigma, 0.5, self.rng)
         y = self.labeller.labels(Q)
-        if self._prior_precision is None and self.s.prior_precision is not None:
-            self._prior_precision = float(self.s.prior_precision)
         if self._prior_precision is None:
             pf = ProbabilisticFastron(frozen).fit(Q, y)
             self._prior_precision = float(pf.prior_precision_)

@@ -24,6 +24,9 @@ from fastron_ompl.errors import InputError
 from .execution import SUMMARY_FIELDS
 
 KEY_FIELDS = ("scene", "variant", "model", "p_max", "seed", "seconds")
+CSV_FIELDS = ("scene_path",) + SUMMARY_FIELDS + ("seconds", "model_requested", "error")
+
+
 def one_blas_thread():
     """One BLAS thread for an episode, in whatever process runs it (pool or Dask worker): its
     matrices have a few hundred rows, where OpenBLAS' thread pool costs more than it gives (7-10x
@@ -31,7 +34,6 @@ def one_blas_thread():
     from threadpoolctl import threadpool_limits
 
     return threadpool_limits(limits=1, user_api="blas")
-CSV_FIELDS = ("scene_path",) + SUMMARY_FIELDS + ("seconds", "model_requested", "error")
 
 
 @dataclass(frozen=True)
