@@ -2,6 +2,8 @@
 # box_a translates along +y at 0.1 m/s; box_b translates along -x at 0.1 m/s and turns at 0.5 rad/s
 # about its z axis. The benchmark (bench/bench_dynamic.py) replaces these motions to sweep speeds.
 # Model settings are modest so that the initial training stays well under a minute.
+# The goal (joint 1 at -1.2 rad) keeps >= 8 cm clearance from the boxes over t = 0-8 s; until
+# 2026-12-16 it was at +1.2 rad, 11 cm deep in box_a at t = 0, so the replanning loop never planned.
 name: panda_moving
 seed: 0
 robot:
@@ -20,7 +22,7 @@ obstacles:
     motion: {type: linear, velocity: [-0.1, 0.0, 0.0], angular_velocity: [0.0, 0.0, 0.5]}
 problem:
   start: [0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.785]
-  goal: [1.2, -0.3, 0.0, -2.0, 0.0, 1.8, 0.785]
+  goal: [-1.2, -0.3, 0.0, -2.0, 0.0, 1.8, 0.785]
 sensor:
   rate: 10.0
   position_noise: 0.01

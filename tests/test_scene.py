@@ -22,11 +22,15 @@ def base():
     return yaml.safe_load((scenes_dir() / "planar_2dof.yaml").read_text())
 
 
-@pytest.mark.parametrize("name", ["planar_2dof", "planar_4dof", "panda_shelf"])
-def test_shipped_scenes_load(name):
+@pytest.mark.parametrize("name", sorted(p.stem for p in scenes_dir().glob("*.yaml")))
+def test_shipped_scenes_load_with_free_start_and_goal(name):
+    from fastron_ompl.collision import GroundTruthChecker
+
     scene = load_scene(scenes_dir() / f"{name}.yaml")
     robot = scene.build_robot()
     assert scene.start.size == robot.nq and scene.obstacles
+    gt = GroundTruthChecker.from_scene(scene, robot, t=0.0)
+    np.testing.assert_array_equal(gt.labels(np.array([scene.start, scene.goal])), -1)
 
 
 def test_panda_has_seven_joints_and_dense_scene(panda, rng):
