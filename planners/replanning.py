@@ -14,8 +14,11 @@ One cycle at time ``t`` (:meth:`ReplanningLoop.tick`), each stage timed:
    each state at the time the robot will be there (``spacetime='timed'``) or the maximum over the
    horizon (``'max'``, conservative default); risk = the largest P(collision) along it;
 8. ``replan``   -- from the robot's state when the risk exceeds ``p_max``, when there is no plan, or
-   every ``replan_period`` s (kept only if it reaches the goal sooner). A failed risk-triggered
-   replan publishes a *hold* (empty) plan: the robot stops.
+   every ``replan_period`` s (kept only if it reaches the goal sooner). When no plan is found and
+   the robot's own state is above ``p_max`` (the obstacle is coming to it), it *evades*: of
+   ``evade_candidates`` straight moves of up to ``evade_time`` s, it takes the one whose largest
+   P(collision) is lowest, if that is below staying put. Otherwise a failed replan publishes a
+   *hold* (empty) plan: the robot stops.
 
 The loop runs either in lock-step (the executed-motion simulation calls :meth:`tick` at simulated
 times: deterministic, a seed is a run) or as a background thread (:meth:`start` / :meth:`stop`)
@@ -179,7 +182,8 @@ class LoopSettings:
     constrain the weights, the predicted models multiply that variance by the support points' spread,
     and P(collision) exceeds 0.01 on free space, the goal included. a = 1 was chosen on seeds 0-29 of
     ``planar_2dof_crossing`` (success at p_max 0.01 from 15/30 to 30/30, no collision); the recorded
-    sweep uses other seeds.
+    sweep uses other seeds. ``evade_time`` / ``evade_candidates``: the evasive step (see the module
+    notes; ``evade_time=0``: hold).
     """
 
     p_max: float = 0.05
@@ -201,13 +205,17 @@ class LoopSettings:
     check_resolution: float = 0.01            # fraction of the joint box diagonal (as OMPL's)
     n_fit: int = 300                          # labelled configurations per posterior fit
     prior_precision: float | None = 1.0       # weight prior precision a of the posterior (None: evidence)
+    evade_time: float = 0.5                   # s of motion an evasive step may take (0: hold instead)
+    evade_candidates: int = 64                # straight moves tried per evasion (one batched model call)
 
     def __post_init__(self):
         self.p_max = check_p_max(self.p_max)
         for name, allowed in (("variant", VARIANTS), ("model", MODEL_KINDS), ("spacetime", SPACETIME)):
             if getattr(self, name) not in allowed:
                 raise InputError(f"{name}: expected one of {allowed}, got {getattr(self, name)!r}")
-        for name in ("horizon", "replan_period"):
+        if int(self.evade_candidates) < 1:
+            raise InputError(f"evade_candidates: expected an integer >= 1, got {self.evade_candidates!r}")
+        for name in ("horizon", "replan_period", "evade_time"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise InputError(f"{name}: expected a number of seconds >= 0, got {v!r}")
@@ -274,7 +282,9 @@ class ReplanningLoop:
         self.goal = check_config(robot, scene.goal if goal is None else goal, "goal")
         self.period = 1.0 / float(s.rate if s.rate is not None else scene.tracker.rate)
         self.world = world if world is not None else make_world(scene, "tracker", np.random.default_rng([self.seed, 1]))
-        self.labeller = GroundTruthChecker.from_scene(scene, robot)
+        # every label the loop learns from (initial training, cycle updates, posterior fits) calls
+        # "collision" closer than the scene's label_margin: obstacles grown by it, as in training
+        self.labeller = GroundTruthChecker.from_scene(scene, robot).with_margin(scene.model.label_margin)
         ms = scene.model
         self.cycle_settings = CycleSettings(
             allowance=ms.allowance if s.allowance is None else int(s.allowance),
@@ -464,9 +474,13 @@ class ReplanningLoop:
                     return "periodic failed"
                 # no new plan: stop (hold) unless holding here is riskier than the current path
                 rem = np.atleast_2d(np.asarray(state.remaining, dtype=float))
-                if reason == "risk" and len(rem) >= 2 and \
-                        self.path_risk(model, rem, state.t)[0] < float(model.collision_probability(q[None, :])[0]):
+                if reason == "risk" and len(rem) >= 2 and self.path_risk(model, rem, state.t)[0] < p_here:
                     return "risk failed, kept"
+                E = self.evasion(model, q, state.t, p_here) if p_here > self.s.p_max else None
+                if E is not None:
+                    self._set_plan(E, state.t, "evade")
+                    self.n_replans += 1
+                    return reason + " failed, evade"
                 self._set_plan(np.zeros((0, self.robot.nq)), state.t, reason + " failed")
                 return reason + " failed"
             self._set_plan(P, state.t, reason)
@@ -475,6 +489,32 @@ class ReplanningLoop:
         finally:
             self.t_last_replan = state.t
             sec["replan"] += time.perf_counter() - t0
+
+    def evasion(self, model, q, t: float, p_here: float) -> np.ndarray | None:
+        """An evasive move ``[q, q_e]``: of ``evade_candidates`` straight moves to configurations
+        within ``evade_time`` s at the joint speed limits (uniform in that box, inside the joint
+        limits), the one whose largest P(collision) along it (judged as :meth:`path_risk` does) is
+        lowest, then the one ending lowest. None unless that move never exceeds ``p_here`` and ends
+        below it (else staying is no worse), or when ``evade_time`` is 0."""
+        s = self.s
+        if s.evade_time <= 0 or isinstance(model, AllUnsafe):
+            return None
+        r = np.where(self.robot.velocity_limit > 0, self.robot.velocity_limit, 1.0) * s.speed * s.evade_time
+        lo, hi = np.maximum(q - r, self.robot.lower), np.minimum(q + r, self.robot.upper)
+        C = self.rng.uniform(lo, hi, (int(s.evade_candidates), len(q)))
+        n = max(2, int(np.ceil(np.max(np.linalg.norm(C - q, axis=1)) / self.step_len)))
+        frac = np.arange(1, n + 1) / n
+        D = q[None, None, :] + frac[None, :, None] * (C - q)[:, None, :]                 # (K, n, nq)
+        flat = D.reshape(-1, len(q))
+        if s.spacetime == "timed" and hasattr(model, "probability_at"):
+            dur = np.max(np.abs(C - q) / (r / s.evade_time), axis=1)                        # s per move
+            p = model.probability_at(flat, (t + frac[None, :] * dur[:, None]).reshape(-1))
+        else:
+            p = model.collision_probability(flat)
+        p = np.asarray(p, dtype=float).reshape(len(C), n)
+        risk, p_end = p.max(axis=1), p[:, -1]
+        k = int(np.lexsort((p_end, risk))[0])          # lowest risk along the move, then at its end
+        return np.vstack([q, C[k]]) if risk[k] <= p_here and p_end[k] < p_here else None
 
     def _set_plan(self, path, t, reason):
         with self._plan_lock:

@@ -29,3 +29,4 @@ model:
   allowance: 200
   rounds: 5
   sigma: 0.05
+  label_margin: 0.01    # m: the model learns the box grown by the sensor's noise (1 sigma)

@@ -48,7 +48,7 @@ def test_episode_judged_by_the_ground_truth(crossing):
     b = simulate_episode(scene, robot, s, seed=1, seconds=4.0)
     sa = a.summary
     timing = {k: 0 for k in sa.row() if k.endswith(("_ms_mean", "_ms_max", "_seconds")) and k != "hold_seconds"}
-    assert sa.row() | timing == b.summary.row() | timing
+    assert str(sa.row() | timing) == str(b.summary.row() | timing)      # str: nan equals nan
     assert np.array_equal(a.q, b.q)                     # a seed is a run
     # re-judge the executed trajectory with a fresh checker against the true obstacles
     gt = GroundTruthChecker.from_scene(scene, robot)

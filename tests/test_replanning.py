@@ -233,6 +233,27 @@ def test_fixed_weight_prior_flags_less_free_space_and_misses_no_collision(crossi
     assert flagged[1.0] < 0.6 * flagged[None]
 
 
+def test_evasion_leaves_a_collision_by_a_free_reachable_move(crossing):
+    """The robot's state collides (the obstacle came to it): the evasive move is a straight move
+    within evade_time at the speed limits, inside the joint limits, ending free by the ground truth;
+    from a free state (nothing beats P = 0), or with evade_time 0, there is none."""
+    scene, robot = crossing
+    t = 2.0
+    gt = GroundTruthChecker.from_scene(scene, robot, t=t)
+    Q = robot.sample_uniform(4000, np.random.default_rng(3))
+    q = Q[gt.collides(Q)][0]
+    loop = ReplanningLoop(scene, robot, LoopSettings(evade_time=0.3), seed=0, world=TruthWorld.from_scene(scene))
+    E = loop.evasion(GroundTruthModel(gt), q, t, p_here=1.0)
+    assert E is not None and E.shape == (2, robot.nq) and np.allclose(E[0], q)
+    v = robot.velocity_limit
+    assert np.all(np.abs(E[1] - q) <= v * 0.3 + 1e-12)
+    assert np.all(E[1] >= robot.lower) and np.all(E[1] <= robot.upper)
+    assert not gt.collides(E[1:])[0]
+    assert loop.evasion(GroundTruthModel(gt), q, t, p_here=0.0) is None       # nothing beats P = 0
+    hold = ReplanningLoop(scene, robot, LoopSettings(evade_time=0.0), seed=0, world=TruthWorld.from_scene(scene))
+    assert hold.evasion(GroundTruthModel(gt), q, t, p_here=1.0) is None
+
+
 def test_settings_errors_name_the_field():
     with pytest.raises(InputError, match="p_max"):
         LoopSettings(p_max=1.5)
@@ -242,6 +263,10 @@ def test_settings_errors_name_the_field():
         LoopSettings(queue_size=0)
     with pytest.raises(InputError, match="prior_precision"):
         LoopSettings(prior_precision=0.0)
+    with pytest.raises(InputError, match="evade_time"):
+        LoopSettings(evade_time=float("nan"))
+    with pytest.raises(InputError, match="evade_candidates"):
+        LoopSettings(evade_candidates=0)
     with pytest.raises(InputError, match="stale_after"):
         ModelHandle(stale_after=-1)
 

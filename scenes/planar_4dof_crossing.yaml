@@ -1,0 +1,36 @@
+# A 4-link planar arm (links 0.3 + 0.25 + 0.2 + 0.15 m, reach 0.9 m) beside a static block, whose
+# sweep from start to goal is crossed by a box moving at 0.25 m/s along +y at 0.7 m from the base
+# (issue 7: replanning and executed motion, the 4-DOF companion of planar_2dof_crossing). The box is
+# beyond the first two links' reach, so the arm can pass it folded or wait for it to go by. One
+# Fastron over the FK features (not per link), so the loop has collision probabilities.
+name: planar_4dof_crossing
+seed: 0
+robot:
+  urdf: planar_4dof.urdf
+obstacles:
+  - name: box
+    shape: box
+    size: [0.15, 0.15, 0.2]
+    position: [0.7, -0.6, 0.0]
+    motion: {type: linear, velocity: [0.0, 0.25, 0.0]}
+  - name: block
+    shape: box
+    size: [0.25, 0.2, 0.2]
+    position: [-0.3, -0.5, 0.0]
+problem:
+  start: [2.0, 0.0, 0.0, 0.0]
+  goal: [-1.6, 0.3, -0.3, 0.2]
+sensor:
+  rate: 10.0
+  position_noise: 0.01
+tracker:
+  rate: 10.0
+model:
+  kernel: rbf
+  features: fk
+  gamma: 30.0
+  beta: 100.0
+  n_initial: 4000
+  allowance: 400
+  rounds: 5
+  sigma: 0.1
