@@ -49,6 +49,7 @@ log = logging.getLogger("fastron_ompl.replanning")
 VARIANTS = ("ik", "gaussian", "frozen")
 MODEL_KINDS = ("auto", "probabilistic", "fastron")
 SPACETIME = ("max", "timed")
+EVADE_MAX_STATES = 2048       # states judged per evasion (one batched call); planar arms need <= 1024
 STAGES = ("observe", "shift", "sample", "label", "update", "posterior", "horizon", "publish", "check", "replan")
 
 
@@ -503,6 +504,7 @@ class ReplanningLoop:
         lo, hi = np.maximum(q - r, self.robot.lower), np.minimum(q + r, self.robot.upper)
         C = self.rng.uniform(lo, hi, (int(s.evade_candidates), len(q)))
         n = max(2, int(np.ceil(np.max(np.linalg.norm(C - q, axis=1)) / self.step_len)))
+        n = min(n, max(2, EVADE_MAX_STATES // len(C)))      # bounded cost (the shipped scenes need <= 1600)
         frac = np.arange(1, n + 1) / n
         D = q[None, None, :] + frac[None, :, None] * (C - q)[:, None, :]                 # (K, n, nq)
         flat = D.reshape(-1, len(q))
