@@ -2,11 +2,13 @@
 for the replanning loop with IK-shift updates, against the same loop with Gaussian exploitation and
 with the model frozen at t = 0 (no updates), on the moving-obstacle scenes.
 
-The issue's target is >= 200 episodes per threshold (``--seeds 200``): 2400 episodes for four
-thresholds, about 2 h with one worker on a loaded 2-core machine (2-6 s per probabilistic episode;
-see BENCHMARKS.md). The CSV is append-only: an interrupted run resumes, more seeds extend it.
+The issue's target is >= 200 episodes per threshold (``--seeds 200``); showing a zero collision rate
+below 0.01 takes >= 381 (Wilson bound). 1 to 5 s per probabilistic episode: the 2200 episodes of
+BENCHMARKS.md took about 30 min with two workers. Seeds start at 1000: seeds 0-29 tuned the loop.
+The CSV is append-only: an interrupted run resumes, more seeds extend it.
 
-    .venv/bin/python bench/bench_sweep.py --seeds 200 --variants ik,gaussian,frozen     # the full set
+    .venv/bin/python bench/bench_sweep.py --seeds 200 --first-seed 1400 --p-max 0.01,0.05,0.1     # 1800 episodes
+    .venv/bin/python bench/bench_sweep.py --seeds 200 --first-seed 1600 --p-max 0.01 --variants ik,gaussian
 """
 from __future__ import annotations
 
