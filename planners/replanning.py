@@ -495,12 +495,13 @@ class ReplanningLoop:
         """An evasive move ``[q, q_e]``: of ``evade_candidates`` straight moves to configurations
         within ``evade_time`` s at the joint speed limits (uniform in that box, inside the joint
         limits), the one whose largest P(collision) along it (judged as :meth:`path_risk` does) is
-        lowest, then the one ending lowest. None unless that move never exceeds ``p_here`` and ends
-        below it (else staying is no worse), or when ``evade_time`` is 0."""
+        lowest, then the one ending lowest. None when that move exceeds ``p_here`` somewhere or does
+        not end below it (staying is then no worse), or when ``evade_time`` is 0."""
         s = self.s
         if s.evade_time <= 0 or isinstance(model, AllUnsafe):
             return None
-        r = np.where(self.robot.velocity_limit > 0, self.robot.velocity_limit, 1.0) * s.speed * s.evade_time
+        v = np.where(self.robot.velocity_limit > 0, self.robot.velocity_limit, 1.0) * s.speed
+        r = v * s.evade_time
         lo, hi = np.maximum(q - r, self.robot.lower), np.minimum(q + r, self.robot.upper)
         C = self.rng.uniform(lo, hi, (int(s.evade_candidates), len(q)))
         n = max(2, int(np.ceil(np.max(np.linalg.norm(C - q, axis=1)) / self.step_len)))
@@ -509,7 +510,7 @@ class ReplanningLoop:
         D = q[None, None, :] + frac[None, :, None] * (C - q)[:, None, :]                 # (K, n, nq)
         flat = D.reshape(-1, len(q))
         if s.spacetime == "timed" and hasattr(model, "probability_at"):
-            dur = np.max(np.abs(C - q) / (r / s.evade_time), axis=1)                        # s per move
+            dur = np.max(np.abs(C - q) / v, axis=1)                                         # s per move
             p = model.probability_at(flat, (t + frac[None, :] * dur[:, None]).reshape(-1))
         else:
             p = model.collision_probability(flat)
