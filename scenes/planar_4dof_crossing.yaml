@@ -34,3 +34,4 @@ model:
   allowance: 400
   rounds: 5
   sigma: 0.1
+  label_margin: 0.01    # m: the box grown by the sensor's noise (1 sigma), as in planar_2dof_crossing
