@@ -161,6 +161,10 @@ class Robot:
     def denormalize(self, X) -> np.ndarray:
         return self.lower + (np.asarray(X, dtype=float) + 1.0) * 0.5 * (self.upper - self.lower)
 
+    def speed_limits(self, fraction: float = 1.0) -> np.ndarray:
+        """Joint speed limits (nq,) times ``fraction``; a joint the URDF gives no limit moves at 1."""
+        return np.where(self.velocity_limit > 0, self.velocity_limit, 1.0) * float(fraction)
+
     def sample_uniform(self, n: int, rng: np.random.Generator) -> np.ndarray:
         return rng.uniform(self.lower, self.upper, size=(n, self.nq))
 

@@ -91,7 +91,7 @@ class PathFollower:
 
     def __init__(self, robot, speed: float = 1.0):
         self.robot = robot
-        self.vmax = np.where(robot.velocity_limit > 0, robot.velocity_limit, 1.0) * float(speed)
+        self.vmax = robot.speed_limits(speed)
         self.path = np.zeros((0, robot.nq))
         self.k = 0                         # index of the next waypoint
 

@@ -421,11 +421,15 @@ class ReplanningLoop:
     def path_risk(self, model, Q, t: float) -> tuple[float, np.ndarray, np.ndarray]:
         """``(risk, dense states, their probabilities)`` of the path ``Q`` started at ``t``."""
         D, times = timed_dense_path(self.robot, Q, self.step_len, t, self.s.speed)
-        if self.s.spacetime == "timed" and hasattr(model, "probability_at"):
-            p = np.asarray(model.probability_at(D, times), dtype=float)
-        else:
-            p = np.asarray(model.collision_probability(D), dtype=float)
+        p = self._judge(model, D, times)
         return (float(p.max()) if len(p) else 0.0), D, p
+
+    def _judge(self, model, D, times) -> np.ndarray:
+        """P(collision) of states ``D`` the robot reaches at ``times``: at those times
+        (``spacetime='timed'``) or the maximum over the horizon."""
+        if self.s.spacetime == "timed" and hasattr(model, "probability_at"):
+            return np.asarray(model.probability_at(D, times), dtype=float)
+        return np.asarray(model.collision_probability(D), dtype=float)
 
     def _plan(self, model, q, seed: int):
         return self._plan_relaxed(model, q, seed, self.s.p_max)
@@ -500,7 +504,7 @@ class ReplanningLoop:
         s = self.s
         if s.evade_time <= 0 or isinstance(model, AllUnsafe):
             return None
-        v = np.where(self.robot.velocity_limit > 0, self.robot.velocity_limit, 1.0) * s.speed
+        v = self.robot.speed_limits(s.speed)
         r = v * s.evade_time
         lo, hi = np.maximum(q - r, self.robot.lower), np.minimum(q + r, self.robot.upper)
         C = self.rng.uniform(lo, hi, (int(s.evade_candidates), len(q)))
@@ -508,13 +512,8 @@ class ReplanningLoop:
         n = min(n, max(2, EVADE_MAX_STATES // len(C)))      # bounded cost (the shipped scenes need <= 1600)
         frac = np.arange(1, n + 1) / n
         D = q[None, None, :] + frac[None, :, None] * (C - q)[:, None, :]                 # (K, n, nq)
-        flat = D.reshape(-1, len(q))
-        if s.spacetime == "timed" and hasattr(model, "probability_at"):
-            dur = np.max(np.abs(C - q) / v, axis=1)                                         # s per move
-            p = model.probability_at(flat, (t + frac[None, :] * dur[:, None]).reshape(-1))
-        else:
-            p = model.collision_probability(flat)
-        p = np.asarray(p, dtype=float).reshape(len(C), n)
+        dur = np.max(np.abs(C - q) / v, axis=1)                                             # s per move
+        p = self._judge(model, D.reshape(-1, len(q)), (t + frac[None, :] * dur[:, None]).reshape(-1)).reshape(len(C), n)
         risk, p_end = p.max(axis=1), p[:, -1]
         k = int(np.lexsort((p_end, risk))[0])          # lowest risk along the move, then at its end
         return np.vstack([q, C[k]]) if risk[k] <= p_here and p_end[k] < p_here else None

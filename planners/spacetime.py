@@ -168,7 +168,7 @@ def path_times(robot, Q, speed: float = 1.0) -> np.ndarray:
     """Arrival times (from 0) at the waypoints of ``Q`` (M, nq) when every segment is run with all
     joints synchronised and the slowest at ``speed`` times its velocity limit."""
     Q = np.atleast_2d(np.asarray(Q, dtype=float))
-    vmax = np.where(robot.velocity_limit > 0, robot.velocity_limit, 1.0) * float(speed)
+    vmax = robot.speed_limits(speed)
     if len(Q) < 2:
         return np.zeros(len(Q))
     seg = np.max(np.abs(np.diff(Q, axis=0)) / vmax, axis=1)

@@ -77,7 +77,7 @@ def time_path(robot, path, speed: float = 0.5, fps: float = 20.0) -> tuple[np.nd
     """``(times, Q)``: the path at ``fps`` samples per second, each segment lasting
     ``max_j |dq_j| / (speed * v_max_j)`` (``speed``: fraction of the URDF velocity limits)."""
     path = robot.check_q(path, "path")
-    vmax = np.where(robot.velocity_limit > 0, robot.velocity_limit, 1.0) * float(speed)
+    vmax = robot.speed_limits(speed)
     seg = np.array([np.max(np.abs(b - a) / vmax) for a, b in zip(path[:-1], path[1:])])
     knots = np.concatenate([[0.0], np.cumsum(seg)])
     T = float(knots[-1])
