@@ -14,11 +14,12 @@ One cycle at time ``t`` (:meth:`ReplanningLoop.tick`), each stage timed:
    each state at the time the robot will be there (``spacetime='timed'``) or the maximum over the
    horizon (``'max'``, conservative default); risk = the largest P(collision) along it;
 8. ``replan``   -- from the robot's state when the risk exceeds ``p_max``, when there is no plan, or
-   every ``replan_period`` s (kept only if it reaches the goal sooner). When no plan is found and
-   the robot's own state is above ``p_max`` (the obstacle is coming to it), it *evades*: of
+   every ``replan_period`` s (kept only if it reaches the goal sooner). When the robot's own state
+   is above ``p_max`` (the obstacle is coming to it), it first *evades* (``escape='evade'``): of
    ``evade_candidates`` straight moves of up to ``evade_time`` s, it takes the one whose largest
-   P(collision) is lowest, if that is below staying put. Otherwise a failed replan publishes a
-   *hold* (empty) plan: the robot stops.
+   P(collision) is lowest, if that is below staying put; only when no move lowers the risk does it
+   plan with the threshold relaxed to just above its own state. A failed plan below ``p_max``
+   publishes a *hold* (empty) plan: the robot stops.
 
 The loop runs either in lock-step (the executed-motion simulation calls :meth:`tick` at simulated
 times: deterministic, a seed is a run) or as a background thread (:meth:`start` / :meth:`stop`)
@@ -49,6 +50,7 @@ log = logging.getLogger("fastron_ompl.replanning")
 VARIANTS = ("ik", "gaussian", "frozen")
 MODEL_KINDS = ("auto", "probabilistic", "fastron")
 SPACETIME = ("max", "timed")
+ESCAPES = ("evade", "plan")
 EVADE_MAX_STATES = 2048       # states judged per evasion (one batched call); planar arms need <= 1024
 STAGES = ("observe", "shift", "sample", "label", "update", "posterior", "horizon", "publish", "check", "replan")
 
@@ -184,7 +186,9 @@ class LoopSettings:
     and P(collision) exceeds 0.01 on free space, the goal included. a = 1 was chosen on seeds 0-29 of
     ``planar_2dof_crossing`` (success at p_max 0.01 from 15/30 to 30/30, no collision); the recorded
     sweep uses other seeds. ``evade_time`` / ``evade_candidates``: the evasive step (see the module
-    notes; ``evade_time=0``: hold).
+    notes; ``evade_time=0``: hold); ``escape``: 'evade' first (default) or 'plan' first (a relaxed
+    plan to the goal; the order before 2026-12-16: on ``planar_4dof_crossing``, whose model is
+    softer, such plans led through states at P ~ 0.2 into the box).
     """
 
     p_max: float = 0.05
@@ -208,10 +212,12 @@ class LoopSettings:
     prior_precision: float | None = 1.0       # weight prior precision a of the posterior (None: evidence)
     evade_time: float = 0.5                   # s of motion an evasive step may take (0: hold instead)
     evade_candidates: int = 64                # straight moves tried per evasion (one batched model call)
+    escape: str = "evade"                     # robot above p_max: 'evade' first, or 'plan' (relaxed) first
 
     def __post_init__(self):
         self.p_max = check_p_max(self.p_max)
-        for name, allowed in (("variant", VARIANTS), ("model", MODEL_KINDS), ("spacetime", SPACETIME)):
+        for name, allowed in (("variant", VARIANTS), ("model", MODEL_KINDS), ("spacetime", SPACETIME),
+                              ("escape", ESCAPES)):
             if getattr(self, name) not in allowed:
                 raise InputError(f"{name}: expected one of {allowed}, got {getattr(self, name)!r}")
         if int(self.evade_candidates) < 1:
@@ -459,9 +465,15 @@ class ReplanningLoop:
             p_here = float(model.collision_probability(q[None, :])[0])
             if p_here <= self.s.p_max:
                 P = self._plan(model, q, seed)
+            elif self.s.escape == "evade" and (E := self.evasion(model, q, state.t, p_here)) is not None:
+                # the robot's own state is already above p_max (the obstacle came to it): first get
+                # out of the risk; a plan to the goal waits until the robot is below p_max again
+                self._set_plan(E, state.t, "evade")
+                self.n_replans += 1
+                return reason + ", evade"
             elif p_here < 0.5 and not isinstance(model, AllUnsafe):
-                # escape: the robot's own state is already above p_max (the obstacle came to it);
-                # standing still is no refuge, so plan with the threshold relaxed to just above here
+                # escape when no move lowers the risk (or escape='plan'): standing still is no
+                # refuge, so plan with the threshold relaxed to just above here
                 P = self._plan_relaxed(model, q, seed, min(0.5, 1.05 * p_here + 1e-6))
                 if P is None and isinstance(model, HorizonModel) and len(model.models) > 1:
                     # the max over the horizon may close every passage: plan on the current model and

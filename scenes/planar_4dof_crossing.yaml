@@ -28,7 +28,7 @@ tracker:
 model:
   kernel: rbf
   features: fk
-  gamma: 30.0
+  gamma: 10.0          # wider than the 2-DOF scene's 30: the posterior's far field Phi(b) falls from ~5 % to ~0.3 %
   beta: 100.0
   n_initial: 4000
   allowance: 400
