@@ -445,9 +445,13 @@ class ReplanningLoop:
 
         # the goal is a single state: when the model rejects it the planner cannot succeed and only
         # waits for its time limit (RRTConnect keeps sampling for a goal tree), so skip the call
-        # (same answer, judged by the same model call the validity checker makes)
-        if float(model.collision_probability(self.goal[None, :])[0]) > p_max:
+        # (same answer, judged by the same model call the validity checker makes); likewise a
+        # rejected start, which OMPL only reports as an error
+        p_start, p_goal = np.asarray(model.collision_probability(np.vstack([q, self.goal])), dtype=float)
+        if p_goal > p_max:
             self.n_goal_rejected += 1
+            return None
+        if p_start > p_max:
             return None
         res = plan(self.robot, model, q, self.goal, planner=self.s.planner, p_max=p_max,
                    time_limit=self.s.plan_time, seed=seed, resolution=self.s.check_resolution)

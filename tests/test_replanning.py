@@ -13,7 +13,7 @@ from fastron_ompl.features import JointFeatures
 from fastron_ompl.ompl_adapters import GroundTruthModel
 from fastron_ompl.scene import load_scene, scenes_dir
 from fastron_ompl.world import TruthWorld
-from planners.replanning import AllUnsafe, LoopSettings, ModelHandle, ReplanningLoop, RobotState, freeze
+from planners.replanning import STAGES, AllUnsafe, LoopSettings, ModelHandle, ReplanningLoop, RobotState, freeze
 from planners.spacetime import HorizonModel, path_times
 
 
@@ -254,6 +254,40 @@ def test_evasion_leaves_a_collision_by_a_free_reachable_move(crossing):
     assert hold.evasion(GroundTruthModel(gt), q, t, p_here=1.0) is None
 
 
+class GreyModel:
+    """P = ``p`` on the ground truth's colliding states, 0 elsewhere: a soft model."""
+
+    def __init__(self, gt, p):
+        self.gt, self.p = gt, p
+
+    def collision_probability(self, Q):
+        return np.where(self.gt.collides(np.atleast_2d(Q)), self.p, 0.0)
+
+
+def test_escape_evades_first_or_plans_relaxed(crossing):
+    """The robot's state is above p_max but below 0.5 (a soft model on a colliding state):
+    escape='evade' takes a move out of the risk and plans to the goal only later; escape='plan'
+    plans to the goal at once with the threshold relaxed to just above its state, which a soft
+    model lets run through colliding states."""
+    scene, robot = crossing
+    t = 2.0
+    gt = GroundTruthChecker.from_scene(scene, robot, t=t)
+    Q = robot.sample_uniform(4000, np.random.default_rng(3))
+    q = Q[gt.collides(Q)][0]
+    paths = {}
+    for escape in ("evade", "plan"):
+        loop = ReplanningLoop(scene, robot, LoopSettings(p_max=0.05, escape=escape), seed=0,
+                              world=TruthWorld.from_scene(scene), clock=lambda: t)
+        loop.handle.publish(GreyModel(gt, 0.3), t)
+        paths[escape] = (loop.tick_replan(RobotState(t, q, q[None, :]), "risk", dict.fromkeys(STAGES, 0.0)),
+                         loop.plan().path, loop.goal)
+    out, P, goal = paths["evade"]
+    assert out == "risk, evade" and P.shape == (2, robot.nq) and np.allclose(P[0], q)
+    assert not gt.collides(P[1:])[0] and not np.allclose(P[-1], goal)
+    out, P, goal = paths["plan"]
+    assert out == "risk" and np.allclose(P[0], q) and np.allclose(P[-1], goal)
+
+
 def test_settings_errors_name_the_field():
     with pytest.raises(InputError, match="p_max"):
         LoopSettings(p_max=1.5)
@@ -267,6 +301,8 @@ def test_settings_errors_name_the_field():
         LoopSettings(evade_time=float("nan"))
     with pytest.raises(InputError, match="evade_candidates"):
         LoopSettings(evade_candidates=0)
+    with pytest.raises(InputError, match="escape"):
+        LoopSettings(escape="run")
     with pytest.raises(InputError, match="stale_after"):
         ModelHandle(stale_after=-1)
 
