@@ -472,8 +472,7 @@ class ReplanningLoop:
             elif self.s.escape == "evade" and (E := self.evasion(model, q, state.t, p_here)) is not None:
                 # the robot's own state is already above p_max (the obstacle came to it): first get
                 # out of the risk; a plan to the goal waits until the robot is below p_max again
-                self._set_plan(E, state.t, "evade")
-                self.n_replans += 1
+                self._adopt(E, state.t, "evade")
                 return reason + ", evade"
             elif p_here < 0.5 and not isinstance(model, AllUnsafe):
                 # escape when no move lowers the risk (or escape='plan'): standing still is no
@@ -497,15 +496,14 @@ class ReplanningLoop:
                 rem = np.atleast_2d(np.asarray(state.remaining, dtype=float))
                 if reason == "risk" and len(rem) >= 2 and self.path_risk(model, rem, state.t)[0] < p_here:
                     return "risk failed, kept"
+                # (with escape='evade' a second draw of candidates, after the relaxed plan failed)
                 E = self.evasion(model, q, state.t, p_here) if p_here > self.s.p_max else None
                 if E is not None:
-                    self._set_plan(E, state.t, "evade")
-                    self.n_replans += 1
+                    self._adopt(E, state.t, "evade")
                     return reason + " failed, evade"
                 self._set_plan(np.zeros((0, self.robot.nq)), state.t, reason + " failed")
                 return reason + " failed"
-            self._set_plan(P, state.t, reason)
-            self.n_replans += 1
+            self._adopt(P, state.t, reason)
             return reason
         finally:
             self.t_last_replan = state.t
@@ -533,6 +531,11 @@ class ReplanningLoop:
         risk, p_end = p.max(axis=1), p[:, -1]
         k = int(np.lexsort((p_end, risk))[0])          # lowest risk along the move, then at its end
         return np.vstack([q, C[k]]) if risk[k] <= p_here and p_end[k] < p_here else None
+
+    def _adopt(self, path, t, reason):
+        """Publish a new plan the robot is to follow (counted as a replan)."""
+        self._set_plan(path, t, reason)
+        self.n_replans += 1
 
     def _set_plan(self, path, t, reason):
         with self._plan_lock:
