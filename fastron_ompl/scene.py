@@ -89,6 +89,7 @@ class ModelSettings:
     label_margin: float = 0.0        # m; training labels call "collision" closer than this (conservative)
     recall: float = 0.0              # > 0: set the operating point for this held-out collision recall
     n_calibration: int = 5000        # labels spent on that held-out set
+    posterior_samples: int = 300     # labelled configurations per weight-posterior fit of the replanning loop
 
     KINDS = {"kernel": {"rbf", "rq"}, "features": {"joint", "fk"}, "split": {"link", "joint"}}
 
@@ -307,6 +308,8 @@ def scene_from_dict(data: dict, path: Path | None = None) -> Scene:
             raise SceneError(f"{where}: problem.{key}: non-finite value in {prob[key]!r}")
         qs[key] = q
     model = _parse_settings(ModelSettings, data.get("model"), f"{where}: model")
+    if model.posterior_samples < 10:
+        raise SceneError(f"{where}: model.posterior_samples: expected an integer >= 10, got {model.posterior_samples}")
     sensor = _parse_settings(SensorSettings, data.get("sensor"), f"{where}: sensor")
     tracker = _parse_settings(TrackerSettings, data.get("tracker"), f"{where}: tracker")
     name = data.get("name", path.stem if path is not None else "scene")

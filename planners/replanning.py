@@ -208,7 +208,7 @@ class LoopSettings:
     sigma: float | None = None
     exploration: float | None = None
     check_resolution: float = 0.01            # fraction of the joint box diagonal (as OMPL's)
-    n_fit: int = 300                          # labelled configurations per posterior fit
+    n_fit: int | None = None                  # labelled configurations per posterior fit (None: the scene's)
     prior_precision: float | None = 1.0       # weight prior precision a of the posterior (None: evidence)
     evade_time: float = 0.5                   # s of motion an evasive step may take (0: hold instead)
     evade_candidates: int = 64                # straight moves tried per evasion (one batched model call)
@@ -234,7 +234,7 @@ class LoopSettings:
             raise InputError(f"rate: expected a rate in Hz > 0, got {self.rate!r}")
         if self.prior_precision is not None and not (np.isfinite(self.prior_precision) and self.prior_precision > 0):
             raise InputError(f"prior_precision: expected a number > 0 or None, got {self.prior_precision!r}")
-        if int(self.n_fit) < 10:
+        if self.n_fit is not None and int(self.n_fit) < 10:
             raise InputError(f"n_fit: expected an integer >= 10, got {self.n_fit!r}")
         if int(self.queue_size) < 1:
             raise InputError(f"queue_size: expected an integer >= 1, got {self.queue_size!r}")
@@ -323,6 +323,7 @@ class ReplanningLoop:
         self.train_seconds = 0.0
         self._prior_precision = s.prior_precision   # None: estimated by the evidence on the first fit
         self._n_posterior_fits = 0
+        self._last_posterior = None              # (support_, w_) of the last fit: the next one's warm start
         # threaded mode
         self._queue: queue.Queue = queue.Queue(maxsize=int(s.queue_size))
         self.n_dropped = 0
@@ -399,16 +400,35 @@ class ReplanningLoop:
         from fastron_ompl.active_learning import active_samples
         from fastron_ompl.probabilistic import ProbabilisticFastron
 
-        n = int(self.s.n_fit) * (5 if self._n_posterior_fits == 0 else 1)   # the first fit: 5x the data
+        n_fit = self.scene.model.posterior_samples if self.s.n_fit is None else self.s.n_fit
+        n = int(n_fit) * (5 if self._n_posterior_fits == 0 else 1)   # the first fit: 5x the data
         self._n_posterior_fits += 1
         Q = active_samples(self.robot, frozen.support_, n, self.cycle_settings.sigma, 0.5, self.rng)
         y = self.labeller.labels(Q)
         if self._prior_precision is None:
             pf = ProbabilisticFastron(frozen).fit(Q, y)
             self._prior_precision = float(pf.prior_precision_)
-            return pf
-        return ProbabilisticFastron(frozen, prior_precision=self._prior_precision, evidence_iters=0,
-                                    max_newton=20).fit(Q, y)
+        else:
+            pf = ProbabilisticFastron(frozen, prior_precision=self._prior_precision, evidence_iters=0,
+                                      max_newton=20, init_weights=self._warm_start(frozen)).fit(Q, y)
+        self._last_posterior = (pf.support_, pf.w_)
+        return pf
+
+    def _warm_start(self, frozen):
+        """Newton's starting point for this cycle's posterior: the last posterior's weights on the
+        support points that are still there (the Fastron update keeps most of them), 0 on new ones.
+        The mode is unique (log-concave likelihood, Gaussian prior), so only the step count changes."""
+        if self._last_posterior is None:
+            return None
+        S, w = self._last_posterior
+        index = {row.tobytes(): j for j, row in enumerate(S)}
+        w0 = np.zeros(len(frozen.support_) + 1)
+        w0[0] = w[0]
+        for i, row in enumerate(frozen.support_):
+            j = index.get(row.tobytes())
+            if j is not None:
+                w0[i + 1] = w[j + 1]
+        return w0
 
     def _update(self, t: float, sec: dict) -> ModelSnapshot:
         t0 = time.perf_counter()

@@ -35,3 +35,4 @@ model:
   rounds: 5
   sigma: 0.1
   label_margin: 0.01    # m: the box grown by the sensor's noise (1 sigma), as in planar_2dof_crossing
+  posterior_samples: 1500   # per loop cycle (default 300): at 300 the goal's P jumped 0.007-0.05 between cycles

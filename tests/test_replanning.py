@@ -233,6 +233,42 @@ def test_fixed_weight_prior_flags_less_free_space_and_misses_no_collision(crossi
     assert flagged[1.0] < 0.6 * flagged[None]
 
 
+def test_posterior_warm_start_same_mode_fewer_newton_steps(crossing):
+    """Each cycle's weight posterior starts Newton from the last cycle's weights on the support
+    points that survived the update; the mode is unique, so a cold fit on the same data lands on
+    the same weights and covariance, only in more steps."""
+    from fastron_ompl.probabilistic import ProbabilisticFastron
+
+    scene, robot = crossing
+    loop = ReplanningLoop(scene, robot, LoopSettings(model="probabilistic", n_fit=400), seed=0,
+                          world=TruthWorld.from_scene(scene)).initialise(1.0)
+    seen = []
+    fit = ProbabilisticFastron.fit
+
+    def spy(self, Q=None, targets=None, **kw):
+        out = fit(self, Q, targets, **kw)
+        seen.append((self, Q, targets))
+        return out
+
+    ProbabilisticFastron.fit = spy
+    try:
+        for k in range(1, 6):
+            loop.tick(1.0 + 0.1 * k)
+    finally:
+        ProbabilisticFastron.fit = fit
+    assert len(seen) == 5 and all(len(Q) == 400 for _, Q, _ in seen)
+    warm_steps = cold_steps = 0
+    for pf, Q, y in seen[1:]:
+        assert pf.init_weights is not None and np.count_nonzero(pf.init_weights[1:]) > 0.5 * pf.n_support_
+        cold = fit(ProbabilisticFastron(pf.model, prior_precision=pf.prior_precision, evidence_iters=0,
+                                        max_newton=20), Q, y)
+        np.testing.assert_allclose(pf.w_, cold.w_, rtol=1e-4, atol=1e-4 * np.abs(cold.w_).max())
+        np.testing.assert_allclose(pf.Sigma_, cold.Sigma_, atol=1e-4 * np.abs(cold.Sigma_).max())
+        warm_steps += pf.n_newton_
+        cold_steps += cold.n_newton_
+    assert warm_steps < cold_steps
+
+
 def test_evasion_leaves_a_collision_by_a_free_reachable_move(crossing):
     """The robot's state collides (the obstacle came to it): the evasive move is a straight move
     within evade_time at the speed limits, inside the joint limits, ending free by the ground truth;

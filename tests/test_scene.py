@@ -98,6 +98,9 @@ def test_bad_shape_and_size(tmp_path, base):
 def test_bad_model_setting(tmp_path, base):
     base["model"]["kernel"] = "laplace"
     _expect(tmp_path, base, "model.kernel", "laplace")
+    base["model"]["kernel"] = "rbf"
+    base["model"]["posterior_samples"] = 5
+    _expect(tmp_path, base, "model.posterior_samples", ">= 10")
 
 
 def test_unknown_locked_joint(tmp_path):
