@@ -179,7 +179,8 @@ class LoopSettings:
     never stale; default 3 cycles); ``replan_period`` (s; 0: only when unsafe); ``planner``,
     ``plan_time`` (s per attempt); ``speed``: fraction of the joint velocity limits; ``queue_size``:
     bounded robot-state queue of the threaded loop; ``allowance`` / ``sigma`` / ``exploration``:
-    cycle budget (None: the scene's model settings); ``prior_precision``: the weight posterior's
+    cycle budget (None: the scene's model settings); ``n_fit``: labelled configurations per
+    weight-posterior fit (None: the scene's ``model.posterior_samples``); ``prior_precision``: the weight posterior's
     prior precision ``a`` (None: MacKay evidence on the first fit, kept afterwards). On separable
     labels the evidence runs to its floor 0.01 (prior variance 100 per weight); the data then barely
     constrain the weights, the predicted models multiply that variance by the support points' spread,
