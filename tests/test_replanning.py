@@ -236,11 +236,15 @@ def test_fixed_weight_prior_flags_less_free_space_and_misses_no_collision(crossi
 def test_posterior_warm_start_same_mode_fewer_newton_steps(crossing):
     """Each cycle's weight posterior starts Newton from the last cycle's weights on the support
     points that survived the update; the mode is unique, so a cold fit on the same data lands on
-    the same weights and covariance, only in more steps."""
+    the same weights and covariance, only in more steps. (The fit size is the scene's
+    ``model.posterior_samples`` unless ``LoopSettings.n_fit`` is given.)"""
+    import dataclasses
+
     from fastron_ompl.probabilistic import ProbabilisticFastron
 
     scene, robot = crossing
-    loop = ReplanningLoop(scene, robot, LoopSettings(model="probabilistic", n_fit=400), seed=0,
+    scene = dataclasses.replace(scene, model=dataclasses.replace(scene.model, posterior_samples=400))
+    loop = ReplanningLoop(scene, robot, LoopSettings(model="probabilistic"), seed=0,
                           world=TruthWorld.from_scene(scene)).initialise(1.0)
     seen = []
     fit = ProbabilisticFastron.fit
