@@ -37,7 +37,8 @@ def gaussian_exploitation(robot, centres, n: int, sigma: float, rng: np.random.G
 def make_model(settings, robot, memory: int = 0) -> Fastron | PerLinkFastron:
     """Build an unfitted model from a scene's :class:`~fastron_ompl.scene.ModelSettings`."""
     kw = dict(gamma=settings.gamma, beta=settings.beta, kernel=settings.kernel, memory=memory,
-              max_updates=settings.max_updates, max_support_points=settings.max_support_points)
+              max_updates=settings.max_updates, max_support_points=settings.max_support_points,
+              conflict_kernel=settings.conflict_kernel)
     if settings.per_link:
         return PerLinkFastron(robot, features=settings.features, split=settings.split, **kw)
     features = FKFeatures(robot) if settings.features == "fk" else JointFeatures(robot)

@@ -5,7 +5,10 @@ with Gram columns computed lazily (never an N x N matrix). Each step takes the w
 ``i = argmin y_i F_i``; if ``y_i F_i <= 0`` the weight moves so that ``F_i`` hits its target
 (``beta`` for collisions, ``-1`` for free points: the conditional bias); otherwise the most
 redundant support point (largest ``y_j (F_j - alpha_j) > 0``) is removed; training stops when
-neither applies or after ``max_updates`` steps.
+neither applies or after ``max_updates`` steps. Optionally (``conflict_kernel < 1``), a misclassified
+point is not made a new support point when its kernel value with a support point of the opposite
+label exceeds ``conflict_kernel``: such near-duplicate pairs can only be separated with huge weights,
+exhaust ``max_updates`` and keep redundant points from being removed (seen in the replanning loop).
 
 Labels: ``+1`` = collision, ``-1`` = free.
 """
@@ -47,6 +50,8 @@ class Fastron:
     gamma, kernel : kernel width and kind (``'rbf'`` or ``'rq'``).
     beta : conditional bias; target of collision points (``> 1`` makes the model conservative).
     max_updates, max_support_points : training budget.
+    conflict_kernel : in (0, 1]; a misclassified point whose kernel value with an opposite-label
+        support point exceeds it is left out instead of added (1 = off, the reference Fastron).
     features : callable mapping configurations (N, nq) to kernel inputs (N, D); ``None`` = identity.
     memory : labelled non-support points kept for later updates (0 = the reference Fastron, which
         keeps only support points; static active learning keeps them all so that adding support
@@ -60,9 +65,13 @@ class Fastron:
 
     def __init__(self, gamma: float = 10.0, beta: float = 100.0, kernel: str = "rbf",
                  max_updates: int = 5000, max_support_points: int = 3000, features=None,
-                 memory: int = 0, chunk: int = 4096, cache_mb: float = 512.0, dtype=np.float32):
+                 memory: int = 0, chunk: int = 4096, cache_mb: float = 512.0, dtype=np.float32,
+                 conflict_kernel: float = 1.0):
         if kernel not in KERNELS:
             raise InputError(f"kernel: expected one of {KERNELS}, got {kernel!r}")
+        if not 0.0 < float(conflict_kernel) <= 1.0:
+            raise InputError(f"conflict_kernel: expected a number in (0, 1], got {conflict_kernel!r}")
+        self.conflict_kernel = float(conflict_kernel)
         self.gamma = float(gamma)
         self.beta = float(beta)
         self.kernel = kernel
@@ -150,13 +159,22 @@ class Fastron:
         support = alpha != 0
         n_support = int(support.sum())
         targets = self._targets(y)
+        left_out = np.zeros(n, dtype=bool)     # points refused by the conflict rule, for this fit only
+        any_left_out = False
         updates = 0
         for updates in range(1, self.max_updates + 1):
             margin = y * F
+            if any_left_out:
+                margin[left_out] = np.inf
             if n_support >= self.max_support_points:
                 margin = np.where(support, margin, np.inf)
             i = int(np.argmin(margin))
             if margin[i] <= 0:
+                if self.conflict_kernel < 1.0 and not support[i]:
+                    opposite = support & (y != y[i])
+                    if opposite.any() and column(i)[opposite].max() > self.conflict_kernel:
+                        left_out[i] = any_left_out = True
+                        continue
                 delta = targets[i] - F[i]
                 F += delta * column(i)
                 alpha[i] += delta
@@ -270,4 +288,5 @@ class Fastron:
 
     def get_params(self) -> dict:
         return {"gamma": self.gamma, "beta": self.beta, "kernel": self.kernel, "memory": self.memory,
-                "max_updates": self.max_updates, "max_support_points": self.max_support_points}
+                "max_updates": self.max_updates, "max_support_points": self.max_support_points,
+                "conflict_kernel": self.conflict_kernel}

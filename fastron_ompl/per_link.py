@@ -28,7 +28,7 @@ class PerLinkFastron:
 
     def __init__(self, robot, features: str = "joint", gamma: float = 10.0, beta: float = 100.0,
                  kernel: str = "rbf", max_updates: int = 5000, max_support_points: int = 3000,
-                 memory: int = 0, split: str = "link"):
+                 memory: int = 0, split: str = "link", conflict_kernel: float = 1.0):
         if features not in ("joint", "fk"):
             raise InputError(f"features: expected 'joint' or 'fk', got {features!r}")
         if split not in ("link", "joint"):
@@ -39,6 +39,7 @@ class PerLinkFastron:
         self.gamma, self.beta, self.kernel = gamma, beta, kernel
         self.max_updates, self.max_support_points = max_updates, max_support_points
         self.memory = memory
+        self.conflict_kernel = conflict_kernel
         # parts: groups of moving primitives, ordered from the base outwards
         groups: dict = {}
         for k, p in enumerate(robot.primitives):
@@ -63,7 +64,7 @@ class PerLinkFastron:
                 self._columns[k] = np.array([robot._idx_q[a] for a in robot.ancestors[j]])
             self.models_[k] = Fastron(gamma=gamma, beta=beta, kernel=kernel, max_updates=max_updates,
                                       max_support_points=max_support_points, memory=memory,
-                                      features=_Columns(self, self._columns[k]))
+                                      conflict_kernel=conflict_kernel, features=_Columns(self, self._columns[k]))
         self._fk = FKFeatures(robot, joints=pts_j, offsets=pts_o) if features == "fk" else JointFeatures(robot)
         self.base_collides_ = False
 
@@ -74,7 +75,7 @@ class PerLinkFastron:
     def get_params(self) -> dict:
         return {"features": self.features, "gamma": self.gamma, "beta": self.beta, "kernel": self.kernel,
                 "max_updates": self.max_updates, "max_support_points": self.max_support_points,
-                "memory": self.memory, "split": self.split}
+                "memory": self.memory, "split": self.split, "conflict_kernel": self.conflict_kernel}
 
     def labels_from_checker(self, checker, Q) -> np.ndarray:
         """Per-part labels (N, n_parts) in +1/-1, and the base status as a side effect."""

@@ -79,6 +79,7 @@ class ModelSettings:
     beta: float = 100.0
     max_updates: int = 5000
     max_support_points: int = 3000
+    conflict_kernel: float = 1.0     # < 1: no new support point this similar to an opposite-label one (1 = off)
     n_initial: int = 10000           # uniform samples of the first fit
     allowance: int = 500             # labels per active-learning round
     rounds: int = 5                  # active-learning rounds after the first fit
@@ -310,6 +311,8 @@ def scene_from_dict(data: dict, path: Path | None = None) -> Scene:
     model = _parse_settings(ModelSettings, data.get("model"), f"{where}: model")
     if model.posterior_samples < 10:
         raise SceneError(f"{where}: model.posterior_samples: expected an integer >= 10, got {model.posterior_samples}")
+    if not 0.0 < model.conflict_kernel <= 1.0:
+        raise SceneError(f"{where}: model.conflict_kernel: expected a number in (0, 1], got {model.conflict_kernel}")
     sensor = _parse_settings(SensorSettings, data.get("sensor"), f"{where}: sensor")
     tracker = _parse_settings(TrackerSettings, data.get("tracker"), f"{where}: tracker")
     name = data.get("name", path.stem if path is not None else "scene")

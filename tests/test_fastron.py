@@ -193,3 +193,32 @@ def test_weights_beyond_float32_warn_instead_of_silently_overflowing():
     m.alpha_ = m.alpha_ * 1e40          # what a diverged training run leaves behind
     with pytest.warns(RuntimeWarning, match="training diverged"):
         m._set_query_arrays()
+
+
+def test_conflict_kernel_refuses_near_duplicates_with_opposite_labels():
+    """Boundary points seen twice, 1 mm apart, with opposite labels (a stale label next to a fresh one):
+    the reference perceptron fights them until its budget runs out, with huge weights; with
+    ``conflict_kernel`` the second of each pair is left out and training converges."""
+    rng = np.random.default_rng(0)
+    inside = lambda Q: np.where((Q ** 2).sum(1) < 0.3, 1, -1)
+    Q = rng.uniform(-1, 1, (400, 2))
+    B = rng.uniform(-1, 1, (20, 2))
+    B = 0.55 * B / np.linalg.norm(B, axis=1, keepdims=True)
+    Qn = np.vstack([Q, B, B + 1e-3])
+    yn = np.concatenate([inside(Q), np.ones(20), -np.ones(20)]).astype(int)
+    Qt = rng.uniform(-1, 1, (4000, 2))
+    plain = Fastron(gamma=10, max_updates=3000).fit(Qn, yn)
+    guarded = Fastron(gamma=10, max_updates=3000, conflict_kernel=0.95).fit(Qn, yn)
+    assert plain.n_updates_ == 3000
+    assert guarded.n_updates_ < 3000
+    assert np.abs(guarded.alpha_).max() * 10 < np.abs(plain.alpha_).max()
+    assert guarded.n_support_ < plain.n_support_
+    assert np.mean(guarded.predict(Qt) == inside(Qt)) >= 0.95
+    S, ys = guarded.support_, guarded.support_labels_
+    K = kernel_matrix(S, S, guarded.gamma)
+    assert K[ys[:, None] != ys[None, :]].max() <= 0.95
+    # off (the default) is the reference Fastron, bit for bit
+    same = Fastron(gamma=10, max_updates=3000, conflict_kernel=1.0).fit(Qn, yn)
+    np.testing.assert_array_equal(same.alpha_, plain.alpha_)
+    with pytest.raises(InputError, match="conflict_kernel"):
+        Fastron(conflict_kernel=0.0)

@@ -101,6 +101,9 @@ def test_bad_model_setting(tmp_path, base):
     base["model"]["kernel"] = "rbf"
     base["model"]["posterior_samples"] = 5
     _expect(tmp_path, base, "model.posterior_samples", ">= 10")
+    base["model"]["posterior_samples"] = 300
+    base["model"]["conflict_kernel"] = 1.5
+    _expect(tmp_path, base, "model.conflict_kernel", "(0, 1]")
 
 
 def test_unknown_locked_joint(tmp_path):
