@@ -82,6 +82,8 @@ def run_task(task: dict) -> dict:
                                    seed=t.seed, seconds=t.seconds, record=False)
         row.update(res.summary.row())
         row["model"] = t.model                           # the key column: the requested kind
+        row["scene"] = Path(t.scene).stem                # and the scene file, as Task.key has it (a scene's
+                                                         # `name` may differ from its file name)
     except Exception as e:                               # a failed episode is a row, not a lost sweep
         row.update({"scene": Path(t.scene).stem, "seed": t.seed, "p_max": t.p_max, "variant": t.variant,
                     "model": t.model, "error": f"{type(e).__name__}: {e} | {traceback.format_exc(limit=3)!r}"})

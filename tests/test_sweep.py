@@ -57,6 +57,21 @@ def test_process_pool_sweep_resumes_after_interruption(tmp_path):
     assert [x["p_max"] for x in s] == [0.05, 0.2] and all(x["n"] == 2 for x in s)
 
 
+def test_resume_keys_on_the_scene_file_when_its_name_differs(tmp_path):
+    """A scene whose ``name`` is not its file name: its rows must still be found on a rerun."""
+    import yaml
+    data = yaml.safe_load(open(SCENE))
+    data["name"] = "renamed"
+    data["robot"]["urdf"] = str(scenes_dir() / data["robot"]["urdf"])
+    scene = tmp_path / "copy_of_crossing.yaml"
+    scene.write_text(yaml.safe_dump(data))
+    tasks = make_tasks([str(scene)], [0.2], 1, variants=("ik",), model="fastron", seconds=1.0)
+    out = tmp_path / "sweep.csv"
+    assert run_sweep(tasks, out, workers=1, progress=False)["ran"] == 1
+    assert run_sweep(tasks, out, workers=1, progress=False) == {"skipped": 1, "ran": 0, "errors": 0}
+    assert [x["scene"] for x in summarise(read_rows(out))] == ["copy_of_crossing"]
+
+
 def test_dask_local_cluster_sweep_matches_the_pool(tmp_path):
     distributed = pytest.importorskip("distributed")
     tasks = _tasks()[:2]
