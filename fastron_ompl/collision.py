@@ -6,6 +6,7 @@ about 7x faster from Python) and ``fcl`` (python-fcl). Labels follow the model's
 """
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import coal
@@ -147,6 +148,12 @@ class GroundTruthChecker:
         self._gd = self._gm.createData()
         for req in self._gd.collisionRequests:
             req.security_margin = self.margin
+            # pinocchio's requests start GJK from the previous call's result; with coal 3.0.3 that made a
+            # link 1.8 cm inside a box come out free, depending on the configuration checked before it
+            req.gjk_initial_guess = coal.GJKInitialGuess.DefaultGuess
+            with warnings.catch_warnings():   # the older flag, deprecated but still read, and on
+                warnings.simplefilter("ignore", DeprecationWarning)
+                req.enable_cached_gjk_guess = False
         self._model, self._data = self.robot.model, self.robot.model.createData()
 
     def _init_fcl(self):

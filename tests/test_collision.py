@@ -3,6 +3,7 @@ import pytest
 
 from fastron_ompl.collision import GroundTruthChecker
 from fastron_ompl.errors import InputError
+from fastron_ompl.scene import load_scene, scenes_dir
 
 
 @pytest.mark.slow
@@ -85,3 +86,18 @@ def test_safety_margin_labels_near_misses_as_collisions(planar2, rng):
     assert np.array_equal(grown.pair_collisions(Q).any(axis=(1, 2)), d < 0.02)
     with pytest.raises(InputError, match="margin"):
         GroundTruthChecker.from_scene(scene, robot, backend="fcl").with_margin(0.01)
+
+
+def test_labels_do_not_depend_on_the_configuration_checked_before():
+    """pinocchio's collision requests warm-start coal's GJK from the previous call; with coal 3.0.3
+    that called link 4 free, 1.8 cm inside the block, when checked right after ``before``."""
+    scene = load_scene(scenes_dir() / "planar_4dof_moving.yaml")
+    robot = scene.build_robot()
+    checker = GroundTruthChecker.from_scene(scene, robot)
+    before = [-1.7236464812639785, -1.8858979381658139, 1.5602880240183072, -1.6956320849218172]
+    q = [-2.543724437983164, 0.4846237873132817, 0.14685949002946996, 0.23285465664472715]
+    link4 = [k for k, p in enumerate(robot.primitives) if p.link == "link4"]
+    block = [o.name for o in scene.obstacles].index("block")
+    assert checker.pair_collisions([before, q])[1, link4, block].all()
+    assert checker.pair_collisions([q])[0, link4, block].all()
+    assert checker.collides([before, q])[1]
