@@ -15,6 +15,7 @@ from .errors import InputError
 from .fastron import Fastron
 from .features import FKFeatures, JointFeatures
 from .per_link import PerLinkFastron
+from .workspace import WorkspaceFastron
 
 
 def reflect_into_limits(Q, lower, upper) -> np.ndarray:
@@ -34,11 +35,13 @@ def gaussian_exploitation(robot, centres, n: int, sigma: float, rng: np.random.G
     return reflect_into_limits(robot.denormalize(X), robot.lower, robot.upper)
 
 
-def make_model(settings, robot, memory: int = 0) -> Fastron | PerLinkFastron:
+def make_model(settings, robot, memory: int = 0) -> Fastron | PerLinkFastron | WorkspaceFastron:
     """Build an unfitted model from a scene's :class:`~fastron_ompl.scene.ModelSettings`."""
     kw = dict(gamma=settings.gamma, beta=settings.beta, kernel=settings.kernel, memory=memory,
               max_updates=settings.max_updates, max_support_points=settings.max_support_points,
               conflict_kernel=settings.conflict_kernel)
+    if settings.features == "workspace":
+        return WorkspaceFastron(robot, ball_spacing=settings.ball_spacing, grid_spacing=settings.grid_spacing, **kw)
     if settings.per_link:
         return PerLinkFastron(robot, features=settings.features, split=settings.split, **kw)
     features = FKFeatures(robot) if settings.features == "fk" else JointFeatures(robot)
@@ -46,14 +49,15 @@ def make_model(settings, robot, memory: int = 0) -> Fastron | PerLinkFastron:
 
 
 def label_for(model, checker, Q):
-    """Labels in the form the model trains on (per-link models need per-joint labels)."""
-    if isinstance(model, PerLinkFastron):
+    """Labels in the form the model trains on (per-link models need per-link labels, the workspace
+    model per-ball labels)."""
+    if isinstance(model, (PerLinkFastron, WorkspaceFastron)):
         return model.labels_from_checker(checker, Q)
     return checker.labels(Q)
 
 
 def support_configurations(model) -> np.ndarray:
-    if isinstance(model, PerLinkFastron):
+    if isinstance(model, (PerLinkFastron, WorkspaceFastron)):
         return model.support_configurations()
     return model.support_
 
@@ -137,16 +141,21 @@ def save_model(model, path, settings=None) -> None:
     path = Path(path)
     arrays = {}
     meta = {"type": type(model).__name__}
-    parts = model.models_ if isinstance(model, PerLinkFastron) else {0: model}
+    parts = model.models_ if isinstance(model, (PerLinkFastron, WorkspaceFastron)) else {0: model}
     meta["parts"] = []
     for key, m in parts.items():
         arrays[f"support_{key}"] = m.support_
+        if isinstance(model, WorkspaceFastron):   # ball centres: not a function of the configuration alone
+            arrays[f"features_{key}"] = m.support_features_
         arrays[f"alpha_{key}"] = m.alpha_
         arrays[f"labels_{key}"] = m.support_labels_
         meta["parts"].append({"key": int(key), "params": m.get_params(),
                               "features": getattr(m.features, "name", "joint")})
     if isinstance(model, PerLinkFastron):
         meta["per_link"] = model.get_params()
+    if isinstance(model, WorkspaceFastron):
+        meta["workspace"] = model.get_params()
+    if isinstance(model, (PerLinkFastron, WorkspaceFastron)):
         meta["base_collides"] = bool(model.base_collides_)
     meta["threshold"] = model.threshold_
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
@@ -170,6 +179,14 @@ def load_model(path, robot):
         model.base_collides_ = meta.get("base_collides", False)
         model.threshold_ = meta.get("threshold")
         return model
+    if meta["type"] == "WorkspaceFastron":
+        model = WorkspaceFastron(robot, **meta["workspace"])
+        for part in meta["parts"]:
+            _restore(model.models_[part["key"]], data, part["key"], robot)
+        model.base_collides_ = meta.get("base_collides", False)
+        model.threshold_ = meta.get("threshold")
+        model._tabulate()
+        return model
     part = meta["parts"][0]
     features = FKFeatures(robot) if part["features"] == "fk" else JointFeatures(robot)
     m = Fastron(features=features, **part["params"])
@@ -183,7 +200,10 @@ def _restore(m, data, key, robot):
     if Q.ndim != 2 or Q.shape[1] != robot.nq:
         raise InputError(f"model file: support configurations have shape {Q.shape}, robot has {robot.nq} joints")
     m.support_ = Q
-    m.support_features_ = m._phi(Q) if len(Q) else np.zeros((0, m.features.dim))
+    if f"features_{key}" in data:
+        m.support_features_ = data[f"features_{key}"]
+    else:
+        m.support_features_ = m._phi(Q) if len(Q) else np.zeros((0, m.features.dim))
     m.alpha_ = data[f"alpha_{key}"]
     m.support_labels_ = data[f"labels_{key}"]
     m.n_updates_ = 0

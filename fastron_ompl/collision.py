@@ -253,6 +253,46 @@ class GroundTruthChecker:
                         out[i, a, b] = fcl.collide(oa, ob, self._creq, fcl.CollisionResult()) > 0
         return out
 
+    def ball_collisions(self, P, radii) -> np.ndarray:
+        """Boolean (N, K): does the ball of radius ``radii[k]`` centred at ``P[i, k]`` (world, metres)
+        touch an obstacle (for coal: come closer than ``margin``). Labels of the workspace model's
+        ball chains; a row counts as one labelled configuration."""
+        P = np.asarray(P, dtype=float)
+        radii = np.asarray(radii, dtype=float)
+        if P.ndim != 3 or P.shape[2] != 3:
+            raise InputError(f"P: expected ball centres of shape (N, K, 3), got {P.shape}")
+        if radii.shape != (P.shape[1],) or not np.all(radii > 0):
+            raise InputError(f"radii: expected {P.shape[1]} radii > 0, got shape {radii.shape}")
+        if not (np.all(np.isfinite(P)) and np.all(np.isfinite(radii))):
+            raise InputError("P: non-finite ball centre or radius")
+        self.n_checks += len(P)
+        out = np.zeros(P.shape[:2], dtype=bool)
+        flat, hit = P.reshape(-1, 3), out.reshape(-1)
+        r = np.tile(radii, len(P))
+        for o in range(self.n_obs):
+            # broad phase against the obstacle's bounding box, then the backend on what is left
+            local = (flat - self._obs_t[o]) @ self._obs_R[o]
+            gap = np.linalg.norm(np.maximum(np.abs(local) - self._obs_half[o], 0.0), axis=1)
+            for i in np.flatnonzero(~hit & (gap <= r + self.margin + 1e-9)):
+                hit[i] = self._ball_hits(flat[i], r[i], o)
+        return out
+
+    def _ball_hits(self, p, radius, o) -> bool:
+        if self.backend == "coal":
+            if not hasattr(self, "_ball_req"):
+                self._ball_req = coal.CollisionRequest()
+                self._ball_req.security_margin = self.margin
+                self._ball_spheres: dict = {}
+                self._ball_obs = [coal_shape(ob.shape, ob.dims) for ob in self.obstacles]
+            sphere = self._ball_spheres.get(radius)
+            if sphere is None:
+                sphere = self._ball_spheres[radius] = coal.Sphere(float(radius))
+            T = self.poses[o]
+            return coal.collide(sphere, coal.Transform3s(np.eye(3), p), self._ball_obs[o],
+                                coal.Transform3s(T[:3, :3], T[:3, 3]), self._ball_req, coal.CollisionResult()) > 0
+        ball = fcl.CollisionObject(fcl.Sphere(float(radius)), fcl.Transform(p))
+        return fcl.collide(ball, self._fo[o], self._creq, fcl.CollisionResult()) > 0
+
     def joint_collisions(self, Q, joints) -> np.ndarray:
         """Boolean (N, len(joints)): does any primitive carried by joint k touch an obstacle."""
         pc = self.pair_collisions(Q).any(axis=2)

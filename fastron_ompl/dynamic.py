@@ -35,6 +35,7 @@ from .collision import bounding_radius
 from .errors import InputError
 from .exploitation import NearestPairs, exploitation_samples, make_heuristic
 from .per_link import PerLinkFastron
+from .workspace import WorkspaceFastron
 from .world import TrackedWorld, TruthWorld
 
 SHIFT_MODES = ("all", "sampled")
@@ -130,6 +131,9 @@ def model_parts(model) -> list:
     """Parts of a model as ``(key, fastron, primitive indices or None)``: one per link model of a
     :class:`PerLinkFastron` (``key`` indexes its labels and ``support_labels``), else one part
     ``(None, model, None)``."""
+    if isinstance(model, WorkspaceFastron):
+        raise InputError("model.features: the 'workspace' model is for static scenes; the dynamic loop shifts "
+                         "configuration-space support points (use features 'fk' or 'joint')")
     if not isinstance(model, PerLinkFastron):
         return [(None, model, None)]
     if hasattr(model, "part_primitives"):

@@ -198,8 +198,83 @@ def link_points(R, t, joints, offsets, out):
     return out
 
 
+def splat_rbf(S, a, gamma, lo, h, shape, F, M):
+    """Tabulate ``F = sum_j a_j exp(-gamma |x - s_j|^2)`` and the mass ``sum_j |a_j| exp(...)`` on a
+    regular 3-D grid (flat, C order, spacing ``h`` from ``lo``), adding into ``F`` and ``M``. A term
+    only touches the box of cells where ``|a_j| exp(-gamma r^2)`` can exceed 1e-6 (the dense query's
+    cutoff rule, per term); the exponential is separable over the three axes."""
+    nx, ny, nz = shape[0], shape[1], shape[2]
+    for j in range(S.shape[0]):
+        aj = a[j]
+        w = abs(aj)
+        if w <= 1e-6:
+            continue
+        r = np.sqrt(np.log(w / 1e-6) / gamma)
+        lo_i = np.empty(3, np.int64)
+        hi_i = np.empty(3, np.int64)
+        for d in range(3):
+            lo_i[d] = max(0, int(np.ceil((S[j, d] - r - lo[d]) / h)))
+            hi_i[d] = min(shape[d] - 1, int(np.floor((S[j, d] + r - lo[d]) / h)))
+        if lo_i[0] > hi_i[0] or lo_i[1] > hi_i[1] or lo_i[2] > hi_i[2]:
+            continue
+        ey = np.empty(hi_i[1] - lo_i[1] + 1)
+        ez = np.empty(hi_i[2] - lo_i[2] + 1)
+        for y in range(lo_i[1], hi_i[1] + 1):
+            dy = lo[1] + y * h - S[j, 1]
+            ey[y - lo_i[1]] = np.exp(-gamma * dy * dy)
+        for z in range(lo_i[2], hi_i[2] + 1):
+            dz = lo[2] + z * h - S[j, 2]
+            ez[z - lo_i[2]] = np.exp(-gamma * dz * dz)
+        for x in range(lo_i[0], hi_i[0] + 1):
+            dx = lo[0] + x * h - S[j, 0]
+            ex = np.exp(-gamma * dx * dx)
+            for y in range(lo_i[1], hi_i[1] + 1):
+                exy = ex * ey[y - lo_i[1]]
+                base = (x * ny + y) * nz
+                for z in range(lo_i[2], hi_i[2] + 1):
+                    k = exy * ez[z - lo_i[2]]
+                    F[base + z] += aj * k
+                    M[base + z] += w * k
+    return F, M
+
+
+def grid_max(P, group, grids, ptr, lo, shape, h, stop_above, out):
+    """out[s] = max over balls k of the trilinear interpolation of grid ``group[k]`` at ``P[s, k]``
+    (``group`` of length 1 applies to every ball); a row stops at the first value above
+    ``stop_above``. Positions are clamped to the grid (its box covers every reachable position)."""
+    n, nb = P.shape[0], P.shape[1]
+    one = group.shape[0] == 1
+    for s in range(n):
+        best = -np.inf
+        for k in range(nb):
+            g = group[0] if one else group[k]
+            nx, ny, nz = shape[g, 0], shape[g, 1], shape[g, 2]
+            fx = min(max((P[s, k, 0] - lo[g, 0]) / h, 0.0), nx - 1.0)
+            fy = min(max((P[s, k, 1] - lo[g, 1]) / h, 0.0), ny - 1.0)
+            fz = min(max((P[s, k, 2] - lo[g, 2]) / h, 0.0), nz - 1.0)
+            ix = min(int(fx), nx - 2)
+            iy = min(int(fy), ny - 2)
+            iz = min(int(fz), nz - 2)
+            ux, uy, uz = fx - ix, fy - iy, fz - iz
+            b = ptr[g] + (ix * ny + iy) * nz + iz
+            sx, sy = ny * nz, nz
+            c00 = grids[b] * (1 - uz) + grids[b + 1] * uz
+            c01 = grids[b + sy] * (1 - uz) + grids[b + sy + 1] * uz
+            c10 = grids[b + sx] * (1 - uz) + grids[b + sx + 1] * uz
+            c11 = grids[b + sx + sy] * (1 - uz) + grids[b + sx + sy + 1] * uz
+            v = (c00 * (1 - uy) + c01 * uy) * (1 - ux) + (c10 * (1 - uy) + c11 * uy) * ux
+            if v > best:
+                best = v
+                if best > stop_above:
+                    break
+        out[s] = best
+    return out
+
+
 if _nb is not None:
     parts_collide = _nb.njit(fastmath=True, cache=True, nogil=True)(parts_collide)
+    splat_rbf = _nb.njit(fastmath=True, cache=True, nogil=True)(splat_rbf)
+    grid_max = _nb.njit(fastmath=True, cache=True, nogil=True)(grid_max)
     link_points = _nb.njit(cache=True, nogil=True)(link_points)
     joint_transforms = _nb.njit(fastmath=False, cache=True, nogil=True)(joint_transforms)
     _sqdist_row = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_sqdist_row)

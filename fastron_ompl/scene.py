@@ -74,7 +74,8 @@ class ModelSettings:
     """Fastron hyperparameters and active-learning budget (DESIGN.md, 'The model')."""
 
     kernel: str = "rbf"              # rbf | rq
-    features: str = "joint"          # joint | fk  (FK kernel: stacked workspace points)
+    features: str = "joint"          # joint | fk (FK kernel: stacked workspace points) | workspace
+                                     # (one 3-D model per ball radius of a ball cover; gamma in 1/m^2)
     gamma: float = 10.0
     beta: float = 100.0
     max_updates: int = 5000
@@ -87,12 +88,14 @@ class ModelSettings:
     exploration: float = 0.5         # share of the allowance given to uniform exploration
     per_link: bool = False           # one model per rigid body of the arm, combined by OR
     split: str = "link"              # per_link parts: one per URDF link, or one per moving joint
+    ball_spacing: float = 0.02       # m; workspace model: largest gap between the balls covering a primitive
+    grid_spacing: float = 0.02       # m; workspace model: spacing of the grid its decision function is tabulated on
     label_margin: float = 0.0        # m; training labels call "collision" closer than this (conservative)
     recall: float = 0.0              # > 0: set the operating point for this held-out collision recall
     n_calibration: int = 5000        # labels spent on that held-out set
     posterior_samples: int = 300     # labelled configurations per weight-posterior fit of the replanning loop
 
-    KINDS = {"kernel": {"rbf", "rq"}, "features": {"joint", "fk"}, "split": {"link", "joint"}}
+    KINDS = {"kernel": {"rbf", "rq"}, "features": {"joint", "fk", "workspace"}, "split": {"link", "joint"}}
 
 
 @dataclass
@@ -313,6 +316,14 @@ def scene_from_dict(data: dict, path: Path | None = None) -> Scene:
         raise SceneError(f"{where}: model.posterior_samples: expected an integer >= 10, got {model.posterior_samples}")
     if not 0.0 < model.conflict_kernel <= 1.0:
         raise SceneError(f"{where}: model.conflict_kernel: expected a number in (0, 1], got {model.conflict_kernel}")
+    for key in ("ball_spacing", "grid_spacing"):
+        if not getattr(model, key) > 0:
+            raise SceneError(f"{where}: model.{key}: expected a distance > 0 in metres, got {getattr(model, key)}")
+    if model.features == "workspace" and model.kernel != "rbf":
+        raise SceneError(f"{where}: model.kernel: the workspace model needs 'rbf', got {model.kernel!r}")
+    if model.features == "workspace" and model.per_link:
+        raise SceneError(f"{where}: model.per_link: the workspace model is already one model per ball radius; "
+                         "leave per_link false")
     sensor = _parse_settings(SensorSettings, data.get("sensor"), f"{where}: sensor")
     tracker = _parse_settings(TrackerSettings, data.get("tracker"), f"{where}: tracker")
     name = data.get("name", path.stem if path is not None else "scene")

@@ -16,14 +16,17 @@ problem:
   start: [-1.2, -0.3, 0.0, -2.0, 0.0, 1.8, 0.785]
   goal: [0.367, 0.211, -0.243, -1.774, 0.076, 2.569, 0.681]
 model:
-  kernel: rq
-  features: fk
-  per_link: true
-  gamma: 20.0
+  # one 3-D Fastron per ball radius over a ball cover of the arm (fastron_ompl.workspace), tabulated:
+  # 99.1 % accuracy, 99.8 % collision recall, ~12x faster than coal (BENCHMARKS.md, "Model")
+  features: workspace
+  kernel: rbf
+  gamma: 300.0                 # 1/m^2: a length scale of 6 cm
   beta: 100.0
-  label_margin: 0.006          # learn obstacles grown by 6 mm: collision recall 97.4 % -> 99.0 %
+  ball_spacing: 0.02
+  grid_spacing: 0.02
   n_initial: 20000
   allowance: 2000
   rounds: 10
   sigma: 0.05
-  max_support_points: 3000
+  max_updates: 20000
+  max_support_points: 5000

@@ -1,0 +1,307 @@
+"""Workspace decomposition of the Fastron model: one 3-D Fastron per ball radius.
+
+Every collision primitive of the arm is covered by a chain of balls on its long axis (spacing at
+most ``ball_spacing``; the ball radius grows by the chord half-gap, so the chain contains the
+primitive: a conservative cover). A ball of radius ``r`` centred at ``p`` touches an obstacle iff
+``p`` lies in the obstacles grown by ``r`` -- a set in 3-D that does not depend on which link the
+ball sits on. So all balls of one radius share one Fastron over the centre's world position (the
+FK kernel of Das & Yip with a single point), trained on that radius's ball labels, and a
+configuration collides when any of its balls does (OR, as for the per-link models).
+
+A 3-D decision function is cheap to tabulate: after each fit every model's normalised margin
+``u = F / (sum_j |alpha_j| k + eps)`` (report eq. 1, same sign as ``F``) is splatted onto a regular
+grid of spacing ``grid_spacing`` (RBF terms below 1e-6 of their weight are skipped, as the dense
+query does), and a query is the batched forward kinematics of the ball centres plus one trilinear
+look-up per ball with early exit. Query cost no longer grows with the support set.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import kernels
+from .errors import InputError
+from .fastron import Fastron
+
+RADIUS_STEP = 5e-4   # ball radii are rounded up to this (m), so near-equal radii share a model
+_EPS = 1e-3          # the margin's eps (Fastron.margin)
+
+
+def ball_chain(robot, spacing: float):
+    """Balls covering the robot's moving primitives: ``(joints, offsets, radii)``.
+
+    Sphere: itself. Cylinder / capsule: balls on the axis from end to end, ``n >= 2`` at gap
+    ``s <= spacing``, radius ``sqrt(r^2 + (s/2)^2)`` (covers the cylinder between two balls and its
+    end discs). Box: the same along its longest edge, with the cross-section's half-diagonal as
+    ``r``. Balls inside another ball of the same link are dropped (the end spheres of the Panda's
+    capsules). Radii are rounded up to :data:`RADIUS_STEP`.
+    """
+    if not (np.isfinite(spacing) and spacing > 0):
+        raise InputError(f"ball_spacing: expected a distance > 0 in metres, got {spacing}")
+    balls = []   # (joint, centre in joint frame, radius)
+    for p in robot.primitives:
+        if p.joint == 0:
+            continue
+        c, R = p.placement[:3, 3], p.placement[:3, :3]
+        if p.shape == "sphere":
+            balls.append((p.joint, c, p.dims["radius"]))
+            continue
+        if p.shape in ("cylinder", "capsule"):
+            axis, length, r = R[:, 2], p.dims["length"], p.dims["radius"]
+        else:  # box
+            size = np.asarray(p.dims["size"], dtype=float)
+            k = int(np.argmax(size))
+            axis, length = R[:, k], size[k]
+            r = 0.5 * float(np.linalg.norm(np.delete(size, k)))
+        n = max(2, int(np.ceil(length / spacing - 1e-9)) + 1)
+        gap = length / (n - 1)
+        rho = float(np.hypot(r, gap / 2))
+        for t in np.linspace(-length / 2, length / 2, n):
+            balls.append((p.joint, c + t * axis, rho))
+    keep = []
+    for i, (ji, ci, ri) in enumerate(balls):
+        inside = any(j != i and jj == ji and np.linalg.norm(ci - cj) + ri <= rj + 1e-9 and (ri < rj or j < i)
+                     for j, (jj, cj, rj) in enumerate(balls))
+        if not inside:
+            keep.append(i)
+    joints = np.array([balls[i][0] for i in keep], dtype=np.int64)
+    offsets = np.array([balls[i][1] for i in keep], dtype=float).reshape(-1, 3)
+    radii = np.array([np.ceil(balls[i][2] / RADIUS_STEP - 1e-6) * RADIUS_STEP for i in keep])
+    return joints, offsets, radii
+
+
+def reach_box(robot, joint: int, offset) -> tuple[np.ndarray, np.ndarray]:
+    """An axis-aligned box certain to contain the point ``offset`` (frame ``joint``) in every
+    configuration: centred on the first moving joint's origin (fixed in the world), half-width the
+    sum of the link translations below it plus prismatic travel plus ``|offset|``."""
+    chain = robot.ancestors[joint]
+    first = chain[0]
+    centre = robot._M_t[first].copy() if robot.parents[first] == 0 else None
+    if centre is None:  # pragma: no cover - ancestors start at a child of the base
+        raise InputError("robot: unexpected joint tree")
+    rho = float(np.linalg.norm(offset))
+    for i in chain[1:]:
+        rho += float(np.linalg.norm(robot._M_t[i]))
+    for i in chain:
+        if robot._kind[i][0] == "P":
+            k = robot._idx_q[i]
+            rho += max(abs(robot.lower[k]), abs(robot.upper[k]))
+    return centre - rho, centre + rho
+
+
+class WorkspaceFastron:
+    """One 3-D :class:`Fastron` (RBF, ``gamma`` in 1/m^2) per ball radius; same estimator interface
+    as :class:`~fastron_ompl.per_link.PerLinkFastron`.
+
+    ``fit(Q, Y)`` / ``update(Q, Y)`` take configurations and per-ball labels ``Y`` (N, n_balls) from
+    :meth:`labels_from_checker`. Each model trains on at most ``max_points`` (ball centre, label)
+    rows per call, drawn with ``random_state``; an update keeps every row the current model gets
+    wrong first. Support points remember the configuration they came from (``support_``), so
+    active learning samples around support configurations as for the other models.
+
+    Learned attributes: ``models_`` (radius index -> Fastron), ``radii_``, ``grids_``,
+    ``base_collides_``, ``threshold_`` (operating point on the margin, or None).
+    """
+
+    def __init__(self, robot, gamma: float = 300.0, beta: float = 100.0, kernel: str = "rbf",
+                 max_updates: int = 20000, max_support_points: int = 5000, memory: int = 0,
+                 conflict_kernel: float = 1.0, ball_spacing: float = 0.02, grid_spacing: float = 0.02,
+                 max_points: int = 40000, random_state: int = 0):
+        if kernel != "rbf":
+            raise InputError(f"kernel: the workspace model tabulates RBF terms within their cutoff; "
+                             f"expected 'rbf', got {kernel!r}")
+        if not (np.isfinite(grid_spacing) and grid_spacing > 0):
+            raise InputError(f"grid_spacing: expected a distance > 0 in metres, got {grid_spacing}")
+        if isinstance(max_points, bool) or int(max_points) < 1:
+            raise InputError(f"max_points: expected a positive integer, got {max_points!r}")
+        self.robot = robot
+        self.gamma, self.beta, self.kernel = float(gamma), float(beta), kernel
+        self.max_updates, self.max_support_points = int(max_updates), int(max_support_points)
+        self.memory, self.conflict_kernel = int(memory), float(conflict_kernel)
+        self.ball_spacing, self.grid_spacing = float(ball_spacing), float(grid_spacing)
+        self.max_points, self.random_state = int(max_points), int(random_state)
+        self._rng = np.random.default_rng(self.random_state)
+        self.ball_joints, self.ball_offsets, self.ball_radii = ball_chain(robot, self.ball_spacing)
+        if len(self.ball_radii) == 0:
+            raise InputError("robot: no moving collision primitive to cover with balls")
+        self.radii_, self.ball_group = np.unique(self.ball_radii, return_inverse=True)
+        self.ball_group = self.ball_group.astype(np.int64)
+        self.models_ = {g: Fastron(gamma=gamma, beta=beta, kernel="rbf", max_updates=max_updates,
+                                   max_support_points=max_support_points, memory=memory,
+                                   conflict_kernel=conflict_kernel, features=_BallCentres(self))
+                        for g in range(len(self.radii_))}
+        self.base_collides_ = False
+        self.threshold_ = None
+        # one grid per radius, covering every position its balls can reach
+        lo, hi = [], []
+        for g in range(len(self.radii_)):
+            boxes = [reach_box(robot, int(j), o) for j, o in
+                     zip(self.ball_joints[self.ball_group == g], self.ball_offsets[self.ball_group == g])]
+            lo.append(np.min([b[0] for b in boxes], axis=0) - self.grid_spacing)
+            hi.append(np.max([b[1] for b in boxes], axis=0) + self.grid_spacing)
+        self._grid_lo = np.array(lo)
+        self._grid_shape = (np.ceil((np.array(hi) - self._grid_lo) / self.grid_spacing).astype(np.int64) + 1)
+
+    # ------------------------------------------------------------------ data
+    def get_params(self) -> dict:
+        return {"gamma": self.gamma, "beta": self.beta, "kernel": self.kernel, "max_updates": self.max_updates,
+                "max_support_points": self.max_support_points, "memory": self.memory,
+                "conflict_kernel": self.conflict_kernel, "ball_spacing": self.ball_spacing,
+                "grid_spacing": self.grid_spacing, "max_points": self.max_points,
+                "random_state": self.random_state}
+
+    @property
+    def n_balls(self) -> int:
+        return len(self.ball_radii)
+
+    def ball_centres(self, Q) -> np.ndarray:
+        """World positions (N, n_balls, 3) of the ball centres (one batched FK pass)."""
+        Q = np.asarray(Q, dtype=float)
+        if Q.ndim == 1:
+            Q = Q[None, :]
+        if Q.ndim != 2 or Q.shape[1] != self.robot.nq or not np.isfinite(Q).all():
+            self.robot.check_q(Q, "Q", check_limits=False)   # raises the error that names the problem
+        if not kernels.COMPILED:  # pragma: no cover
+            return self.robot.points(Q, self.ball_joints, self.ball_offsets)
+        # the compiled FK directly: Robot.points' argument checks cost more than the FK for one state
+        n, r = len(Q), self.robot
+        R, t = kernels.joint_transforms(Q, *r._fk_arrays, np.empty((n, r.njoints, 3, 3)), np.empty((n, r.njoints, 3)))
+        return kernels.link_points(R, t, self.ball_joints, self.ball_offsets, np.empty((n, self.n_balls, 3)))
+
+    def labels_from_checker(self, checker, Q) -> np.ndarray:
+        """Per-ball labels (N, n_balls) in +1/-1 from ``checker``, and the base status as a side effect."""
+        Q = self.robot.check_q(Q, "Q")
+        base = checker.prim_joint == 0
+        if base.any():
+            self.base_collides_ = bool(checker.pair_collisions(Q[:1])[:, base].any())
+        hit = checker.ball_collisions(self.ball_centres(Q), self.ball_radii)
+        return np.where(hit, 1, -1).astype(np.int8)
+
+    def _rows(self, Q, Y, g):
+        """(configuration, centre, label) rows of radius ``g``'s balls."""
+        cols = np.flatnonzero(self.ball_group == g)
+        P = self.ball_centres(Q)[:, cols]
+        return (np.repeat(Q, len(cols), axis=0), P.reshape(-1, 3), Y[:, cols].reshape(-1))
+
+    def _check_Y(self, Q, Y):
+        Q = self.robot.check_q(Q, "Q")
+        Y = np.asarray(Y)
+        if Y.shape != (len(Q), self.n_balls):
+            raise InputError(f"y: expected per-ball labels of shape {(len(Q), self.n_balls)}, got {Y.shape}")
+        return Q, Y
+
+    # ------------------------------------------------------------------ training
+    def fit(self, Q, Y) -> "WorkspaceFastron":
+        Q, Y = self._check_Y(Q, Y)
+        for g, m in self.models_.items():
+            Qg, Xg, yg = self._rows(Q, Y, g)
+            pick = self._sample(len(yg), np.zeros(len(yg), dtype=bool))
+            m.fit(Qg[pick], yg[pick], X=Xg[pick])
+        self._tabulate()
+        return self
+
+    def update(self, Q, Y, support_labels=None) -> "WorkspaceFastron":
+        """Warm-start update; ``support_labels``: dict radius index -> labels of its support points."""
+        if not hasattr(self, "grids_"):
+            return self.fit(Q, Y)
+        Q, Y = self._check_Y(Q, Y)
+        for g, m in self.models_.items():
+            Qg, Xg, yg = self._rows(Q, Y, g)
+            wrong = (self._group_margin(g, Xg) > 0) != (yg > 0)
+            pick = self._sample(len(yg), wrong)
+            sl = None if support_labels is None else support_labels[g]
+            m.update(Qg[pick], yg[pick], support_labels=sl, X=Xg[pick])
+        self._tabulate()
+        return self
+
+    def _sample(self, n, first) -> np.ndarray:
+        """At most ``max_points`` row indices: every ``first`` row, then a uniform draw of the rest."""
+        must = np.flatnonzero(first)
+        rest = np.flatnonzero(~first)
+        room = self.max_points - len(must)
+        if room <= 0:
+            return np.sort(self._rng.choice(must, self.max_points, replace=False))
+        if len(rest) > room:
+            rest = self._rng.choice(rest, room, replace=False)
+        return np.sort(np.concatenate([must, rest]))
+
+    def _tabulate(self):
+        """Splat every model's F and kernel mass onto its grid; keep ``u = F / (mass + eps)``."""
+        grids, offsets, start = [], [0], 0
+        for g in range(len(self.radii_)):
+            m = self.models_[g]
+            shape = self._grid_shape[g]
+            F = np.zeros(int(np.prod(shape)), dtype=np.float32)
+            M = np.zeros_like(F)
+            kernels.splat_rbf(np.ascontiguousarray(m.support_features_, dtype=np.float64),
+                              np.asarray(m.alpha_, dtype=np.float64), self.gamma, self._grid_lo[g],
+                              self.grid_spacing, shape, F, M)
+            grids.append(F / (M + np.float32(_EPS)))
+            start += F.size
+            offsets.append(start)
+        self.grids_ = np.concatenate(grids)
+        self._grid_ptr = np.array(offsets, dtype=np.int64)
+
+    # ------------------------------------------------------------------ queries
+    @property
+    def n_support_(self) -> int:
+        return sum(m.n_support_ for m in self.models_.values())
+
+    def support_configurations(self) -> np.ndarray:
+        return np.vstack([m.support_ for m in self.models_.values()])
+
+    def _group_margin(self, g, X) -> np.ndarray:
+        """Tabulated margin of radius ``g``'s model at centres ``X`` (K, 3)."""
+        P = np.asarray(X, dtype=np.float64).reshape(-1, 1, 3)
+        out = np.empty(len(P))
+        return self._lookup(P, np.full(1, g, dtype=np.int64), np.inf, out)
+
+    def _lookup(self, P, group, stop_above, out):
+        return kernels.grid_max(P, group, self.grids_, self._grid_ptr, self._grid_lo, self._grid_shape,
+                                self.grid_spacing, stop_above, out)
+
+    def margin(self, Q) -> np.ndarray:
+        """max over balls of the tabulated normalised margin (> 0: collision); 1 if the base collides."""
+        self._check_fitted()
+        P = self.ball_centres(Q)
+        if self.base_collides_:
+            return np.ones(len(P))
+        return self._lookup(P, self.ball_group, np.inf, np.empty(len(P)))
+
+    decision_function = margin
+
+    def collides(self, Q) -> np.ndarray:
+        """Boolean (N,): some ball's margin above 0 (or above ``threshold_``); stops at the first."""
+        self._check_fitted()
+        P = self.ball_centres(Q)
+        if self.base_collides_:
+            return np.ones(len(P), dtype=bool)
+        thr = 0.0 if self.threshold_ is None else float(self.threshold_)
+        return self._lookup(P, self.ball_group, thr, np.empty(len(P))) > thr
+
+    def predict(self, Q) -> np.ndarray:
+        return np.where(self.collides(Q), 1, -1).astype(np.int8)
+
+    def collision_probability(self, Q) -> np.ndarray:
+        return self.collides(Q).astype(float)
+
+    def predict_proba(self, Q) -> np.ndarray:
+        p = self.collision_probability(Q)
+        return np.stack([1.0 - p, p], axis=1)
+
+    def _check_fitted(self):
+        if not hasattr(self, "grids_"):
+            raise InputError("model: not fitted yet (call fit first)")
+
+
+class _BallCentres:
+    """Feature map of one radius's model: ball centres in metres, passed in as ``X`` by the parent
+    (a row is one ball of one configuration, so it cannot be recomputed from the configuration)."""
+
+    name = "workspace"
+    dim = 3
+
+    def __init__(self, parent):
+        self.parent = parent
+
+    def __call__(self, Q):
+        raise InputError("workspace model: pass the ball centres as X (rows are balls, not configurations)")
