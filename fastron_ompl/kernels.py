@@ -271,6 +271,33 @@ def grid_max(P, group, grids, ptr, lo, shape, h, stop_above, out):
     return out
 
 
+def fk_grid_max(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offsets, group, grids, ptr, lo, shape, h,
+                stop_above, out):
+    """:func:`grid_max` at the world positions of points fixed on links (:func:`link_points` after
+    :func:`joint_transforms`), one configuration at a time: a single compiled call per batch.
+    Returns the number of rows with a non-finite joint value (their ``out`` is NaN)."""
+    nj = parents.shape[0]
+    R = np.empty((1, nj, 3, 3))
+    t = np.empty((1, nj, 3))
+    P = np.empty((1, joints.shape[0], 3))
+    v = np.empty(1)
+    bad = 0
+    for s in range(Q.shape[0]):
+        finite = True
+        for a in range(Q.shape[1]):
+            if not np.isfinite(Q[s, a]):
+                finite = False
+        if not finite:
+            out[s] = np.nan
+            bad += 1
+            continue
+        joint_transforms(Q[s:s + 1], parents, revolute, axes, M_R, M_t, idx_q, R, t)
+        link_points(R, t, joints, offsets, P)
+        grid_max(P, group, grids, ptr, lo, shape, h, stop_above, v)
+        out[s] = v[0]
+    return bad
+
+
 if _nb is not None:
     parts_collide = _nb.njit(fastmath=True, cache=True, nogil=True)(parts_collide)
     splat_rbf = _nb.njit(fastmath=True, cache=True, nogil=True)(splat_rbf)
@@ -280,6 +307,7 @@ if _nb is not None:
     _sqdist_row = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_sqdist_row)
     _decision_rbf = _nb.njit(fastmath=True, cache=True, nogil=True)(_decision_rbf)
     _decision_rq = _nb.njit(fastmath=True, cache=True, nogil=True)(_decision_rq)
+    fk_grid_max = _nb.njit(fastmath=False, cache=True, nogil=True)(fk_grid_max)  # keeps isfinite
     COMPILED = True
 else:  # pragma: no cover
     COMPILED = False

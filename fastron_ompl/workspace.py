@@ -8,11 +8,14 @@ ball sits on. So all balls of one radius share one Fastron over the centre's wor
 FK kernel of Das & Yip with a single point), trained on that radius's ball labels, and a
 configuration collides when any of its balls does (OR, as for the per-link models).
 
-A 3-D decision function is cheap to tabulate: after each fit every model's normalised margin
-``u = F / (sum_j |alpha_j| k + eps)`` (report eq. 1, same sign as ``F``) is splatted onto a regular
-grid of spacing ``grid_spacing`` (RBF terms below 1e-6 of their weight are skipped, as the dense
-query does), and a query is the batched forward kinematics of the ball centres plus one trilinear
-look-up per ball with early exit. Query cost no longer grows with the support set.
+A 3-D decision function is cheap to tabulate: after each fit every model's ``F`` (report eq. 1) and
+kernel mass ``M = sum_j |alpha_j| k`` are splatted onto a regular grid of spacing ``grid_spacing``
+(RBF terms below 1e-6 of their weight are skipped, as the dense query does), which keeps the margin
+``u = (F - eps) / (M + eps)``; a query is the batched forward kinematics of the ball centres plus one
+trilinear look-up per ball, with early exit. Query cost no longer grows with the support set.
+The ``- eps`` (1e-3, in units of the weights) makes a ball far from every support point (``M -> 0``)
+confidently free (``u -> -1``) instead of undecided (``F / M -> 0``): with 80 balls per
+configuration, the max over balls of an undecided far field would hide how free the closest ball is.
 """
 from __future__ import annotations
 
@@ -23,7 +26,7 @@ from .errors import InputError
 from .fastron import Fastron
 
 RADIUS_STEP = 5e-4   # ball radii are rounded up to this (m), so near-equal radii share a model
-_EPS = 1e-3          # the margin's eps (Fastron.margin)
+_EPS = 1e-3          # the margin's eps (as in Fastron.margin)
 
 
 def ball_chain(robot, spacing: float):
@@ -155,17 +158,8 @@ class WorkspaceFastron:
 
     def ball_centres(self, Q) -> np.ndarray:
         """World positions (N, n_balls, 3) of the ball centres (one batched FK pass)."""
-        Q = np.asarray(Q, dtype=float)
-        if Q.ndim == 1:
-            Q = Q[None, :]
-        if Q.ndim != 2 or Q.shape[1] != self.robot.nq or not np.isfinite(Q).all():
-            self.robot.check_q(Q, "Q", check_limits=False)   # raises the error that names the problem
-        if not kernels.COMPILED:  # pragma: no cover
-            return self.robot.points(Q, self.ball_joints, self.ball_offsets)
-        # the compiled FK directly: Robot.points' argument checks cost more than the FK for one state
-        n, r = len(Q), self.robot
-        R, t = kernels.joint_transforms(Q, *r._fk_arrays, np.empty((n, r.njoints, 3, 3)), np.empty((n, r.njoints, 3)))
-        return kernels.link_points(R, t, self.ball_joints, self.ball_offsets, np.empty((n, self.n_balls, 3)))
+        Q = self.robot.check_q(Q, "Q", check_limits=False)
+        return self.robot.points(Q, self.ball_joints, self.ball_offsets)
 
     def labels_from_checker(self, checker, Q) -> np.ndarray:
         """Per-ball labels (N, n_balls) in +1/-1 from ``checker``, and the base status as a side effect."""
@@ -225,7 +219,7 @@ class WorkspaceFastron:
         return np.sort(np.concatenate([must, rest]))
 
     def _tabulate(self):
-        """Splat every model's F and kernel mass onto its grid; keep ``u = F / (mass + eps)``."""
+        """Splat every model's F and kernel mass onto its grid; keep ``u = (F - eps) / (M + eps)``."""
         grids, offsets, start = [], [0], 0
         for g in range(len(self.radii_)):
             m = self.models_[g]
@@ -235,7 +229,7 @@ class WorkspaceFastron:
             kernels.splat_rbf(np.ascontiguousarray(m.support_features_, dtype=np.float64),
                               np.asarray(m.alpha_, dtype=np.float64), self.gamma, self._grid_lo[g],
                               self.grid_spacing, shape, F, M)
-            grids.append(F / (M + np.float32(_EPS)))
+            grids.append((F - np.float32(_EPS)) / (M + np.float32(_EPS)))
             start += F.size
             offsets.append(start)
         self.grids_ = np.concatenate(grids)
@@ -259,24 +253,37 @@ class WorkspaceFastron:
         return kernels.grid_max(P, group, self.grids_, self._grid_ptr, self._grid_lo, self._grid_shape,
                                 self.grid_spacing, stop_above, out)
 
+    def _query(self, Q, stop_above: float) -> np.ndarray:
+        """max over balls of the tabulated margin per configuration (a row stops above ``stop_above``)."""
+        self._check_fitted()
+        Q = np.asarray(Q, dtype=float)
+        if Q.ndim == 1:
+            Q = Q[None, :]
+        if Q.ndim != 2 or Q.shape[1] != self.robot.nq or not kernels.COMPILED:
+            Q = self.robot.check_q(Q, "Q", check_limits=False)
+        if self.base_collides_:
+            return np.ones(len(Q))
+        if not kernels.COMPILED:  # pragma: no cover
+            return self._lookup(self.ball_centres(Q), self.ball_group, stop_above, np.empty(len(Q)))
+        # FK and look-ups in one compiled call (it also spots non-finite rows): for one state the
+        # call overhead is most of the cost
+        out = np.empty(len(Q))
+        if kernels.fk_grid_max(np.ascontiguousarray(Q), *self.robot._fk_arrays, self.ball_joints, self.ball_offsets,
+                               self.ball_group, self.grids_, self._grid_ptr, self._grid_lo, self._grid_shape,
+                               self.grid_spacing, stop_above, out):
+            self.robot.check_q(Q, "Q", check_limits=False)   # raises the error that names the row
+        return out
+
     def margin(self, Q) -> np.ndarray:
         """max over balls of the tabulated normalised margin (> 0: collision); 1 if the base collides."""
-        self._check_fitted()
-        P = self.ball_centres(Q)
-        if self.base_collides_:
-            return np.ones(len(P))
-        return self._lookup(P, self.ball_group, np.inf, np.empty(len(P)))
+        return self._query(Q, np.inf)
 
     decision_function = margin
 
     def collides(self, Q) -> np.ndarray:
         """Boolean (N,): some ball's margin above 0 (or above ``threshold_``); stops at the first."""
-        self._check_fitted()
-        P = self.ball_centres(Q)
-        if self.base_collides_:
-            return np.ones(len(P), dtype=bool)
         thr = 0.0 if self.threshold_ is None else float(self.threshold_)
-        return self._lookup(P, self.ball_group, thr, np.empty(len(P))) > thr
+        return self._query(Q, thr) > thr
 
     def predict(self, Q) -> np.ndarray:
         return np.where(self.collides(Q), 1, -1).astype(np.int8)

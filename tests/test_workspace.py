@@ -99,15 +99,20 @@ def test_tabulated_margin_matches_the_dense_models(planar2):
     rng = np.random.default_rng(1)
     for g, m in model.models_.items():
         lo, shape, h = model._grid_lo[g], model._grid_shape[g], model.grid_spacing
-        # at grid nodes the table is the dense model's margin
-        idx = rng.integers(0, shape, size=(300, 3))
-        nodes = lo + idx * h
-        dense = m.margin(None, X=nodes)
-        assert np.allclose(model._group_margin(g, nodes), dense, atol=2e-3)
+        def dense(X):   # (F - eps) / (M + eps) summed over every support point
+            K = np.exp(-model.gamma * ((X[:, None] - m.support_features_[None]) ** 2).sum(-1))
+            return (K @ m.alpha_ - 1e-3) / (K @ np.abs(m.alpha_) + 1e-3)
+        # at grid nodes the table is the dense margin
+        nodes = lo + rng.integers(0, shape, size=(300, 3)) * h
+        assert np.allclose(model._group_margin(g, nodes), dense(nodes), atol=2e-3)
         # between nodes, near the support points (where the boundary is), the sign rarely differs
         X = m.support_features_[rng.integers(0, m.n_support_, 2000)] + rng.normal(0, 0.02, (2000, 3))
-        agree = np.mean((model._group_margin(g, X) > 0) == (m.margin(None, X=X) > 0))
+        agree = np.mean((model._group_margin(g, X) > 0) == (dense(X) > 0))
         assert agree > 0.97, (g, agree)
+        # and far from every support point the answer is confidently free
+        far = lo + h * (shape - 1) * rng.uniform(0, 1, (2000, 3))
+        dmin = np.sqrt(((far[:, None] - m.support_features_[None]) ** 2).sum(-1).min(1))
+        assert (dmin > 0.5).sum() > 10 and np.all(model._group_margin(g, far[dmin > 0.5]) < -0.99)
 
 
 def test_workspace_model_on_planar_2dof_accuracy_save_load_and_errors(planar2, tmp_path):
@@ -130,6 +135,10 @@ def test_workspace_model_on_planar_2dof_accuracy_save_load_and_errors(planar2, t
         model.update(Q[:3], np.ones((3, 2)))
     with pytest.raises(InputError, match="Q"):
         model.collides(np.zeros((2, robot.nq + 1)))
+    bad = Q[:4].copy()
+    bad[2, 1] = np.nan
+    with pytest.raises(InputError, match=r"Q\[2\]: non-finite"):
+        model.collides(bad)
     with pytest.raises(InputError, match="not fitted"):
         WorkspaceFastron(robot).collides(Q[:2])
 
