@@ -260,7 +260,9 @@ def plan(robot, model, start, goal, *, planner: str = "RRTConnect", p_max: float
 
     With ``gt_checker`` (a :class:`~fastron_ompl.collision.GroundTruthChecker`) the returned path is
     verified at ``resolution / verify_factor`` and, if ``repair``, its invalid stretches are
-    re-planned with the ground-truth checker (up to ``max_repair_rounds`` verify-repair rounds).
+    re-planned with the ground-truth checker (up to ``max_repair_rounds`` verify-repair rounds). If a
+    stretch cannot be re-planned locally (its end states can sit in a narrow passage), the whole path
+    start -> goal is re-planned with the ground truth, the last resort, reported as one more repair.
     """
     name = planner_name(planner)
     if not (float(time_limit) > 0):
@@ -298,6 +300,15 @@ def plan(robot, model, start, goal, *, planner: str = "RRTConnect", p_max: float
         ver = verify_path(gt_checker, Q, step)
         if any(not r.solved for r in reps):
             break
+    if not ver.valid and repair:
+        n_col = sum(b - a + 1 for a, b in ver.invalid_stretches)
+        piece, t = plan_between(robot, GroundTruthModel(gt_checker), Q[0], Q[-1],
+                                time_limit=repair_time if repair_time is not None else time_limit,
+                                seed=seed + rounds + 1, resolution=min(float(resolution), step / max_extent(robot)))
+        result.repairs.append(Repair(Q[0].copy(), Q[-1].copy(), n_col, piece is not None, t))
+        if piece is not None:
+            Q = piece
+            ver = verify_path(gt_checker, Q, step)
     result.repair_time = time.perf_counter() - t0
     result.verification = ver
     result.path = Q

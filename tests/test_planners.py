@@ -120,6 +120,14 @@ def test_wrong_model_is_caught_and_repaired(planar4):
     # the colliding states all touch the omitted obstacle
     only_a = GroundTruthChecker(robot, [o for o in scene.obstacles if o.name == "block_a"])
     assert only_a.collides(first.colliding).all()
+    # when no stretch can be re-planned locally (here: no local rounds at all), the whole path is
+    # re-planned on the ground truth
+    res3 = plan(robot, wrong, scene.start, scene.goal, planner="RRTConnect", time_limit=5.0, seed=0, gt_checker=gt,
+                max_repair_rounds=0)
+    assert len(res3.repairs) == 1 and res3.repairs[0].solved
+    np.testing.assert_array_equal(res3.repairs[0].q_from, scene.start)
+    np.testing.assert_array_equal(res3.repairs[0].q_to, scene.goal)
+    _assert_good_path(res3, robot, gt, scene.start, scene.goal)
     # with repair disabled the result says the path collides
     res2 = plan(robot, wrong, scene.start, scene.goal, planner="RRTConnect", time_limit=5.0, seed=0, gt_checker=gt,
                 repair=False)
