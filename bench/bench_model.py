@@ -31,7 +31,10 @@ def per_config_us(fn, Q, repeat=3):
     return best / len(Q) * 1e6
 
 
-def bench_scene(name, n_test, seed):
+TARGETS = (0.999, 0.9995, 0.9998)
+
+
+def bench_scene(name, n_test, seed, n_calibration):
     scene = load_scene(scenes_dir() / f"{name}.yaml")
     robot = scene.build_robot()
     coal = GroundTruthChecker.from_scene(scene, robot, backend="coal")
@@ -47,23 +50,27 @@ def bench_scene(name, n_test, seed):
                recall=np.mean(p[coll] == 1), specificity=np.mean(p[~coll] == -1), support=model.n_support_,
                train_s=train_s, labels=model.n_labels_)
     # hybrid exact mode: band from a separate held-out set
-    Qc = robot.sample_uniform(5000, np.random.default_rng(seed + 2))
+    Qc = robot.sample_uniform(n_calibration, np.random.default_rng(seed + 2))
     yc = coal.labels(Qc)
-    for target in (0.999, 0.9995):
+    hybrids = {}
+    for target in TARGETS:
         h = HybridChecker(model, GroundTruthChecker.from_scene(scene, robot)).calibrate(Qc, yc, target=target)
         row[f"hybrid_{target}"] = (np.mean(h.predict(Qt) == yt), h.routed_share)
-        if target == 0.999:
-            hybrid = h
+        hybrids[target] = h
     # speed, same configurations, same run
     Qs = Qt[:5000]
     row["model_us"] = per_config_us(model.collides, Qs)
     row["model_single_us"] = per_config_us(lambda Z: [model.collides(z[None]) for z in Z], Qs[:500])
     row["coal_single_us"] = per_config_us(lambda Z: [coal.collides(z[None]) for z in Z], Qs[:500])
-    row["hybrid_us"] = per_config_us(hybrid.collides, Qs)
+    for target, h in hybrids.items():
+        row[f"hybrid_us_{target}"] = per_config_us(h.collides, Qs)
     row["coal_us"] = per_config_us(coal.collides, Qs, repeat=2)
     row["fcl_us"] = per_config_us(fcl.collides, Qs[:1000], repeat=1)
-    if hasattr(model, "models_"):
-        row["support_by_link"] = {j: m.n_support_ for j, m in model.models_.items()}
+    if hasattr(model, "radii_"):
+        row["support_by_part"] = ("ball radius", {f"{r * 1e3:.1f} mm": model.models_[g].n_support_
+                                                  for g, r in enumerate(model.radii_)})
+    elif hasattr(model, "models_"):
+        row["support_by_part"] = ("link (joint index)", {j: m.n_support_ for j, m in model.models_.items()})
     return row
 
 
@@ -87,26 +94,32 @@ def main():
     ap.add_argument("--scenes", nargs="+", default=["planar_2dof", "planar_4dof", "panda_shelf"])
     ap.add_argument("--test", type=int, default=20000)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--calibration", type=int, default=20000, help="held-out configurations for the hybrid band")
     args = ap.parse_args()
     print(f"# bench_model  {time.strftime('%Y-%m-%d')}  {platform.processor() or platform.machine()}, "
           f"python {platform.python_version()}")
-    rows = [bench_scene(s, args.test, args.seed) for s in args.scenes]
+    rows = [bench_scene(s, args.test, args.seed, args.calibration) for s in args.scenes]
     print("\n| scene | DOF | colliding | accuracy | recall | specificity | support pts | labels | train s |")
     print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['scene']} | {r['dof']} | {r['colliding']:.3f} | {r['accuracy']:.4f} | {r['recall']:.4f} | "
               f"{r['specificity']:.4f} | {r['support']} | {r['labels']} | {r['train_s']:.1f} |")
-    print("\n| scene | model µs/q | hybrid µs/q | coal µs/q | fcl µs/q | coal/model | coal/hybrid | fcl/model "
-          "| hybrid agreement / routed (band target 0.999) | (target 0.9995) |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("\n| scene | model µs/q | coal µs/q | fcl µs/q | coal/model | fcl/model |")
+    print("|---|---|---|---|---|---|")
     for r in rows:
-        (a1, r1), (a2, r2) = r["hybrid_0.999"], r["hybrid_0.9995"]
-        print(f"| {r['scene']} | {r['model_us']:.2f} | {r['hybrid_us']:.2f} | {r['coal_us']:.2f} | {r['fcl_us']:.1f} | "
-              f"{r['coal_us'] / r['model_us']:.1f}x | {r['coal_us'] / r['hybrid_us']:.1f}x | "
-              f"{r['fcl_us'] / r['model_us']:.1f}x | {a1:.4f} / {r1:.3f} | {a2:.4f} / {r2:.3f} |")
+        print(f"| {r['scene']} | {r['model_us']:.2f} | {r['coal_us']:.2f} | {r['fcl_us']:.1f} | "
+              f"{r['coal_us'] / r['model_us']:.1f}x | {r['fcl_us'] / r['model_us']:.1f}x |")
+    print(f"\nHybrid exact mode, band calibrated on {args.calibration} other held-out configurations per target:")
+    print("\n| scene | band target | agreement | routed to coal | hybrid µs/q | coal/hybrid |")
+    print("|---|---|---|---|---|---|")
     for r in rows:
-        if "support_by_link" in r:
-            print(f"\n{r['scene']}: support points by link (joint index): {r['support_by_link']}")
+        for target in TARGETS:
+            agree, routed = r[f"hybrid_{target}"]
+            us = r[f"hybrid_us_{target}"]
+            print(f"| {r['scene']} | {target} | {agree:.4f} | {routed:.3f} | {us:.2f} | {r['coal_us'] / us:.1f}x |")
+    for r in rows:
+        if "support_by_part" in r:
+            print(f"\n{r['scene']}: support points by {r['support_by_part'][0]}: {r['support_by_part'][1]}")
     print("\n| scene | model µs, one state per call | coal µs, one state per call | ratio |")
     print("|---|---|---|---|")
     for r in rows:
