@@ -200,6 +200,7 @@ class BatchedMotionValidator(ob.MotionValidator):
         self.n_invalid = 0
         self.n_states = 0
         self.n_model_calls = 0
+        self._pass_cache: dict[int, tuple] = {}
 
     def reset_counters(self) -> None:
         self.n_motions = self.n_invalid = self.n_states = self.n_model_calls = 0
@@ -215,28 +216,34 @@ class BatchedMotionValidator(ob.MotionValidator):
         self.n_states += len(Q)
         return np.asarray(self.model.collision_probability(Q), dtype=float)
 
+    def _passes(self, n: int):
+        """Coarse and fine state indices of an ``n``-state motion (cached per ``n``: most motions of a
+        planner share a handful of lengths, and building the index arrays costs more than using them)."""
+        got = self._pass_cache.get(n)
+        if got is None:
+            coarse = np.zeros(n, dtype=bool)
+            coarse[self.stride - 1::self.stride] = True
+            coarse[-1] = True
+            got = self._pass_cache[n] = (np.flatnonzero(coarse), np.flatnonzero(~coarse))
+        return got
+
     def _first_invalid(self, Q, exact_first: bool) -> int:
         """Index of a state of ``Q`` above ``p_max`` (the first one if ``exact_first``), -1 if none."""
-        n = len(Q)
-        coarse = np.zeros(n, dtype=bool)
-        coarse[self.stride - 1::self.stride] = True
-        coarse[-1] = True
-        idx = np.flatnonzero(coarse)
-        if len(idx) < n:
-            bad = np.flatnonzero(self._probabilities(Q[idx]) > self.p_max)
+        idx, fine = self._passes(len(Q))
+        if len(fine) == 0:
+            bad = np.flatnonzero(self._probabilities(Q) > self.p_max)
+            return int(bad[0]) if bad.size else -1
+        bad = np.flatnonzero(self._probabilities(Q[idx]) > self.p_max)
+        k = -1
+        if bad.size:
+            k = int(idx[bad[0]])
+            if not exact_first:
+                return k
+            fine = fine[fine < k]     # an earlier failure can only be a fine state
+        if len(fine):
+            bad = np.flatnonzero(self._probabilities(Q[fine]) > self.p_max)
             if bad.size:
-                k = int(idx[bad[0]])
-                if not exact_first:
-                    return k
-                rest = np.flatnonzero(~coarse[:k])  # an earlier failure can only be a fine state
-            else:
-                k, rest = -1, np.flatnonzero(~coarse)
-        else:
-            k, rest = -1, idx
-        if len(rest):
-            bad = np.flatnonzero(self._probabilities(Q[rest]) > self.p_max)
-            if bad.size:
-                return int(rest[bad[0]])
+                return int(fine[bad[0]])
         return k
 
     def checkMotion(self, s1, s2, *rest) -> bool:

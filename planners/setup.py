@@ -262,7 +262,8 @@ def plan(robot, model, start, goal, *, planner: str = "RRTConnect", p_max: float
     verified at ``resolution / verify_factor`` and, if ``repair``, its invalid stretches are
     re-planned with the ground-truth checker (up to ``max_repair_rounds`` verify-repair rounds). If a
     stretch cannot be re-planned locally (its end states can sit in a narrow passage), the whole path
-    start -> goal is re-planned with the ground truth, the last resort, reported as one more repair.
+    start -> goal is re-planned with the ground truth at ``resolution`` -- the last resort, reported as
+    one more repair -- and what the finer verification finds on it is repaired locally again.
     """
     name = planner_name(planner)
     if not (float(time_limit) > 0):
@@ -291,24 +292,31 @@ def plan(robot, model, start, goal, *, planner: str = "RRTConnect", p_max: float
     ver = verify_path(gt_checker, Q, step)
     result.first_verification = ver
     t0 = time.perf_counter()
-    rounds = 0
-    while not ver.valid and repair and rounds < max_repair_rounds:
-        rounds += 1
-        Q, reps = repair_path(robot, gt_checker, Q, ver, step, resolution=resolution,
-                              time_limit=repair_time if repair_time is not None else time_limit, seed=seed + rounds)
-        result.repairs.extend(reps)
-        ver = verify_path(gt_checker, Q, step)
-        if any(not r.solved for r in reps):
-            break
+    limit = repair_time if repair_time is not None else time_limit
+
+    def local_repairs(Q, ver, seed0):
+        for rounds in range(1, max_repair_rounds + 1):
+            if ver.valid:
+                break
+            Q, reps = repair_path(robot, gt_checker, Q, ver, step, resolution=resolution, time_limit=limit,
+                                  seed=seed0 + rounds)
+            result.repairs.extend(reps)
+            ver = verify_path(gt_checker, Q, step)
+            if any(not r.solved for r in reps):
+                break
+        return Q, ver
+
+    if repair:
+        Q, ver = local_repairs(Q, ver, seed)
     if not ver.valid and repair:
+        # the last resort: the whole path on the ground truth at the planning resolution (as a planner
+        # on coal would), then local repairs of what the finer verification still finds
         n_col = sum(b - a + 1 for a, b in ver.invalid_stretches)
-        piece, t = plan_between(robot, GroundTruthModel(gt_checker), Q[0], Q[-1],
-                                time_limit=repair_time if repair_time is not None else time_limit,
-                                seed=seed + rounds + 1, resolution=min(float(resolution), step / max_extent(robot)))
+        piece, t = plan_between(robot, GroundTruthModel(gt_checker), Q[0], Q[-1], time_limit=limit,
+                                seed=seed + 1000, resolution=resolution)
         result.repairs.append(Repair(Q[0].copy(), Q[-1].copy(), n_col, piece is not None, t))
         if piece is not None:
-            Q = piece
-            ver = verify_path(gt_checker, Q, step)
+            Q, ver = local_repairs(piece, verify_path(gt_checker, piece, step), seed + 2000)
     result.repair_time = time.perf_counter() - t0
     result.verification = ver
     result.path = Q
