@@ -720,8 +720,8 @@ def make_probability_model(kind: str, model, robot, checker, rng: np.random.Gene
     if kind == "fastron":
         return model
     if kind == "probabilistic" and not isinstance(model, Fastron):
-        raise InputError("model: 'probabilistic' needs a single Fastron (the scene's model.per_link is true; "
-                         "use 'gp' or a scene with per_link: false)")
+        raise InputError("model: 'probabilistic' needs a single Fastron (the scene's model is per link or per "
+                         "ball radius; use 'gp' or a scene with per_link: false and features 'joint' or 'fk')")
     Q = active_samples(robot, support_configurations(model), int(n_fit), sigma, 0.5, rng)
     if kind == "probabilistic":
         return ProbabilisticFastron(model).fit(Q, checker.labels(Q))
