@@ -29,3 +29,16 @@ def panda():
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+@pytest.fixture(scope="session")
+def panda_workspace(panda):
+    """The panda_shelf workspace model on a reduced budget (11 000 labelled configurations, ~16 s),
+    with the scene's start and goal as focus, as `fastron-ompl plan` trains it."""
+    import dataclasses
+
+    from fastron_ompl.active_learning import train_model
+
+    scene, robot, gt = panda
+    settings = dataclasses.replace(scene.model, n_initial=5000, rounds=3, allowance=2000)
+    return train_model(settings, robot, gt, np.random.default_rng(0), focus=np.vstack([scene.start, scene.goal]))

@@ -63,6 +63,22 @@ def test_planners_solve_planar_2dof_with_fastron(planar2, fastron2, planner):
     _assert_good_path(res, robot, gt, scene.start, GOAL_2DOF)
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("planner", ["RRT", "RRTConnect", "PRM"])
+def test_planners_solve_panda_shelf_with_the_workspace_model(panda, panda_workspace, planner):
+    """A seeded problem like the planning benchmark's (both ends free, the straight line collides);
+    the scene's own problem (the hand into the upper compartment) needs longer than 5 s with RRT/PRM."""
+    scene, robot, gt = panda
+    rng = np.random.default_rng(3)
+    while True:
+        qa, qb = robot.sample_uniform(2, rng)
+        ends_free = not gt.collides([qa, qb]).any() and not panda_workspace.collides([qa, qb]).any()
+        if ends_free and gt.collides(np.linspace(qa, qb, 200)).any():
+            break
+    res = plan(robot, panda_workspace, qa, qb, planner=planner, time_limit=5.0, seed=0, gt_checker=gt)
+    _assert_good_path(res, robot, gt, qa, qb)
+
+
 @pytest.mark.parametrize("planner", ["RRT", "RRTConnect", "PRM"])
 def test_planners_solve_with_ground_truth_model(planar4, planner):
     scene, robot, gt = planar4

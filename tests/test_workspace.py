@@ -156,12 +156,11 @@ def test_scene_rejects_inconsistent_workspace_settings(tmp_path):
 
 
 @pytest.mark.slow
-def test_panda_workspace_model_is_accurate_and_faster_than_coal(panda):
+def test_panda_workspace_model_is_accurate_and_faster_than_coal(panda, panda_workspace):
     """A reduced budget (11 000 labelled configurations) already beats the issue's Panda targets."""
     scene, robot, coal = panda
-    settings = dataclasses.replace(scene.model, n_initial=5000, rounds=3, allowance=2000)
-    assert settings.features == "workspace"
-    model = train_model(settings, robot, coal, np.random.default_rng(0))
+    assert scene.model.features == "workspace"
+    model = panda_workspace
     Q = robot.sample_uniform(5000, np.random.default_rng(11))
     y = coal.collides(Q)
     p = model.collides(Q)
