@@ -76,11 +76,8 @@ def reach_box(robot, joint: int, offset) -> tuple[np.ndarray, np.ndarray]:
     """An axis-aligned box certain to contain the point ``offset`` (frame ``joint``) in every
     configuration: centred on the first moving joint's origin (fixed in the world), half-width the
     sum of the link translations below it plus prismatic travel plus ``|offset|``."""
-    chain = robot.ancestors[joint]
-    first = chain[0]
-    centre = robot._M_t[first].copy() if robot.parents[first] == 0 else None
-    if centre is None:  # pragma: no cover - ancestors start at a child of the base
-        raise InputError("robot: unexpected joint tree")
+    chain = robot.ancestors[joint]          # from the base's child (its placement is in the world) out
+    centre = robot._M_t[chain[0]]
     rho = float(np.linalg.norm(offset))
     for i in chain[1:]:
         rho += float(np.linalg.norm(robot._M_t[i]))
@@ -130,7 +127,7 @@ class WorkspaceFastron:
         self.ball_group = self.ball_group.astype(np.int64)
         self.models_ = {g: Fastron(gamma=gamma, beta=beta, kernel="rbf", max_updates=max_updates,
                                    max_support_points=max_support_points, memory=memory,
-                                   conflict_kernel=conflict_kernel, features=_BallCentres(self))
+                                   conflict_kernel=conflict_kernel, features=_BallCentres())
                         for g in range(len(self.radii_))}
         self.base_collides_ = False
         self.threshold_ = None
@@ -306,9 +303,6 @@ class _BallCentres:
 
     name = "workspace"
     dim = 3
-
-    def __init__(self, parent):
-        self.parent = parent
 
     def __call__(self, Q):
         raise InputError("workspace model: pass the ball centres as X (rows are balls, not configurations)")
