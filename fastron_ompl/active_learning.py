@@ -155,6 +155,7 @@ def save_model(model, path, settings=None) -> None:
         meta["per_link"] = model.get_params()
     if isinstance(model, WorkspaceFastron):
         meta["workspace"] = model.get_params()
+        arrays["ball_order"] = model.ball_order_
     if isinstance(model, (PerLinkFastron, WorkspaceFastron)):
         meta["base_collides"] = bool(model.base_collides_)
     meta["threshold"] = model.threshold_
@@ -181,6 +182,7 @@ def load_model(path, robot):
         return model
     if meta["type"] == "WorkspaceFastron":
         model = WorkspaceFastron(robot, **meta["workspace"])
+        model.set_ball_order(data["ball_order"])
         for part in meta["parts"]:
             _restore(model.models_[part["key"]], data, part["key"], robot)
         model.base_collides_ = meta.get("base_collides", False)

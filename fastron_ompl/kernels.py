@@ -238,31 +238,34 @@ def splat_rbf(S, a, gamma, lo, h, shape, F, M):
     return F, M
 
 
+def _grid_value(grids, ptr, lo, shape, h, g, x, y, z):
+    """Trilinear interpolation of grid ``g`` (flat, C order, from ``lo`` at spacing ``h``) at
+    ``(x, y, z)``, clamped to the grid (its box covers every reachable position)."""
+    nx, ny, nz = shape[g, 0], shape[g, 1], shape[g, 2]
+    fx = min(max((x - lo[g, 0]) / h, 0.0), nx - 1.0)
+    fy = min(max((y - lo[g, 1]) / h, 0.0), ny - 1.0)
+    fz = min(max((z - lo[g, 2]) / h, 0.0), nz - 1.0)
+    ix = min(int(fx), nx - 2)
+    iy = min(int(fy), ny - 2)
+    iz = min(int(fz), nz - 2)
+    ux, uy, uz = fx - ix, fy - iy, fz - iz
+    b = ptr[g] + (ix * ny + iy) * nz + iz
+    sx, sy = ny * nz, nz
+    c00 = grids[b] * (1 - uz) + grids[b + 1] * uz
+    c01 = grids[b + sy] * (1 - uz) + grids[b + sy + 1] * uz
+    c10 = grids[b + sx] * (1 - uz) + grids[b + sx + 1] * uz
+    c11 = grids[b + sx + sy] * (1 - uz) + grids[b + sx + sy + 1] * uz
+    return (c00 * (1 - uy) + c01 * uy) * (1 - ux) + (c10 * (1 - uy) + c11 * uy) * ux
+
+
 def grid_max(P, group, grids, ptr, lo, shape, h, stop_above, out):
-    """out[s] = max over balls k of the trilinear interpolation of grid ``group[k]`` at ``P[s, k]``
-    (``group`` of length 1 applies to every ball); a row stops at the first value above
-    ``stop_above``. Positions are clamped to the grid (its box covers every reachable position)."""
-    n, nb = P.shape[0], P.shape[1]
+    """out[s] = max over balls k of grid ``group[k]`` interpolated at ``P[s, k]`` (``group`` of
+    length 1 applies to every ball); a row stops at the first value above ``stop_above``."""
     one = group.shape[0] == 1
-    for s in range(n):
+    for s in range(P.shape[0]):
         best = -np.inf
-        for k in range(nb):
-            g = group[0] if one else group[k]
-            nx, ny, nz = shape[g, 0], shape[g, 1], shape[g, 2]
-            fx = min(max((P[s, k, 0] - lo[g, 0]) / h, 0.0), nx - 1.0)
-            fy = min(max((P[s, k, 1] - lo[g, 1]) / h, 0.0), ny - 1.0)
-            fz = min(max((P[s, k, 2] - lo[g, 2]) / h, 0.0), nz - 1.0)
-            ix = min(int(fx), nx - 2)
-            iy = min(int(fy), ny - 2)
-            iz = min(int(fz), nz - 2)
-            ux, uy, uz = fx - ix, fy - iy, fz - iz
-            b = ptr[g] + (ix * ny + iy) * nz + iz
-            sx, sy = ny * nz, nz
-            c00 = grids[b] * (1 - uz) + grids[b + 1] * uz
-            c01 = grids[b + sy] * (1 - uz) + grids[b + sy + 1] * uz
-            c10 = grids[b + sx] * (1 - uz) + grids[b + sx + 1] * uz
-            c11 = grids[b + sx + sy] * (1 - uz) + grids[b + sx + sy + 1] * uz
-            v = (c00 * (1 - uy) + c01 * uy) * (1 - ux) + (c10 * (1 - uy) + c11 * uy) * ux
+        for k in range(P.shape[1]):
+            v = _grid_value(grids, ptr, lo, shape, h, group[0] if one else group[k], P[s, k, 0], P[s, k, 1], P[s, k, 2])
             if v > best:
                 best = v
                 if best > stop_above:
@@ -271,43 +274,56 @@ def grid_max(P, group, grids, ptr, lo, shape, h, stop_above, out):
     return out
 
 
+def _row_finite(Q, s):
+    """Every value of row ``s`` finite (compiled without fastmath, which would assume it)."""
+    for a in range(Q.shape[1]):
+        if not np.isfinite(Q[s, a]):
+            return False
+    return True
+
+
 def fk_grid_max(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offsets, group, grids, ptr, lo, shape, h,
                 stop_above, out):
-    """:func:`grid_max` at the world positions of points fixed on links (:func:`link_points` after
-    :func:`joint_transforms`), one configuration at a time: a single compiled call per batch.
+    """:func:`grid_max` at points fixed on links (``offsets[k]`` in frame ``joints[k]``), from the
+    configurations themselves: :func:`joint_transforms`, then each point's position only when it is
+    reached (a row that stops early skips the rest), in one compiled call per batch.
     Returns the number of rows with a non-finite joint value (their ``out`` is NaN)."""
     nj = parents.shape[0]
     R = np.empty((1, nj, 3, 3))
     t = np.empty((1, nj, 3))
-    P = np.empty((1, joints.shape[0], 3))
-    v = np.empty(1)
     bad = 0
     for s in range(Q.shape[0]):
-        finite = True
-        for a in range(Q.shape[1]):
-            if not np.isfinite(Q[s, a]):
-                finite = False
-        if not finite:
+        if not _row_finite(Q, s):
             out[s] = np.nan
             bad += 1
             continue
         joint_transforms(Q[s:s + 1], parents, revolute, axes, M_R, M_t, idx_q, R, t)
-        link_points(R, t, joints, offsets, P)
-        grid_max(P, group, grids, ptr, lo, shape, h, stop_above, v)
-        out[s] = v[0]
+        best = -np.inf
+        for k in range(joints.shape[0]):
+            j = joints[k]
+            x = t[0, j, 0] + R[0, j, 0, 0] * offsets[k, 0] + R[0, j, 0, 1] * offsets[k, 1] + R[0, j, 0, 2] * offsets[k, 2]
+            y = t[0, j, 1] + R[0, j, 1, 0] * offsets[k, 0] + R[0, j, 1, 1] * offsets[k, 1] + R[0, j, 1, 2] * offsets[k, 2]
+            z = t[0, j, 2] + R[0, j, 2, 0] * offsets[k, 0] + R[0, j, 2, 1] * offsets[k, 1] + R[0, j, 2, 2] * offsets[k, 2]
+            v = _grid_value(grids, ptr, lo, shape, h, group[k], x, y, z)
+            if v > best:
+                best = v
+                if best > stop_above:
+                    break
+        out[s] = best
     return bad
-
 
 if _nb is not None:
     parts_collide = _nb.njit(fastmath=True, cache=True, nogil=True)(parts_collide)
     splat_rbf = _nb.njit(fastmath=True, cache=True, nogil=True)(splat_rbf)
+    _grid_value = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_grid_value)
     grid_max = _nb.njit(fastmath=True, cache=True, nogil=True)(grid_max)
     link_points = _nb.njit(cache=True, nogil=True)(link_points)
     joint_transforms = _nb.njit(fastmath=False, cache=True, nogil=True)(joint_transforms)
     _sqdist_row = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_sqdist_row)
     _decision_rbf = _nb.njit(fastmath=True, cache=True, nogil=True)(_decision_rbf)
     _decision_rq = _nb.njit(fastmath=True, cache=True, nogil=True)(_decision_rq)
-    fk_grid_max = _nb.njit(fastmath=False, cache=True, nogil=True)(fk_grid_max)  # keeps isfinite
+    _row_finite = _nb.njit(fastmath=False, cache=True, nogil=True)(_row_finite)
+    fk_grid_max = _nb.njit(fastmath=True, cache=True, nogil=True)(fk_grid_max)
     COMPILED = True
 else:  # pragma: no cover
     COMPILED = False

@@ -99,7 +99,8 @@ class WorkspaceFastron:
     active learning samples around support configurations as for the other models.
 
     Learned attributes: ``models_`` (radius index -> Fastron), ``radii_``, ``grids_``,
-    ``base_collides_``, ``threshold_`` (operating point on the margin, or None).
+    ``ball_order_`` (query order, set by ``fit``), ``base_collides_``, ``threshold_`` (operating
+    point on the margin, or None).
     """
 
     def __init__(self, robot, gamma: float = 300.0, beta: float = 100.0, kernel: str = "rbf",
@@ -131,6 +132,7 @@ class WorkspaceFastron:
                         for g in range(len(self.radii_))}
         self.base_collides_ = False
         self.threshold_ = None
+        self.set_ball_order(np.arange(self.n_balls))
         # one grid per radius, covering every position its balls can reach
         lo, hi = [], []
         for g in range(len(self.radii_)):
@@ -183,6 +185,7 @@ class WorkspaceFastron:
     # ------------------------------------------------------------------ training
     def fit(self, Q, Y) -> "WorkspaceFastron":
         Q, Y = self._check_Y(Q, Y)
+        self.set_ball_order(collision_first_order(Y > 0))
         for g, m in self.models_.items():
             Qg, Xg, yg = self._rows(Q, Y, g)
             pick = self._sample(len(yg), np.zeros(len(yg), dtype=bool))
@@ -203,6 +206,16 @@ class WorkspaceFastron:
             m.update(Qg[pick], yg[pick], support_labels=sl, X=Xg[pick])
         self._tabulate()
         return self
+
+    def set_ball_order(self, order) -> None:
+        """The order queries visit the balls in (``ball_order_``): a row stops at its first colliding
+        ball, so balls that often collide go first (:func:`collision_first_order`)."""
+        order = np.asarray(order, dtype=np.int64)
+        if sorted(order.tolist()) != list(range(self.n_balls)):
+            raise InputError(f"ball_order: expected a permutation of the {self.n_balls} balls")
+        self.ball_order_ = order
+        self._q_balls = (self.ball_joints[order], np.ascontiguousarray(self.ball_offsets[order]),
+                         self.ball_group[order])
 
     def _sample(self, n, first) -> np.ndarray:
         """At most ``max_points`` row indices: every ``first`` row, then a uniform draw of the rest."""
@@ -265,9 +278,8 @@ class WorkspaceFastron:
         # FK and look-ups in one compiled call (it also spots non-finite rows): for one state the
         # call overhead is most of the cost
         out = np.empty(len(Q))
-        if kernels.fk_grid_max(np.ascontiguousarray(Q), *self.robot._fk_arrays, self.ball_joints, self.ball_offsets,
-                               self.ball_group, self.grids_, self._grid_ptr, self._grid_lo, self._grid_shape,
-                               self.grid_spacing, stop_above, out):
+        if kernels.fk_grid_max(np.ascontiguousarray(Q), *self.robot._fk_arrays, *self._q_balls, self.grids_,
+                               self._grid_ptr, self._grid_lo, self._grid_shape, self.grid_spacing, stop_above, out):
             self.robot.check_q(Q, "Q", check_limits=False)   # raises the error that names the row
         return out
 
@@ -295,6 +307,21 @@ class WorkspaceFastron:
     def _check_fitted(self):
         if not hasattr(self, "grids_"):
             raise InputError("model: not fitted yet (call fit first)")
+
+
+def collision_first_order(Y) -> np.ndarray:
+    """Balls in the order that ends the most colliding rows of ``Y`` (N, n_balls) bool soonest: greedy,
+    each next ball the one that collides in most of the rows no earlier ball does."""
+    Y = np.asarray(Y, dtype=bool)
+    left = np.ones(len(Y), dtype=bool)
+    rest = list(range(Y.shape[1]))
+    order = []
+    while rest:
+        hits = Y[np.ix_(left, rest)].sum(axis=0)
+        k = rest.pop(int(np.argmax(hits)))
+        order.append(k)
+        left &= ~Y[:, k]
+    return np.array(order, dtype=np.int64)
 
 
 class _BallCentres:

@@ -9,7 +9,7 @@ from fastron_ompl.active_learning import load_model, make_model, save_model, tra
 from fastron_ompl.collision import GroundTruthChecker
 from fastron_ompl.errors import InputError, SceneError
 from fastron_ompl.scene import load_scene, scene_from_dict, scenes_dir
-from fastron_ompl.workspace import WorkspaceFastron, ball_chain
+from fastron_ompl.workspace import WorkspaceFastron, ball_chain, collision_first_order
 
 
 def _inside_primitive(p, n, rng):
@@ -126,10 +126,19 @@ def test_workspace_model_on_planar_2dof_accuracy_save_load_and_errors(planar2, t
     assert np.mean(p == chain) > 0.995
     assert np.mean(p == y) > 0.985 and np.mean(p[y]) > 0.99
     assert np.array_equal(model.predict(Q) > 0, p) and np.array_equal(model.margin(Q) > 0, p)
+    # the query order is a speed matter only
+    order = model.ball_order_.copy()
+    u = model.margin(Q)
+    model.set_ball_order(order[::-1])
+    assert np.array_equal(model.margin(Q), u) and np.array_equal(model.collides(Q), p)
+    model.set_ball_order(order)
+    with pytest.raises(InputError, match="ball_order"):
+        model.set_ball_order([0, 0])
     path = tmp_path / "ws.npz"
     save_model(model, path)
     again = load_model(path, robot)
     assert isinstance(again, WorkspaceFastron) and again.n_support_ == model.n_support_
+    assert np.array_equal(again.ball_order_, order)
     assert np.array_equal(again.collides(Q), p)
     with pytest.raises(InputError, match="per-ball labels"):
         model.update(Q[:3], np.ones((3, 2)))
@@ -141,6 +150,12 @@ def test_workspace_model_on_planar_2dof_accuracy_save_load_and_errors(planar2, t
         model.collides(bad)
     with pytest.raises(InputError, match="not fitted"):
         WorkspaceFastron(robot).collides(Q[:2])
+
+
+def test_collision_first_order_ends_colliding_rows_soonest():
+    # ball 2 collides in the most rows (0-2); of the rest, row 3, balls 0 and 1 both end it (first wins)
+    Y = np.array([[1, 0, 1], [0, 1, 1], [0, 0, 1], [1, 1, 0], [0, 0, 0]], dtype=bool)
+    assert collision_first_order(Y).tolist() == [2, 0, 1]
 
 
 def test_scene_rejects_inconsistent_workspace_settings(tmp_path):
