@@ -2,7 +2,8 @@
 
     .venv/bin/python bench/bench_ablation.py [--variants shipped rbf ...] [--test 20000]
 
-Every variant is the scene's own model settings (``panda_shelf``) with a few overrides, trained with
+Every variant is the scene's own model settings (``panda_shelf``: the workspace model) with a few
+overrides (the per-link variants start from :data:`PER_LINK`, the model shipped before), trained with
 the same seed and scored on the same held-out uniform configurations against coal; query cost is
 batched ``collides`` on 5 000 of them, with coal on the same configurations in the same run (the
 ratio is what to compare; this machine is shared). Prints a markdown table and writes JSON.
@@ -27,16 +28,23 @@ from fastron_ompl.collision import GroundTruthChecker  # noqa: E402
 from fastron_ompl.scene import load_scene, scenes_dir  # noqa: E402
 from bench_model import per_config_us  # noqa: E402  (same timing as the model benchmark)
 
-# name -> (ModelSettings overrides, what it shows)
+# the per-link model panda_shelf shipped until 2026-12-17 (its rows in BENCHMARKS.md's ablation table)
+PER_LINK = {"features": "fk", "per_link": True, "kernel": "rq", "gamma": 20.0, "beta": 100.0,
+            "label_margin": 0.006, "max_updates": 5000, "max_support_points": 3000}
+
+# name -> (ModelSettings overrides of the scene's own settings, what it shows)
 VARIANTS = {
-    "shipped": ({}, "per URDF link, FK points, RQ kernel, gamma 20, 6 mm label margin"),
-    "rbf": ({"kernel": "rbf"}, "RBF instead of RQ"),
-    "rbf_beta10": ({"kernel": "rbf", "beta": 10.0}, "RBF, conditional bias 10 instead of 100"),
-    "no_margin": ({"label_margin": 0.0}, "labels without the safety margin"),
-    "rbf_gamma60": ({"kernel": "rbf", "gamma": 60.0}, "RBF, narrower"),
-    "cap1500": ({"max_support_points": 1500}, "at most 1 500 support points per link"),
-    "split_joint": ({"split": "joint"}, "one model per moving joint instead of per link"),
-    "one_model": ({"per_link": False, "kernel": "rbf"}, "one FK model over the whole arm (reference-like)"),
+    "shipped": ({}, "workspace model: one 3-D RBF Fastron per ball radius, tabulated (the scene's settings)"),
+    "ws_gamma600": ({"gamma": 600.0}, "workspace model, narrower kernel"),
+    "ws_small": ({"n_initial": 5000, "rounds": 3}, "workspace model, 11 000 labelled configurations"),
+    "per_link": (PER_LINK, "per URDF link, FK points, RQ kernel, gamma 20, 6 mm label margin"),
+    "rbf": ({**PER_LINK, "kernel": "rbf"}, "per link, RBF instead of RQ"),
+    "rbf_beta10": ({**PER_LINK, "kernel": "rbf", "beta": 10.0}, "per link, RBF, conditional bias 10 instead of 100"),
+    "no_margin": ({**PER_LINK, "label_margin": 0.0}, "per link, labels without the safety margin"),
+    "rbf_gamma60": ({**PER_LINK, "kernel": "rbf", "gamma": 60.0}, "per link, RBF, narrower"),
+    "cap1500": ({**PER_LINK, "max_support_points": 1500}, "per link, at most 1 500 support points per link"),
+    "split_joint": ({**PER_LINK, "split": "joint"}, "one model per moving joint instead of per link"),
+    "one_model": ({**PER_LINK, "per_link": False, "kernel": "rbf"}, "one FK model over the whole arm (reference-like)"),
 }
 
 
