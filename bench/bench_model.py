@@ -89,6 +89,26 @@ def cost_growth():
     return rows
 
 
+def workspace_cost_growth(n_fit: int = 3000):
+    """µs per Panda configuration of the workspace model against the number of balls (ball_spacing),
+    each fitted on ``n_fit`` uniform labelled configurations (query cost does not depend on the
+    support set, so a small fit shows it), with coal on the same configurations."""
+    from fastron_ompl.workspace import WorkspaceFastron
+
+    scene = load_scene(scenes_dir() / "panda_shelf.yaml")
+    robot = scene.build_robot()
+    coal = GroundTruthChecker.from_scene(scene, robot)
+    Q = robot.sample_uniform(n_fit, np.random.default_rng(5))
+    Qs = robot.sample_uniform(5000, np.random.default_rng(6))
+    rows = []
+    for spacing in (0.06, 0.04, 0.02, 0.01):
+        m = WorkspaceFastron(robot, gamma=scene.model.gamma, ball_spacing=spacing)
+        m.fit(Q, m.labels_from_checker(coal, Q))
+        m.collides(Qs[:10])
+        rows.append((spacing, m.n_balls, per_config_us(m.collides, Qs), per_config_us(coal.collides, Qs, repeat=2)))
+    return rows
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--scenes", nargs="+", default=["planar_2dof", "planar_4dof", "panda_shelf"])
@@ -125,6 +145,12 @@ def main():
     for r in rows:
         print(f"| {r['scene']} | {r['model_single_us']:.1f} | {r['coal_single_us']:.1f} | "
               f"{r['coal_single_us'] / r['model_single_us']:.2f}x |")
+    print("\nWorkspace model (panda_shelf), cost against the number of balls:")
+    print("\n| ball_spacing m | balls | model µs/q | coal µs/q | coal/model |")
+    print("|---|---|---|---|---|")
+    for spacing, nb, mu, cu in workspace_cost_growth():
+        print(f"| {spacing} | {nb} | {mu:.2f} | {cu:.2f} | {cu / mu:.1f}x |")
+    print("\nDense kernel (per-link and single models), cost against support points and feature dimension:")
     print("\n| feature dim | support pts | ns per query |")
     print("|---|---|---|")
     for d, m, ns in cost_growth():

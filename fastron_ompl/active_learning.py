@@ -182,7 +182,8 @@ def load_model(path, robot):
         return model
     if meta["type"] == "WorkspaceFastron":
         model = WorkspaceFastron(robot, **meta["workspace"])
-        model.set_ball_order(data["ball_order"])
+        if "ball_order" in data:            # files written before the order existed keep the default
+            model.set_ball_order(data["ball_order"])
         for part in meta["parts"]:
             _restore(model.models_[part["key"]], data, part["key"], robot)
         model.base_collides_ = meta.get("base_collides", False)
