@@ -269,29 +269,27 @@ class GroundTruthChecker:
         out = np.zeros(P.shape[:2], dtype=bool)
         flat, hit = P.reshape(-1, 3), out.reshape(-1)
         r = np.tile(radii, len(P))
+        if self.backend == "coal":
+            if not hasattr(self, "_ball_req"):
+                self._ball_req = coal.CollisionRequest()
+                self._ball_req.security_margin = self.margin
+                self._ball_obs = [coal_shape(ob.shape, ob.dims) for ob in self.obstacles]
+            spheres = {float(v): coal.Sphere(float(v)) for v in np.unique(radii)}
+            T_obs = [coal.Transform3s(T[:3, :3], T[:3, 3]) for T in self.poses]
+            T_ball = coal.Transform3s()          # identity rotation; only its translation changes
         for o in range(self.n_obs):
             # broad phase against the obstacle's bounding box, then the backend on what is left
             local = (flat - self._obs_t[o]) @ self._obs_R[o]
             gap = np.linalg.norm(np.maximum(np.abs(local) - self._obs_half[o], 0.0), axis=1)
             for i in np.flatnonzero(~hit & (gap <= r + self.margin + 1e-9)):
-                hit[i] = self._ball_hits(flat[i], r[i], o)
+                if self.backend == "coal":
+                    T_ball.setTranslation(flat[i])
+                    hit[i] = coal.collide(spheres[float(r[i])], T_ball, self._ball_obs[o], T_obs[o], self._ball_req,
+                                          coal.CollisionResult()) > 0
+                else:
+                    ball = fcl.CollisionObject(fcl.Sphere(float(r[i])), fcl.Transform(flat[i]))
+                    hit[i] = fcl.collide(ball, self._fo[o], self._creq, fcl.CollisionResult()) > 0
         return out
-
-    def _ball_hits(self, p, radius, o) -> bool:
-        if self.backend == "coal":
-            if not hasattr(self, "_ball_req"):
-                self._ball_req = coal.CollisionRequest()
-                self._ball_req.security_margin = self.margin
-                self._ball_spheres: dict = {}
-                self._ball_obs = [coal_shape(ob.shape, ob.dims) for ob in self.obstacles]
-            sphere = self._ball_spheres.get(radius)
-            if sphere is None:
-                sphere = self._ball_spheres[radius] = coal.Sphere(float(radius))
-            T = self.poses[o]
-            return coal.collide(sphere, coal.Transform3s(np.eye(3), p), self._ball_obs[o],
-                                coal.Transform3s(T[:3, :3], T[:3, 3]), self._ball_req, coal.CollisionResult()) > 0
-        ball = fcl.CollisionObject(fcl.Sphere(float(radius)), fcl.Transform(p))
-        return fcl.collide(ball, self._fo[o], self._creq, fcl.CollisionResult()) > 0
 
     def joint_collisions(self, Q, joints) -> np.ndarray:
         """Boolean (N, len(joints)): does any primitive carried by joint k touch an obstacle."""
