@@ -169,11 +169,10 @@ class WorkspaceFastron:
         hit = checker.ball_collisions(self.ball_centres(Q), self.ball_radii)
         return np.where(hit, 1, -1).astype(np.int8)
 
-    def _rows(self, Q, Y, g):
-        """(configuration, centre, label) rows of radius ``g``'s balls."""
+    def _rows(self, Q, P, Y, g):
+        """(configuration, centre, label) rows of radius ``g``'s balls; ``P``: all ball centres of ``Q``."""
         cols = np.flatnonzero(self.ball_group == g)
-        P = self.ball_centres(Q)[:, cols]
-        return (np.repeat(Q, len(cols), axis=0), P.reshape(-1, 3), Y[:, cols].reshape(-1))
+        return (np.repeat(Q, len(cols), axis=0), P[:, cols].reshape(-1, 3), Y[:, cols].reshape(-1))
 
     def _check_Y(self, Q, Y):
         Q = self.robot.check_q(Q, "Q")
@@ -186,8 +185,9 @@ class WorkspaceFastron:
     def fit(self, Q, Y) -> "WorkspaceFastron":
         Q, Y = self._check_Y(Q, Y)
         self.set_ball_order(collision_first_order(Y > 0))
+        P = self.ball_centres(Q)
         for g, m in self.models_.items():
-            Qg, Xg, yg = self._rows(Q, Y, g)
+            Qg, Xg, yg = self._rows(Q, P, Y, g)
             pick = self._sample(len(yg), np.zeros(len(yg), dtype=bool))
             m.fit(Qg[pick], yg[pick], X=Xg[pick])
         self._tabulate()
@@ -198,8 +198,9 @@ class WorkspaceFastron:
         if not hasattr(self, "grids_"):
             return self.fit(Q, Y)
         Q, Y = self._check_Y(Q, Y)
+        P = self.ball_centres(Q)
         for g, m in self.models_.items():
-            Qg, Xg, yg = self._rows(Q, Y, g)
+            Qg, Xg, yg = self._rows(Q, P, Y, g)
             wrong = (self._group_margin(g, Xg) > 0) != (yg > 0)
             pick = self._sample(len(yg), wrong)
             sl = None if support_labels is None else support_labels[g]
