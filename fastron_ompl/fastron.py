@@ -42,7 +42,25 @@ def kernel_matrix(A: np.ndarray, B: np.ndarray, gamma: float, kind: str = "rbf",
     return np.reciprocal(r2, out=r2)
 
 
-class Fastron:
+class ClassifierAnswers:
+    """``predict``, ``predict_proba`` and ``collision_probability`` of a deterministic model, from its
+    ``collides(Q)`` (shared by :class:`Fastron`, the per-link and the workspace models)."""
+
+    def predict(self, Q) -> np.ndarray:
+        """Labels (N,) int8: +1 collision, -1 free."""
+        return np.where(self.collides(Q), 1, -1).astype(np.int8)
+
+    def predict_proba(self, Q) -> np.ndarray:
+        """(N, 2) [P(free), P(collision)]; a deterministic model answers 0 or 1."""
+        p = self.collision_probability(Q)
+        return np.stack([1.0 - p, p], axis=1)
+
+    def collision_probability(self, Q) -> np.ndarray:
+        """The OMPL adapters' protocol: P(collision) per configuration."""
+        return self.collides(Q).astype(float)
+
+
+class Fastron(ClassifierAnswers):
     """Sparse kernel perceptron collision model, scikit-learn style.
 
     Parameters
@@ -268,19 +286,6 @@ class Fastron:
         if self.threshold_ is None:
             return self.decision_function(Q, X=X) > 0
         return self.margin(Q, X=X) > self.threshold_
-
-    def predict(self, Q) -> np.ndarray:
-        """Labels (N,) int8: +1 collision, -1 free."""
-        return np.where(self.collides(Q), 1, -1).astype(np.int8)
-
-    def predict_proba(self, Q) -> np.ndarray:
-        """(N, 2) [P(free), P(collision)]; this deterministic model answers 0 or 1."""
-        p = self.collision_probability(Q)
-        return np.stack([1.0 - p, p], axis=1)
-
-    def collision_probability(self, Q) -> np.ndarray:
-        """The OMPL adapters' protocol: P(collision) per configuration."""
-        return self.collides(Q).astype(float)
 
     def _check_fitted(self):
         if not hasattr(self, "alpha_"):

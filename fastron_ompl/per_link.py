@@ -13,11 +13,11 @@ import numpy as np
 
 from . import kernels
 from .errors import InputError
-from .fastron import Fastron
+from .fastron import ClassifierAnswers, Fastron
 from .features import FKFeatures, JointFeatures, apply_features
 
 
-class PerLinkFastron:
+class PerLinkFastron(ClassifierAnswers):
     """One :class:`Fastron` per moving link; same estimator interface as :class:`Fastron`.
 
     ``features='fk'``: link k's model sees the world positions of up to three points fixed on link k
@@ -185,16 +185,6 @@ class PerLinkFastron:
             out[todo[hit]] = True
             todo = todo[~hit]
         return out
-
-    def predict(self, Q) -> np.ndarray:
-        return np.where(self.collides(Q), 1, -1).astype(np.int8)
-
-    def collision_probability(self, Q) -> np.ndarray:
-        return self.collides(Q).astype(float)
-
-    def predict_proba(self, Q) -> np.ndarray:
-        p = self.collision_probability(Q)
-        return np.stack([1.0 - p, p], axis=1)
 
 
 class _Columns:

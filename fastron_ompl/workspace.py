@@ -23,7 +23,7 @@ import numpy as np
 
 from . import kernels
 from .errors import InputError
-from .fastron import Fastron
+from .fastron import ClassifierAnswers, Fastron
 
 RADIUS_STEP = 5e-4   # ball radii are rounded up to this (m), so near-equal radii share a model
 _EPS = 1e-3          # the margin's eps (as in Fastron.margin)
@@ -88,7 +88,7 @@ def reach_box(robot, joint: int, offset) -> tuple[np.ndarray, np.ndarray]:
     return centre - rho, centre + rho
 
 
-class WorkspaceFastron:
+class WorkspaceFastron(ClassifierAnswers):
     """One 3-D :class:`Fastron` (RBF, ``gamma`` in 1/m^2) per ball radius; same estimator interface
     as :class:`~fastron_ompl.per_link.PerLinkFastron`.
 
@@ -166,7 +166,7 @@ class WorkspaceFastron:
         base = checker.prim_joint == 0
         if base.any():
             self.base_collides_ = bool(checker.pair_collisions(Q[:1])[:, base].any())
-        hit = checker.ball_collisions(self.ball_centres(Q), self.ball_radii)
+        hit = checker.ball_collisions(self.robot.points(Q, self.ball_joints, self.ball_offsets), self.ball_radii)
         return np.where(hit, 1, -1).astype(np.int8)
 
     def _rows(self, Q, P, Y, g):
@@ -294,16 +294,6 @@ class WorkspaceFastron:
         """Boolean (N,): some ball's margin above 0 (or above ``threshold_``); stops at the first."""
         thr = 0.0 if self.threshold_ is None else float(self.threshold_)
         return self._query(Q, thr) > thr
-
-    def predict(self, Q) -> np.ndarray:
-        return np.where(self.collides(Q), 1, -1).astype(np.int8)
-
-    def collision_probability(self, Q) -> np.ndarray:
-        return self.collides(Q).astype(float)
-
-    def predict_proba(self, Q) -> np.ndarray:
-        p = self.collision_probability(Q)
-        return np.stack([1.0 - p, p], axis=1)
 
     def _check_fitted(self):
         if not hasattr(self, "grids_"):
