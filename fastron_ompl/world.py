@@ -121,6 +121,10 @@ class TruthWorld:
         """The world the model is labelled against for time ``t + dt`` (the truth there)."""
         return self.state(t + dt)
 
+    def states(self, t: float, times) -> list[WorldState]:
+        """The truth at each of ``times``."""
+        return [self.state(float(tau)) for tau in _check_times(t, times)]
+
     def motion(self, t: float, dt: float) -> ObstacleMotion:
         _check_time(t, "t")
         _check_time(dt, "dt", positive=True)
@@ -196,6 +200,30 @@ class TrackedWorld:
             poses[k] = pose_from_mean(m, o.pose0)
             covs[k] = C
         return WorldState(float(t + dt), poses, covs, "prediction")
+
+    def states(self, t: float, times) -> list[WorldState]:
+        """The belief at ``t`` about each of ``times`` (>= ``t``): per track one horizon prediction
+        (predict steps at the tracker's rate, eq. 26-28) interpolated at the times, instead of one
+        prediction per time (the replanning loop asks for a whole horizon every cycle)."""
+        from .tracking import _interp
+
+        times = _check_times(t, times)
+        self.advance(t)
+        poses = [[o.pose0.copy() for o in self.obstacles] for _ in times]
+        covs: list = [[None] * len(self.obstacles) for _ in times]
+        for k, o, tr in self._moving():
+            hz = None
+            if tr.initialized and times[-1] > tr.t + 1e-9:
+                hz = tr.predict_horizon(times[-1] - tr.t)
+                m0, C0 = tr.estimate(tr.t)
+                hz_t = np.r_[tr.t, hz.times]
+                hz_m, hz_C = np.vstack([m0, hz.means]), np.concatenate([C0[None], hz.covs])
+            for j, tau in enumerate(times):
+                m, C = tr.estimate(tau) if hz is None or tau <= tr.t + 1e-9 else _interp(hz_t, hz_m, hz_C, tau)
+                poses[j][k] = pose_from_mean(m, o.pose0)
+                covs[j][k] = C
+        src = ["estimate" if tau <= t + 1e-12 else "prediction" for tau in times]
+        return [WorldState(float(tau), P, C, sv) for tau, P, C, sv in zip(times, poses, covs, src)]
 
     def motion(self, t: float, dt: float) -> ObstacleMotion:
         from filterpy.kalman import MerweScaledSigmaPoints
@@ -280,6 +308,14 @@ class CrossingMotion(Motion):
         T[:3, 3] += self.velocity * s
         T[:3, :3] = rotation_from_rotvec(self.angular_velocity * s) @ self.centre_pose[:3, :3]
         return T
+
+
+def _check_times(t, times) -> np.ndarray:
+    _check_time(t, "t")
+    times = np.asarray(times, dtype=float).reshape(-1)
+    if len(times) == 0 or not np.all(np.isfinite(times)) or np.any(np.diff(times) < 0) or times[0] < t - 1e-9:
+        raise InputError(f"times: expected finite, non-decreasing times from t = {t} on, got {times}")
+    return times
 
 
 def _check_time(t, name, positive=False):

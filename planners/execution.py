@@ -4,10 +4,18 @@ Per control tick (``control_rate`` Hz, simulated time): the robot advances along
 path by ``dt`` with all joints synchronised and the slowest at its velocity limit (times
 ``speed``); the obstacles are where their true motion puts them; the ground-truth checker
 (coal) says whether the robot collides and how far it is from the obstacles. At every
-``1/f_P`` the replanning loop runs one cycle (lock-step: compute takes no simulated time, so a seed
-is a run) or, with ``realtime=True``, the loop runs in its own thread against the wall clock and the
-executor picks up whatever plan is published (not reproducible; a demonstration of the threaded
-loop). A new plan starts from the robot's state when it was made; the executor joins it from where
+``1/f_P`` the replanning loop runs one cycle. Three clocks:
+
+- ``realtime`` (the default, and the basis of every safety number): the cycle's measured compute
+  time passes on the simulated clock. The robot keeps following its last plan while the cycle runs;
+  the cycle's plan takes effect when it ends (inside a control tick, to the microsecond); a cycle
+  that overruns its period delays the next one (a deadline miss). Not bit-reproducible (compute
+  times vary), but honest about latency.
+- ``lockstep``: compute takes no simulated time, so a seed is a run. For debugging only.
+- ``wall``: the loop runs in its own thread against the wall clock and the executor picks up
+  whatever plan is published.
+
+A new plan starts from the robot's state when it was made; the executor joins it from where
 the robot is. A *hold* plan (no safe path found) stops the robot.
 
 The episode ends at the first collision, at the goal, or after ``seconds``.
@@ -24,10 +32,11 @@ from fastron_ompl.errors import InputError
 
 from .replanning import LoopSettings, ReplanningLoop, RobotState
 
-SUMMARY_FIELDS = ("scene", "seed", "p_max", "variant", "model", "reached_goal", "collision", "success",
+SUMMARY_FIELDS = ("scene", "seed", "p_max", "variant", "model", "mode", "reached_goal", "collision", "success",
                   "time_to_goal", "path_length", "n_replans", "n_cycles", "failed_cycles", "stale_cycles",
-                  "plan_ms_mean", "plan_ms_max", "update_ms_mean", "cycle_ms_mean", "min_clearance",
-                  "hold_seconds", "train_seconds", "wall_seconds")
+                  "plan_ms_mean", "plan_ms_max", "update_ms_mean", "cycle_ms_mean", "cycle_ms_p95", "cycle_ms_max",
+                  "deadline_misses", "realtime_factor", "min_clearance", "hold_seconds", "train_seconds",
+                  "wall_seconds")
 
 
 @dataclass
@@ -55,12 +64,19 @@ class EpisodeSummary:
     train_seconds: float
     wall_seconds: float
     collision_time: float = float("nan")
+    mode: str = "realtime"          # 'realtime' (compute charged), 'lockstep' (compute free) or 'wall'
+    cycle_ms_p95: float = 0.0
+    cycle_ms_max: float = 0.0
+    deadline_misses: int = 0        # cycles longer than the period 1/f_P
+    realtime_factor: float = float("inf")   # simulated seconds per second of loop compute (>= 1 keeps up)
 
     def row(self) -> dict:
         return {k: getattr(self, k) for k in SUMMARY_FIELDS}
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        d["cycle_ms"] = {"mean": self.cycle_ms_mean, "p95": self.cycle_ms_p95, "max": self.cycle_ms_max}
+        return d
 
 
 @dataclass
@@ -69,7 +85,8 @@ class EpisodeResult:
     times: np.ndarray
     q: np.ndarray
     obstacle_poses: dict
-    plans: list = field(default_factory=list)          # (t, path, probabilities)
+    plans: list = field(default_factory=list)          # (t adopted, path, probabilities, reason)
+    adoptions: list = field(default_factory=list)      # (t the plan was made, t it took effect, version)
     records: list = field(default_factory=list)        # CycleRecord per cycle
     stage_seconds: dict = field(default_factory=dict)
 
@@ -128,18 +145,27 @@ class PathFollower:
         return q
 
 
+MODES = ("realtime", "lockstep", "wall")
+
+
 def simulate_episode(scene, robot=None, settings: LoopSettings | None = None, seed: int = 0, seconds: float = 20.0,
-                     t0: float = 1.0, control_rate: float = 50.0, realtime: bool = False, record: bool = True,
+                     t0: float = 1.0, control_rate: float = 50.0, mode: str = "realtime", record: bool = True,
                      model=None, progress=None) -> EpisodeResult:
     """Run one episode (see the module notes) and return its summary and trajectory.
 
-    ``t0``: the time the robot starts moving (the trackers see the obstacles from 0); ``seconds``:
-    time limit after ``t0``. ``model``: a trained model to start from (default: trained at ``t0``
-    against the estimated world, as the robot would).
+    ``mode``: 'realtime' (default: every cycle's compute time passes on the simulated clock -- the
+    robot follows its last published plan meanwhile and a cycle's model and plan take effect when
+    the cycle ends), 'lockstep' (compute is free: a seed is a run; for debugging only) or 'wall'
+    (the loop in its own thread against the wall clock). ``t0``: the time the robot starts moving
+    (the trackers see the obstacles from 0); ``seconds``: time limit after ``t0``. ``model``: a
+    trained model to start from (default: trained at ``t0`` against the estimated world, as the
+    robot would; the initial training is not charged).
     """
     from fastron_ompl.collision import GroundTruthChecker
     from fastron_ompl.scene import Scene, load_scene
 
+    if mode not in MODES:
+        raise InputError(f"mode: expected one of {MODES}, got {mode!r}")
     if not isinstance(scene, Scene):
         scene = load_scene(scene)
     robot = robot if robot is not None else scene.build_robot()
@@ -153,25 +179,32 @@ def simulate_episode(scene, robot=None, settings: LoopSettings | None = None, se
     wall0 = time.perf_counter()
     truth = GroundTruthChecker.from_scene(scene, robot, t=t0)
     clock = None
-    if realtime:
+    if mode == "wall":
         w0 = time.monotonic()
         clock = lambda: t0 + (time.monotonic() - w0)  # noqa: E731
     loop = ReplanningLoop(scene, robot, s, seed=seed, clock=clock, model=model)
     loop.initialise(t0)
-    if realtime:                                          # the clock starts now, after training
+    if mode == "wall":                                    # the clock starts now, after training
         w0 = time.monotonic()
     follower = PathFollower(robot, s.speed)
     q = np.array(scene.start, dtype=float)
     plan = loop.plan()
     follower.set_path(q, plan.path)
     plan_version = plan.version
-    plans = []
+    plans, adoptions = [], []
 
     def plan_probs(P, t):
         if len(P) == 0:
             return None
         _, m = loop.handle.view(t)
         return np.asarray(m.collision_probability(P), dtype=float)
+
+    def adopt(p, t):
+        nonlocal plan_version
+        follower.set_path(q, p.path)
+        plan_version = p.version
+        adoptions.append((p.t, t, p.version))
+        plans.append((t, p.path, plan_probs(p.path, t) if record else None, p.reason))
 
     plans.append((t0, plan.path, plan_probs(plan.path, t0) if record else None, plan.reason))
     dt = 1.0 / control_rate
@@ -187,29 +220,52 @@ def simulate_episode(scene, robot=None, settings: LoopSettings | None = None, se
     t_goal = float("nan")
     hold = 0.0
     length = 0.0
-    if realtime:
+    charged = []                  # realtime: (start, compute seconds) per cycle
+    next_cycle = t0 + loop.period
+    pending = None                # realtime: (time the running cycle ends, its plan)
+    if mode == "wall":
         loop.start()
     try:
         for i in range(1, n_ticks + 1):
             if collision or reached:
                 break
             t_prev = t0 + (i - 1) * dt
-            if not realtime and (i - 1) % per_cycle == 0 and i > 1:
-                loop.tick(t_prev, RobotState(t_prev, q.copy(), follower.remaining(q), plan_version))
-            elif realtime:
-                loop.submit(RobotState(t_prev, q.copy(), follower.remaining(q), plan_version))
-            p = loop.plan()
-            if p.version != plan_version:
-                follower.set_path(q, p.path)
-                plan_version = p.version
-                plans.append((p.t, p.path, plan_probs(p.path, t_prev) if record else None, p.reason))
+            state = RobotState(t_prev, q.copy(), follower.remaining(q), plan_version)
+            if mode == "lockstep" and (i - 1) % per_cycle == 0 and i > 1:
+                loop.tick(t_prev, state)
+            elif mode == "realtime" and pending is None and t_prev >= next_cycle - 1e-9:
+                w = time.perf_counter()
+                loop.tick(t_prev, state)
+                c = time.perf_counter() - w
+                charged.append((t_prev, c))
+                pending = (t_prev + c, loop.plan())
+                next_cycle = max(next_cycle + loop.period, t_prev + c)
+            elif mode == "wall":
+                loop.submit(state)
+            step = dt
+            if mode == "realtime":
+                # the running cycle's plan takes effect when the cycle ends, inside this tick or later
+                if pending is not None and pending[0] < t_prev + dt:
+                    lead = max(0.0, pending[0] - t_prev)
+                    q_new = follower.advance(q, lead)
+                    length += float(np.linalg.norm(q_new - q))
+                    if len(follower.path) == 0:
+                        hold += lead
+                    q = q_new
+                    if pending[1].version != plan_version:
+                        adopt(pending[1], pending[0])
+                    pending, step = None, dt - lead
+            else:
+                p = loop.plan()
+                if p.version != plan_version:
+                    adopt(p, t_prev)
             if len(follower.path) == 0:
-                hold += dt
-            q_new = follower.advance(q, dt)
+                hold += step
+            q_new = follower.advance(q, step)
             length += float(np.linalg.norm(q_new - q))
             q = q_new
             t = t0 + i * dt
-            if realtime:
+            if mode == "wall":
                 lag = (t - t0) - (time.monotonic() - w0)
                 if lag > 0:
                     time.sleep(lag)
@@ -228,12 +284,16 @@ def simulate_episode(scene, robot=None, settings: LoopSettings | None = None, se
             if progress is not None:
                 progress(i, n_ticks)
     finally:
-        if realtime:
+        if mode == "wall":
             loop.stop()
     recs = list(loop.records)
     cyc = recs
     plan_ms = [r.seconds["replan"] * 1e3 for r in cyc if r.seconds.get("replan", 0) > 0]
     upd_keys = ("observe", "shift", "sample", "label", "update", "posterior", "horizon", "publish")
+    # a cycle's time: charged wall time (realtime) or the sum of its stages
+    cycle_s = np.array([c for _, c in charged]) if mode == "realtime" else \
+        np.array([sum(r.seconds.values()) for r in cyc])
+    sim_seconds = float(times[-1] - t0)
     summary = EpisodeSummary(
         scene=scene.name, seed=int(seed), p_max=float(s.p_max), variant=s.variant, model=loop.kind,
         reached_goal=reached, collision=collision, success=bool(reached and not collision),
@@ -241,9 +301,13 @@ def simulate_episode(scene, robot=None, settings: LoopSettings | None = None, se
         failed_cycles=sum(not r.ok for r in cyc), stale_cycles=sum(r.stale for r in cyc),
         plan_ms_mean=float(np.mean(plan_ms)) if plan_ms else 0.0, plan_ms_max=float(np.max(plan_ms)) if plan_ms else 0.0,
         update_ms_mean=float(np.mean([sum(r.seconds[k] for k in upd_keys) for r in cyc]) * 1e3) if cyc else 0.0,
-        cycle_ms_mean=float(np.mean([sum(r.seconds.values()) for r in cyc]) * 1e3) if cyc else 0.0,
+        cycle_ms_mean=float(cycle_s.mean() * 1e3) if len(cycle_s) else 0.0,
         min_clearance=min_clear, hold_seconds=hold, train_seconds=loop.train_seconds,
-        wall_seconds=time.perf_counter() - wall0, collision_time=collision_time)
+        wall_seconds=time.perf_counter() - wall0, collision_time=collision_time, mode=mode,
+        cycle_ms_p95=float(np.percentile(cycle_s, 95) * 1e3) if len(cycle_s) else 0.0,
+        cycle_ms_max=float(cycle_s.max() * 1e3) if len(cycle_s) else 0.0,
+        deadline_misses=int(np.sum(cycle_s > loop.period + 1e-9)),
+        realtime_factor=float(sim_seconds / cycle_s.sum()) if cycle_s.sum() > 0 else float("inf"))
     return EpisodeResult(summary=summary, times=np.array(times), q=np.array(Q),
                          obstacle_poses={k: np.stack(v) for k, v in obstacle_poses.items()},
-                         plans=plans, records=recs, stage_seconds=loop.stage_seconds())
+                         plans=plans, adoptions=adoptions, records=recs, stage_seconds=loop.stage_seconds())

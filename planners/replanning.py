@@ -47,7 +47,8 @@ from .spacetime import HorizonModel, path_times, predict_horizon, relative_motio
 
 log = logging.getLogger("fastron_ompl.replanning")
 
-VARIANTS = ("ik", "gaussian", "frozen")
+VARIANTS = ("ik", "gaussian", "frozen", "workspace", "exact")
+FIELD_VARIANTS = ("workspace", "exact")   # tracked distance fields (no C-space model, no labels per cycle)
 MODEL_KINDS = ("auto", "probabilistic", "fastron")
 SPACETIME = ("max", "timed")
 ESCAPES = ("evade", "plan")
@@ -172,7 +173,12 @@ class LoopSettings:
     """Replanning-loop parameters.
 
     ``rate``: f_P (Hz; None: the scene's ``tracker.rate``); ``variant``: 'ik' | 'gaussian'
-    exploitation, or 'frozen' (the model trained at the start, never updated); ``model``:
+    exploitation, or 'frozen' (the model trained at the start, never updated) -- the report's
+    C-space Fastron -- or 'workspace' (:class:`~fastron_ompl.distance_field.TrackedDistanceModel`:
+    per-obstacle distance fields moved with the tracked poses, probabilities from the trackers'
+    covariances; nothing to train or label) or 'exact' (the same at the tracked means, covariances
+    ignored: true collision knowledge at the tracked poses, the best a 0/1 model can do with these
+    trackers); ``model``:
     'probabilistic' (weight posterior, real probabilities; single Fastron only), 'fastron' (0/1),
     'auto' (probabilistic when possible); ``horizon`` (s) and ``horizon_steps``: predicted models
     (probabilistic only); ``spacetime``: 'max' | 'timed' path checks; ``stale_after`` (s; None:
@@ -313,6 +319,7 @@ class ReplanningLoop:
         self._initial_model = model
         self.model = None
         self.kind = None
+        self.field = None                        # the field variants' TrackedDistanceModel
         self.updater = None
         self.nearest = None
         self.records: collections.deque = collections.deque(maxlen=100_000)
@@ -346,6 +353,8 @@ class ReplanningLoop:
         self._sim_now = float(t0)
         q0 = check_config(self.robot, self.scene.start if q0 is None else q0, "start")
         self.world.advance(t0)
+        if self.s.variant in FIELD_VARIANTS:
+            return self._initialise_field(t0, q0)
         self.world.state(t0).apply(self.labeller)
         t_start = time.perf_counter()
         model = self._initial_model if self._initial_model is not None else \
@@ -371,6 +380,43 @@ class ReplanningLoop:
         self._publish(freeze(model, self.robot), t0, t0, 0.0, sec)
         self.tick_replan(RobotState(t0, q0, q0[None, :]), reason="no plan", sec=sec)
         return self
+
+    def _initialise_field(self, t0: float, q0) -> "ReplanningLoop":
+        from fastron_ompl.distance_field import TrackedDistanceModel
+
+        t_start = time.perf_counter()
+        self.field = TrackedDistanceModel(self.robot, self.scene.obstacles, margin=self.scene.model.label_margin)
+        self.train_seconds = time.perf_counter() - t_start
+        self.model, self.kind = self.field, "field"
+        sec = dict.fromkeys(STAGES, 0.0)
+        self._publish_field(t0, sec)
+        self.tick_replan(RobotState(t0, q0, q0[None, :]), reason="no plan", sec=sec)
+        return self
+
+    def _publish_field(self, t: float, sec: dict) -> ModelSnapshot:
+        """One cycle of the field variants: the trackers' belief at ``t`` about ``t .. t + 1/f_P +
+        horizon`` (``horizon_steps`` + 1 instants) becomes one instance per moving obstacle and
+        instant, each valid for the half-steps around it; published for ``t + 1/f_P``."""
+        from fastron_ompl.distance_field import Instance
+
+        t0 = time.perf_counter()
+        self.world.advance(t)
+        t1 = time.perf_counter()
+        sec["observe"] += t1 - t0
+        n = max(1, int(self.s.horizon_steps))
+        step = (self.period + self.s.horizon) / n
+        times = t + step * np.arange(n + 1)
+        states = self.world.states(t, times)
+        uncertain = self.s.variant == "workspace"
+        instances = [Instance(k, st.poses[k], st.covs[k] if uncertain else None,
+                              -np.inf if j == 0 else tau - step / 2, np.inf if j == n else tau + step / 2)
+                     for j, (tau, st) in enumerate(zip(times, states)) for k in self.field.moving]
+        posed = self.field.at(instances, t)
+        t2 = time.perf_counter()
+        sec["horizon"] += t2 - t1
+        snap = self.handle.publish(posed, t + self.period)
+        sec["publish"] += time.perf_counter() - t2
+        return snap
 
     # ------------------------------------------------------------------ stages
     def _publish(self, frozen, t_obs: float, t_model: float, lead: float, sec: dict) -> ModelSnapshot:
@@ -499,12 +545,13 @@ class ReplanningLoop:
                 # escape when no move lowers the risk (or escape='plan'): standing still is no
                 # refuge, so plan with the threshold relaxed to just above here
                 P = self._plan_relaxed(model, q, seed, min(0.5, 1.05 * p_here + 1e-6))
-                if P is None and isinstance(model, HorizonModel) and len(model.models) > 1:
+                now_model = model.current() if hasattr(model, "current") else None
+                if P is None and now_model is not None:
                     # the max over the horizon may close every passage: plan on the current model and
                     # keep the path only if it passes the space-time check
-                    P = self._plan(model.models[0], q, seed + 1)
+                    P = self._plan(now_model, q, seed + 1)
                     if P is not None:
-                        r, _, _ = self.path_risk(model if self.s.spacetime == "timed" else model.models[0], P, state.t)
+                        r, _, _ = self.path_risk(model if self.s.spacetime == "timed" else now_model, P, state.t)
                         if r > self.s.p_max:
                             P = None
             if P is not None and reason == "periodic" and \
@@ -575,7 +622,9 @@ class ReplanningLoop:
             rec = CycleRecord(t=float(t), ok=True, seconds=sec)
             self.n_cycles += 1
             try:
-                if self.updater is not None:
+                if self.field is not None:
+                    rec.version = self._publish_field(t, sec).version
+                elif self.updater is not None:
                     rec.version = self._update(t, sec).version
             except Exception as e:              # survive the cycle; the stale rule takes over
                 self.n_failures += 1

@@ -35,8 +35,12 @@ def add_arguments(p) -> None:
     p.add_argument("--planner", default="RRTConnect")
     p.add_argument("--plan-time", type=float, default=0.5, help="planning time per attempt, s (default 0.5)")
     p.add_argument("--speed", type=float, default=1.0, help="fraction of the joint velocity limits (default 1)")
-    p.add_argument("--realtime", action="store_true",
-                   help="run the loop in its background thread against the wall clock (not reproducible)")
+    clock = p.add_mutually_exclusive_group()
+    clock.add_argument("--lockstep", action="store_const", const="lockstep", dest="mode", default="realtime",
+                       help="compute takes no simulated time (a seed is a run; for debugging only). Default: "
+                            "real time, each cycle's compute time passes on the simulated clock")
+    clock.add_argument("--wall", action="store_const", const="wall", dest="mode",
+                       help="run the loop in its background thread against the wall clock")
     p.add_argument("-v", "--verbose", action="store_true", help="log failed cycles")
 
 
@@ -48,7 +52,9 @@ def settings_from_args(args) -> LoopSettings:
 
 def print_summary(res) -> None:
     s = res.summary
-    print(f"scene {s.scene}, seed {s.seed}, p_max {s.p_max}, variant {s.variant}, model {s.model}")
+    print(f"scene {s.scene}, seed {s.seed}, p_max {s.p_max}, variant {s.variant}, model {s.model}, "
+          f"clock {s.mode}" + (" (compute charged)" if s.mode == "realtime" else
+                               " (compute free: debugging only)" if s.mode == "lockstep" else ""))
     print(f"  goal reached   {s.reached_goal}" + (f" in {s.time_to_goal:.2f} s" if s.reached_goal else ""))
     print(f"  collision      {s.collision}" + (f" at t = {s.collision_time:.2f} s" if s.collision else ""))
     print(f"  success        {s.success}")
@@ -56,8 +62,11 @@ def print_summary(res) -> None:
     print(f"  min clearance  {s.min_clearance:.4f} m (ground truth, true obstacles, every control tick)")
     print(f"  replans        {s.n_replans} over {s.n_cycles} cycles ({s.failed_cycles} failed, "
           f"{s.stale_cycles} stale); held still {s.hold_seconds:.2f} s")
-    print(f"  per cycle      {s.cycle_ms_mean:.1f} ms (model update {s.update_ms_mean:.1f} ms); planning "
-          f"{s.plan_ms_mean:.1f} ms mean, {s.plan_ms_max:.1f} ms max; initial training {s.train_seconds:.2f} s")
+    print(f"  per cycle      {s.cycle_ms_mean:.1f} ms mean, {s.cycle_ms_p95:.1f} ms p95, {s.cycle_ms_max:.1f} ms max "
+          f"(model update {s.update_ms_mean:.1f} ms); {s.deadline_misses} deadline misses; real-time factor "
+          f"{s.realtime_factor:.2f}")
+    print(f"  planning       {s.plan_ms_mean:.1f} ms mean, {s.plan_ms_max:.1f} ms max; initial training "
+          f"{s.train_seconds:.2f} s")
     total = sum(res.stage_seconds.values()) or 1.0
     print("  stages         " + ", ".join(f"{k} {100 * res.stage_seconds[k] / total:.0f}%" for k in STAGES))
 
@@ -73,12 +82,15 @@ def run(args) -> int:
         raise InputError(f"--seconds: expected a positive number, got {args.seconds}")
     settings = settings_from_args(args)
     scene = load_scene(args.scene)
-    res = simulate_episode(scene, settings=settings, seed=args.seed, seconds=args.seconds, realtime=args.realtime,
-                           record=args.html is not None)
+    res = simulate_episode(scene, settings=settings, seed=args.seed, seconds=args.seconds,
+                           mode=getattr(args, "mode", "realtime"), record=args.html is not None)
     print_summary(res)
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"summary": res.summary.to_dict(), "stage_seconds": res.stage_seconds,
+            sm = res.summary.to_dict()
+            json.dump({"mode": sm["mode"], "cycle_ms": sm["cycle_ms"], "deadline_misses": sm["deadline_misses"],
+                       "collision": sm["collision"], "reached_goal": sm["reached_goal"],
+                       "summary": sm, "stage_seconds": res.stage_seconds,
                        "cycles": [{"t": r.t, "ok": r.ok, "error": r.error, "risk": r.risk, "stale": r.stale,
                                    "replanned": r.replanned, "seconds": r.seconds} for r in res.records]},
                       f, indent=1, default=float)

@@ -54,6 +54,10 @@ class HorizonModel:
     def span(self) -> float:
         return float(self.times[-1] - self.times[0])
 
+    def current(self):
+        """The model of the current time alone (None when the horizon holds nothing else)."""
+        return self.models[0] if len(self.models) > 1 else None
+
     def all_probabilities(self, Q) -> np.ndarray:
         """(H + 1, N): every model's answer. Predicted models made by :func:`predict_horizon` share
         their Fastron, so the features of ``Q`` (forward kinematics) are computed once for all."""

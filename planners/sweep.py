@@ -23,7 +23,7 @@ from fastron_ompl.errors import InputError
 
 from .execution import SUMMARY_FIELDS
 
-KEY_FIELDS = ("scene", "variant", "model", "p_max", "seed", "seconds")
+KEY_FIELDS = ("scene", "variant", "model", "p_max", "seed", "seconds", "mode")
 CSV_FIELDS = ("scene_path",) + SUMMARY_FIELDS + ("seconds", "model_requested", "error")
 
 
@@ -44,18 +44,24 @@ class Task:
     variant: str = "ik"
     model: str = "auto"
     seconds: float = 10.0
+    mode: str = "realtime"     # the episode's clock (planners.execution.MODES): compute charged by default
 
     def key(self) -> tuple:
         return (Path(self.scene).stem, self.variant, self.model, f"{float(self.p_max):.6g}", str(int(self.seed)),
-                f"{float(self.seconds):.6g}")
+                f"{float(self.seconds):.6g}", self.mode)
 
 
-def make_tasks(scenes, p_maxes, seeds, variants=("ik",), model="auto", seconds=10.0) -> list[Task]:
+def make_tasks(scenes, p_maxes, seeds, variants=("ik",), model="auto", seconds=10.0,
+               mode: str = "realtime") -> list[Task]:
     """Seed-major order (every threshold and variant of seed 0 first), so partial sweeps are balanced."""
     from fastron_ompl.ompl_adapters import check_p_max
 
     from .replanning import VARIANTS
 
+    from .execution import MODES
+
+    if mode not in MODES:
+        raise InputError(f"mode: expected one of {MODES}, got {mode!r}")
     for v in variants:
         if v not in VARIANTS:
             raise InputError(f"variants: expected values from {VARIANTS}, got {v!r}")
@@ -65,7 +71,7 @@ def make_tasks(scenes, p_maxes, seeds, variants=("ik",), model="auto", seconds=1
         for scene in scenes:
             for v in variants:
                 for p in p_maxes:
-                    out.append(Task(str(scene), check_p_max(p), int(seed), v, model, float(seconds)))
+                    out.append(Task(str(scene), check_p_max(p), int(seed), v, model, float(seconds), mode))
     return out
 
 
@@ -79,7 +85,7 @@ def run_task(task: dict) -> dict:
     try:
         with one_blas_thread():
             res = simulate_episode(t.scene, settings=LoopSettings(p_max=t.p_max, variant=t.variant, model=t.model),
-                                   seed=t.seed, seconds=t.seconds, record=False)
+                                   seed=t.seed, seconds=t.seconds, record=False, mode=t.mode)
         row.update(res.summary.row())
         row["model"] = t.model                           # the key column: the requested kind
         row["scene"] = Path(t.scene).stem                # and the scene file, as Task.key has it (a scene's
@@ -91,8 +97,9 @@ def run_task(task: dict) -> dict:
 
 
 def row_key(row: dict) -> tuple:
+    # rows written before 2026-12-17 have no mode column: they were lock-step
     return (str(row["scene"]), str(row["variant"]), str(row["model"]), f"{float(row['p_max']):.6g}",
-            str(int(float(row["seed"]))), f"{float(row['seconds']):.6g}")
+            str(int(float(row["seed"]))), f"{float(row['seconds']):.6g}", str(row.get("mode") or "lockstep"))
 
 
 def read_rows(path) -> list[dict]:

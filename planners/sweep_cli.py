@@ -29,6 +29,8 @@ def add_arguments(p) -> None:
     p.add_argument("--dask", default=None, help="Dask scheduler address (tcp://host:8786) or scheduler file")
     p.add_argument("--variants", default="ik", help=f"comma-separated, from {','.join(VARIANTS)} (default ik)")
     p.add_argument("--model", choices=MODEL_KINDS, default="auto")
+    p.add_argument("--lockstep", action="store_const", const="lockstep", dest="mode", default="realtime",
+                   help="compute takes no simulated time (debugging only; default: real time, compute charged)")
     p.add_argument("--seconds", type=float, default=10.0, help="episode time limit, s (default 10)")
     p.add_argument("--csv", default="sweep.csv", help="results, appended (default sweep.csv)")
     p.add_argument("--plot", default=None, help="PNG of collision and success rate vs p_max (default: CSV stem)")
@@ -48,7 +50,8 @@ def run(args) -> int:
     if args.first_seed < 0:
         raise InputError(f"--first-seed: expected >= 0, got {args.first_seed}")
     seeds = range(args.first_seed, args.first_seed + args.seeds)
-    tasks = make_tasks(args.scenes, _floats(args.p_max, "--p-max"), seeds, variants, args.model, args.seconds)
+    tasks = make_tasks(args.scenes, _floats(args.p_max, "--p-max"), seeds, variants, args.model, args.seconds,
+                       mode=args.mode)
     counts = run_sweep(tasks, args.csv, workers=args.workers, dask=args.dask, progress=not args.no_progress)
     keys = {t.key() for t in tasks}
     from .sweep import row_key

@@ -1,6 +1,7 @@
 """Executed-motion simulation: joint speed limits, ground-truth collisions against the true obstacles,
 episode summary, the run CLI (with --html and --json)."""
 import json
+import time
 
 import numpy as np
 import pytest
@@ -44,10 +45,11 @@ def test_path_follower_keeps_joint_speed_limits(crossing):
 def test_episode_judged_by_the_ground_truth(crossing):
     scene, robot = crossing
     s = LoopSettings(p_max=0.05, model="fastron")
-    a = simulate_episode(scene, robot, s, seed=1, seconds=4.0)
-    b = simulate_episode(scene, robot, s, seed=1, seconds=4.0)
+    a = simulate_episode(scene, robot, s, seed=1, seconds=4.0, mode="lockstep")
+    b = simulate_episode(scene, robot, s, seed=1, seconds=4.0, mode="lockstep")
     sa = a.summary
-    timing = {k: 0 for k in sa.row() if k.endswith(("_ms_mean", "_ms_max", "_seconds")) and k != "hold_seconds"}
+    timing = {k: 0 for k in sa.row() if (k.endswith(("_ms_mean", "_ms_max", "_ms_p95", "_seconds"))
+                                        or k in ("deadline_misses", "realtime_factor")) and k != "hold_seconds"}
     assert str(sa.row() | timing) == str(b.summary.row() | timing)      # str: nan equals nan
     assert np.array_equal(a.q, b.q)                     # a seed is a run
     # re-judge the executed trajectory with a fresh checker against the true obstacles
@@ -74,6 +76,47 @@ def test_episode_judged_by_the_ground_truth(crossing):
     assert len(ep.replans) == sa.n_replans + 1
 
 
+class SlowModel:
+    """A real model made slow: every answer takes ``delay`` seconds of compute."""
+
+    def __init__(self, model, delay):
+        self.model, self.delay = model, delay
+
+    def __getattr__(self, name):                       # (deepcopy asks before __init__ has run)
+        if name.startswith("__") or name == "model":
+            raise AttributeError(name)
+        return getattr(self.model, name)
+
+    def collision_probability(self, Q):
+        time.sleep(self.delay)
+        return self.model.collision_probability(Q)
+
+    def collides(self, Q):
+        return self.collision_probability(Q) > 0.5
+
+
+def test_realtime_charges_compute_to_the_robot(crossing):
+    """With compute charged, a slow cycle's plan takes effect only when the cycle ends: the robot
+    executes the older plan meanwhile; in lock-step the same plans take effect at once."""
+    scene, robot = crossing
+    from fastron_ompl.dynamic import initial_model
+    gt = GroundTruthChecker.from_scene(scene, robot, t=1.0)
+    base = initial_model(scene.model, robot, gt, np.random.default_rng(0))
+    s = LoopSettings(variant="frozen", model="fastron", replan_period=0.2)
+    slow = simulate_episode(scene, robot, s, seed=0, seconds=2.0, model=SlowModel(base, 0.05))
+    assert slow.summary.mode == "realtime" and slow.summary.n_cycles >= 2
+    # every cycle plans (3+ model calls at 50 ms) and so overruns the 100 ms period
+    assert slow.summary.deadline_misses >= 1 and slow.summary.cycle_ms_max >= 150
+    later = [(made, took) for made, took, _ in slow.adoptions]
+    assert later and all(took - made >= 0.15 for made, took in later)
+    for made, took in later:                           # meanwhile the robot kept moving on the old plan
+        i, j = np.searchsorted(slow.times, [made, took])
+        assert j > i
+    lock = simulate_episode(scene, robot, s, seed=0, seconds=2.0, model=base, mode="lockstep")
+    assert lock.adoptions and all(took == made for made, took, _ in lock.adoptions)
+    assert lock.summary.deadline_misses == 0 or lock.summary.mode == "lockstep"
+
+
 def test_frozen_model_without_the_obstacle_collides(crossing):
     """A model that never saw the box (trained without obstacles in reach) and is never updated
     drives straight through it; the simulation must report that collision."""
@@ -83,7 +126,7 @@ def test_frozen_model_without_the_obstacle_collides(crossing):
     far.set_poses([np.array([[1, 0, 0, 5.0], [0, 1, 0, 5.0], [0, 0, 1, 0], [0, 0, 0, 1]])])
     blind = initial_model(scene.model, robot, far, np.random.default_rng(0))
     res = simulate_episode(scene, robot, LoopSettings(variant="frozen", model="fastron", replan_period=0), seed=0,
-                           seconds=4.0, model=blind)
+                           seconds=4.0, model=blind, mode="lockstep")
     assert res.summary.collision and not res.summary.success and res.summary.min_clearance <= 0
 
 

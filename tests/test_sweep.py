@@ -14,8 +14,8 @@ from planners.sweep import (Task, make_tasks, one_blas_thread, read_rows, row_ke
 SCENE = str(scenes_dir() / "planar_2dof_crossing.yaml")
 
 
-def _tasks():
-    return make_tasks([SCENE], [0.05, 0.2], 2, variants=("ik",), model="fastron", seconds=2.0)
+def _tasks(mode="lockstep"):
+    return make_tasks([SCENE], [0.05, 0.2], 2, variants=("ik",), model="fastron", seconds=2.0, mode=mode)
 
 
 def test_tasks_are_plain_data_and_a_task_is_reproducible():
@@ -24,7 +24,7 @@ def test_tasks_are_plain_data_and_a_task_is_reproducible():
     assert [t.seed for t in tasks] == [0, 0, 1, 1]                       # seed-major
     from dataclasses import asdict
     d = asdict(tasks[0])
-    assert set(d) == {"scene", "p_max", "seed", "variant", "model", "seconds"}
+    assert set(d) == {"scene", "p_max", "seed", "variant", "model", "seconds", "mode"}
     assert all(isinstance(v, (str, int, float)) for v in d.values())
     a, b = run_task(d), run_task(d)
     assert a["error"] == "" and row_key(a) == tasks[0].key()
