@@ -147,6 +147,20 @@ def batched_unscented_transform(sigmas, Wm, Wc, noise_cov=None, mean_fn=None, re
     return x, P
 
 
+class _BatchedSigmaPoints(MerweScaledSigmaPoints):
+    """filterpy's Merwe points (eq. 21-24) with the 2n offsets applied in one batched ``subtract``
+    (which must accept a (2n, d) array) instead of one call per point: the same points, ~8x fewer
+    Python calls per predict step."""
+
+    def sigma_points(self, x, P):
+        x = np.atleast_1d(np.asarray(x, dtype=float))
+        if x.size != self.n:
+            raise ValueError(f"expected size(x) {self.n}, but size is {x.size}")
+        lambda_ = self.alpha ** 2 * (self.n + self.kappa) - self.n
+        U = self.sqrt((lambda_ + self.n) * np.atleast_2d(P))
+        return np.vstack([x[None, :], self.subtract(x[None, :], -U), self.subtract(x[None, :], U)])
+
+
 class _BatchedUKF(UnscentedKalmanFilter):
     """filterpy's ``UnscentedKalmanFilter`` with the sigma points pushed through ``fx`` in one call
     and the cross covariance (eq. 32) in one batch; the algorithm is unchanged."""
@@ -633,8 +647,8 @@ class ObstacleUKF(_Track):
         self.tau = config.time_constant
         self.residual_x = make_residual_fn(ANGLES)
         z_angles = (3,) if self.use_heading else ()
-        points = MerweScaledSigmaPoints(DIM_X, alpha=config.alpha, beta=config.beta, kappa=config.kappa,
-                                        subtract=self.residual_x)
+        points = _BatchedSigmaPoints(DIM_X, alpha=config.alpha, beta=config.beta, kappa=config.kappa,
+                                     subtract=self.residual_x)
         self.ukf = _BatchedUKF(
             dim_x=DIM_X, dim_z=self.dim_z, dt=config.step,
             hx=hx_position_heading if self.use_heading else hx_position,

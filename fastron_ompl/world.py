@@ -121,7 +121,7 @@ class TruthWorld:
         """The world the model is labelled against for time ``t + dt`` (the truth there)."""
         return self.state(t + dt)
 
-    def states(self, t: float, times) -> list[WorldState]:
+    def states(self, t: float, times, step: float | None = None) -> list[WorldState]:
         """The truth at each of ``times``."""
         return [self.state(float(tau)) for tau in _check_times(t, times)]
 
@@ -201,10 +201,11 @@ class TrackedWorld:
             covs[k] = C
         return WorldState(float(t + dt), poses, covs, "prediction")
 
-    def states(self, t: float, times) -> list[WorldState]:
+    def states(self, t: float, times, step: float | None = None) -> list[WorldState]:
         """The belief at ``t`` about each of ``times`` (>= ``t``): per track one horizon prediction
-        (predict steps at the tracker's rate, eq. 26-28) interpolated at the times, instead of one
-        prediction per time (the replanning loop asks for a whole horizon every cycle)."""
+        (predict steps of ``step`` s, default the tracker's 1/f_P; eq. 26-28) interpolated at the
+        times, instead of one prediction per time (the replanning loop asks for a whole horizon
+        every cycle)."""
         from .tracking import _interp
 
         times = _check_times(t, times)
@@ -214,7 +215,8 @@ class TrackedWorld:
         for k, o, tr in self._moving():
             hz = None
             if tr.initialized and times[-1] > tr.t + 1e-9:
-                hz = tr.predict_horizon(times[-1] - tr.t)
+                T = times[-1] - tr.t
+                hz = tr.predict_horizon(T, None if step is None else T / max(1, int(np.ceil(T / step - 1e-9))))
                 m0, C0 = tr.estimate(tr.t)
                 hz_t = np.r_[tr.t, hz.times]
                 hz_m, hz_C = np.vstack([m0, hz.means]), np.concatenate([C0[None], hz.covs])

@@ -22,6 +22,7 @@ The episode ends at the first collision, at the goal, or after ``seconds``.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import asdict, dataclass, field
@@ -146,6 +147,7 @@ class PathFollower:
 
 
 MODES = ("realtime", "lockstep", "wall")
+LOCKSTEP_PLAN_TIME = 0.5      # s of planning per cycle in lock-step (the budget before real time)
 
 
 def simulate_episode(scene, robot=None, settings: LoopSettings | None = None, seed: int = 0, seconds: float = 20.0,
@@ -170,6 +172,10 @@ def simulate_episode(scene, robot=None, settings: LoopSettings | None = None, se
         scene = load_scene(scene)
     robot = robot if robot is not None else scene.build_robot()
     s = settings if settings is not None else LoopSettings()
+    if mode == "lockstep":
+        # compute is free: per-attempt budgets the planner rarely reaches keep a seed a run
+        s = dataclasses.replace(s, plan_time=LOCKSTEP_PLAN_TIME if s.plan_time is None else s.plan_time,
+                                plan_budget="attempt")
     if not (np.isfinite(seconds) and seconds > 0):
         raise InputError(f"seconds: expected a positive episode length, got {seconds!r}")
     if not (np.isfinite(control_rate) and control_rate > 0):

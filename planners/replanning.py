@@ -52,6 +52,8 @@ FIELD_VARIANTS = ("workspace", "exact")   # tracked distance fields (no C-space 
 MODEL_KINDS = ("auto", "probabilistic", "fastron")
 SPACETIME = ("max", "timed")
 ESCAPES = ("evade", "plan")
+SIMPLIFY_SHARE = 0.1          # of a cycle period for OMPL's path simplification (it runs to its limit)
+MIN_ATTEMPT = 0.005           # s: a planning attempt with less of the cycle's budget left is not started
 EVADE_MAX_STATES = 2048       # states judged per evasion (one batched call); planar arms need <= 1024
 STAGES = ("observe", "shift", "sample", "label", "update", "posterior", "horizon", "publish", "check", "replan")
 
@@ -183,7 +185,7 @@ class LoopSettings:
     'auto' (probabilistic when possible); ``horizon`` (s) and ``horizon_steps``: predicted models
     (probabilistic only); ``spacetime``: 'max' | 'timed' path checks; ``stale_after`` (s; None:
     never stale; default 3 cycles); ``replan_period`` (s; 0: only when unsafe); ``planner``,
-    ``plan_time`` (s per attempt); ``speed``: fraction of the joint velocity limits; ``queue_size``:
+    ``plan_time`` (s of planning per cycle, shared by its attempts; None: half the period); ``speed``: fraction of the joint velocity limits; ``queue_size``:
     bounded robot-state queue of the threaded loop; ``allowance`` / ``sigma`` / ``exploration``:
     cycle budget (None: the scene's model settings); ``n_fit``: labelled configurations per
     weight-posterior fit (None: the scene's ``model.posterior_samples``); ``prior_precision``: the weight posterior's
@@ -208,7 +210,8 @@ class LoopSettings:
     stale_after: float | None = -1.0          # -1: 3 cycle periods
     replan_period: float = 1.0
     planner: str = "RRTConnect"
-    plan_time: float = 0.5
+    plan_time: float | None = None            # s of planning per cycle (None: half the cycle period)
+    plan_budget: str = "cycle"                # 'cycle': a cycle's attempts share plan_time; 'attempt': each has it
     speed: float = 1.0
     queue_size: int = 16
     allowance: int | None = None
@@ -224,7 +227,7 @@ class LoopSettings:
     def __post_init__(self):
         self.p_max = check_p_max(self.p_max)
         for name, allowed in (("variant", VARIANTS), ("model", MODEL_KINDS), ("spacetime", SPACETIME),
-                              ("escape", ESCAPES)):
+                              ("escape", ESCAPES), ("plan_budget", ("cycle", "attempt"))):
             if getattr(self, name) not in allowed:
                 raise InputError(f"{name}: expected one of {allowed}, got {getattr(self, name)!r}")
         if int(self.evade_candidates) < 1:
@@ -235,6 +238,8 @@ class LoopSettings:
                 raise InputError(f"{name}: expected a number of seconds >= 0, got {v!r}")
         for name in ("plan_time", "speed", "check_resolution"):
             v = getattr(self, name)
+            if name == "plan_time" and v is None:
+                continue
             if not (np.isfinite(v) and v > 0):
                 raise InputError(f"{name}: expected a number > 0, got {v!r}")
         if self.rate is not None and not (np.isfinite(self.rate) and self.rate > 0):
@@ -295,6 +300,8 @@ class ReplanningLoop:
         self.rng = np.random.default_rng([self.seed, 7])
         self.goal = check_config(robot, scene.goal if goal is None else goal, "goal")
         self.period = 1.0 / float(s.rate if s.rate is not None else scene.tracker.rate)
+        # a planning attempt that fails holds the cycle for its whole limit: by default half a period
+        self.plan_time = float(s.plan_time) if s.plan_time is not None else 0.5 * self.period
         self.world = world if world is not None else make_world(scene, "tracker", np.random.default_rng([self.seed, 1]))
         # every label the loop learns from (initial training, cycle updates, posterior fits) calls
         # "collision" closer than the scene's label_margin: obstacles grown by it, as in training
@@ -328,6 +335,7 @@ class ReplanningLoop:
         self.n_replans = 0
         self.n_goal_rejected = 0                 # plans skipped because the model rejects the goal
         self.t_last_replan = -np.inf
+        self._plan_deadline = 0.0                # perf_counter time the current cycle's planning ends
         self.train_seconds = 0.0
         self._prior_precision = s.prior_precision   # None: estimated by the evidence on the first fit
         self._n_posterior_fits = 0
@@ -385,7 +393,8 @@ class ReplanningLoop:
         from fastron_ompl.distance_field import TrackedDistanceModel
 
         t_start = time.perf_counter()
-        self.field = TrackedDistanceModel(self.robot, self.scene.obstacles, margin=self.scene.model.label_margin)
+        self.field = self._initial_model if self._initial_model is not None else \
+            TrackedDistanceModel(self.robot, self.scene.obstacles, margin=self.scene.model.label_margin)
         self.train_seconds = time.perf_counter() - t_start
         self.model, self.kind = self.field, "field"
         sec = dict.fromkeys(STAGES, 0.0)
@@ -406,7 +415,7 @@ class ReplanningLoop:
         n = max(1, int(self.s.horizon_steps))
         step = (self.period + self.s.horizon) / n
         times = t + step * np.arange(n + 1)
-        states = self.world.states(t, times)
+        states = self.world.states(t, times, step=step)
         uncertain = self.s.variant == "workspace"
         instances = [Instance(k, st.poses[k], st.covs[k] if uncertain else None,
                               -np.inf if j == 0 else tau - step / 2, np.inf if j == n else tau + step / 2)
@@ -520,14 +529,21 @@ class ReplanningLoop:
             return None
         if p_start > p_max:
             return None
+        # the attempts of one cycle share its planning budget (a failed attempt runs to its limit);
+        # with plan_budget 'attempt' each gets all of it (lock-step: the same seed, the same run)
+        left = self.plan_time if self.s.plan_budget == "attempt" else self._plan_deadline - time.perf_counter()
+        if left < MIN_ATTEMPT:
+            return None
         res = plan(self.robot, model, q, self.goal, planner=self.s.planner, p_max=p_max,
-                   time_limit=self.s.plan_time, seed=seed, resolution=self.s.check_resolution)
+                   time_limit=left, seed=seed, resolution=self.s.check_resolution,
+                   simplify_limit=None if self.s.plan_budget == "attempt" else SIMPLIFY_SHARE * self.period)
         return res.path if res.solved and len(res.path) >= 2 else None
 
     def tick_replan(self, state: RobotState, reason: str, sec: dict, current_duration: float = np.inf) -> str:
         """Plan from ``state.q``; publish the new plan when it is needed (``reason`` 'risk' /
         'no plan') or, for 'periodic', when it reaches the goal sooner. Returns the outcome."""
         t0 = time.perf_counter()
+        self._plan_deadline = t0 + self.plan_time
         try:
             snap, model = self.handle.view(self.clock())
             q = np.asarray(state.q, dtype=float)

@@ -24,8 +24,10 @@ def add_arguments(p) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--html", default=None, help="write the animated episode as one self-contained HTML file")
     p.add_argument("--json", default=None, help="write the summary (and per-cycle records) as JSON")
-    p.add_argument("--variant", choices=VARIANTS, default="ik",
-                   help="model updates: IK-shift or Gaussian exploitation, or frozen at the start (default ik)")
+    p.add_argument("--variant", choices=VARIANTS, default="workspace",
+                   help="workspace (default): distance fields moved with the tracked obstacles, probabilities from "
+                        "the trackers' covariances; exact: the same at the tracked means; ik / gaussian / frozen: "
+                        "the report's C-space Fastron updated by IK-shift or Gaussian exploitation, or frozen")
     p.add_argument("--model", choices=MODEL_KINDS, default="auto",
                    help="probabilistic (weight posterior) or fastron (0/1); auto: probabilistic when possible")
     p.add_argument("--spacetime", choices=SPACETIME, default="max",
@@ -33,7 +35,9 @@ def add_arguments(p) -> None:
     p.add_argument("--horizon", type=float, default=1.0, help="prediction horizon, s (default 1.0)")
     p.add_argument("--rate", type=float, default=None, help="f_P, Hz (default: the scene's tracker.rate)")
     p.add_argument("--planner", default="RRTConnect")
-    p.add_argument("--plan-time", type=float, default=0.5, help="planning time per attempt, s (default 0.5)")
+    p.add_argument("--plan-time", type=float, default=None,
+                   help="planning time per attempt, s (default: half a cycle period, so a failed attempt "
+                        "does not hold up the loop)")
     p.add_argument("--speed", type=float, default=1.0, help="fraction of the joint velocity limits (default 1)")
     clock = p.add_mutually_exclusive_group()
     clock.add_argument("--lockstep", action="store_const", const="lockstep", dest="mode", default="realtime",

@@ -235,9 +235,11 @@ def _status_str(status) -> str:
     return status.asString() if hasattr(status, "asString") else str(status)
 
 
-def solve_setup(ss, time_limit: float, simplify: bool = True) -> tuple[str, bool, float, float]:
+def solve_setup(ss, time_limit: float, simplify: bool = True,
+                simplify_limit: float | None = None) -> tuple[str, bool, float, float]:
     """Solve with a timed termination condition (``solve(t)`` costs ~0.9 ms extra per call in ompl 2.0.1
-    for t >= 1 s); non-anytime planners stop at the first exact solution. Returns
+    for t >= 1 s); non-anytime planners stop at the first exact solution. Simplification gets
+    ``simplify_limit`` s (default: the solve limit, clipped to [0.05, 1]). Returns
     ``(status, exact, solve_time, simplify_time)``."""
     ptc = ob.timedPlannerTerminationCondition(float(time_limit))
     t0 = time.perf_counter()
@@ -247,7 +249,8 @@ def solve_setup(ss, time_limit: float, simplify: bool = True) -> tuple[str, bool
     t_simp = 0.0
     if exact and simplify:
         t0 = time.perf_counter()
-        ss.simplifySolution(ob.timedPlannerTerminationCondition(max(0.05, min(1.0, float(time_limit)))))
+        lim = max(0.05, min(1.0, float(time_limit))) if simplify_limit is None else float(simplify_limit)
+        ss.simplifySolution(ob.timedPlannerTerminationCondition(lim))
         t_simp = time.perf_counter() - t0
     return _status_str(status), exact, t_solve, t_simp
 
@@ -255,7 +258,7 @@ def solve_setup(ss, time_limit: float, simplify: bool = True) -> tuple[str, bool
 def plan(robot, model, start, goal, *, planner: str = "RRTConnect", p_max: float = 0.05, time_limit: float = 5.0,
          seed: int = 0, resolution: float = DEFAULT_RESOLUTION, simplify: bool = True, gt_checker=None,
          verify_factor: int = DEFAULT_VERIFY_FACTOR, repair: bool = True, repair_time: float | None = None,
-         max_repair_rounds: int = 3, batched_motion: bool = True) -> PlanResult:
+         max_repair_rounds: int = 3, batched_motion: bool = True, simplify_limit: float | None = None) -> PlanResult:
     """Plan from ``start`` to ``goal`` with ``model`` behind the OMPL adapters.
 
     With ``gt_checker`` (a :class:`~fastron_ompl.collision.GroundTruthChecker`) the returned path is
@@ -273,7 +276,7 @@ def plan(robot, model, start, goal, *, planner: str = "RRTConnect", p_max: float
     seed_ompl(seed)
     ss, checker, validator = make_setup(robot, model, start, goal, p_max=p_max, resolution=resolution, planner=name,
                                         batched_motion=batched_motion)
-    status, exact, t_solve, t_simp = solve_setup(ss, time_limit, simplify=simplify)
+    status, exact, t_solve, t_simp = solve_setup(ss, time_limit, simplify=simplify, simplify_limit=simplify_limit)
     Q = path_to_array(ss.getSolutionPath(), robot.nq) if exact else np.zeros((0, robot.nq))
     if validator is None:  # DiscreteMotionValidator: every state went through isValid
         checks, calls = checker.n_calls, checker.n_calls

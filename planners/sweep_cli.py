@@ -27,7 +27,8 @@ def add_arguments(p) -> None:
     p.add_argument("--first-seed", type=int, default=0, help="seeds S..S+N-1 (default 0)")
     p.add_argument("--workers", type=int, default=2, help="process-pool workers (default 2)")
     p.add_argument("--dask", default=None, help="Dask scheduler address (tcp://host:8786) or scheduler file")
-    p.add_argument("--variants", default="ik", help=f"comma-separated, from {','.join(VARIANTS)} (default ik)")
+    p.add_argument("--variants", default="workspace",
+                   help=f"comma-separated, from {','.join(VARIANTS)} (default workspace; ik is the report's C-space model)")
     p.add_argument("--model", choices=MODEL_KINDS, default="auto")
     p.add_argument("--lockstep", action="store_const", const="lockstep", dest="mode", default="realtime",
                    help="compute takes no simulated time (debugging only; default: real time, compute charged)")

@@ -95,26 +95,39 @@ class SlowModel:
         return self.collision_probability(Q) > 0.5
 
 
+class SlowField:
+    """A real tracked distance field whose published models answer slowly."""
+
+    def __init__(self, field, delay):
+        self.field, self.delay = field, delay
+
+    def __getattr__(self, name):
+        if name.startswith("__") or name == "field":
+            raise AttributeError(name)
+        return getattr(self.field, name)
+
+    def at(self, *a, **k):
+        return SlowModel(self.field.at(*a, **k), self.delay)
+
+
 def test_realtime_charges_compute_to_the_robot(crossing):
     """With compute charged, a slow cycle's plan takes effect only when the cycle ends: the robot
     executes the older plan meanwhile; in lock-step the same plans take effect at once."""
     scene, robot = crossing
-    from fastron_ompl.dynamic import initial_model
-    gt = GroundTruthChecker.from_scene(scene, robot, t=1.0)
-    base = initial_model(scene.model, robot, gt, np.random.default_rng(0))
-    s = LoopSettings(variant="frozen", model="fastron", replan_period=0.2)
-    slow = simulate_episode(scene, robot, s, seed=0, seconds=2.0, model=SlowModel(base, 0.05))
+    from fastron_ompl.distance_field import TrackedDistanceModel
+    field = TrackedDistanceModel(robot, scene.obstacles, margin=scene.model.label_margin)
+    s = LoopSettings(variant="workspace", replan_period=0.2, plan_time=0.3)
+    slow = simulate_episode(scene, robot, s, seed=0, seconds=2.0, model=SlowField(field, 0.05))
     assert slow.summary.mode == "realtime" and slow.summary.n_cycles >= 2
-    # every cycle plans (3+ model calls at 50 ms) and so overruns the 100 ms period
-    assert slow.summary.deadline_misses >= 1 and slow.summary.cycle_ms_max >= 150
+    # a cycle asks its model at least twice (path check, start and goal): it overruns the period
+    assert slow.summary.deadline_misses >= 1 and slow.summary.cycle_ms_max >= 100
     later = [(made, took) for made, took, _ in slow.adoptions]
-    assert later and all(took - made >= 0.15 for made, took in later)
+    assert len(later) >= 1 and all(took - made >= 0.1 for made, took in later)
     for made, took in later:                           # meanwhile the robot kept moving on the old plan
         i, j = np.searchsorted(slow.times, [made, took])
         assert j > i
-    lock = simulate_episode(scene, robot, s, seed=0, seconds=2.0, model=base, mode="lockstep")
-    assert lock.adoptions and all(took == made for made, took, _ in lock.adoptions)
-    assert lock.summary.deadline_misses == 0 or lock.summary.mode == "lockstep"
+    lock = simulate_episode(scene, robot, s, seed=0, seconds=2.0, model=field, mode="lockstep")
+    assert len(lock.adoptions) >= 1 and all(took == made for made, took, _ in lock.adoptions)
 
 
 def test_frozen_model_without_the_obstacle_collides(crossing):
@@ -138,7 +151,11 @@ def test_run_cli_html_and_json(tmp_path, capsys):
     assert "goal reached" in text and "min clearance" in text and "replans" in text
     assert out.stat().st_size > 10_000 and "<html" in out.read_text()[:2000].lower()
     data = json.loads(js.read_text())
-    assert data["summary"]["model"] == "probabilistic" and len(data["cycles"]) == data["summary"]["n_cycles"]
+    assert data["summary"]["model"] == "field" and len(data["cycles"]) == data["summary"]["n_cycles"]
+    # real time by default, and the keys a user reads first at the top level
+    assert data["mode"] == "realtime" and set(data["cycle_ms"]) == {"mean", "p95", "max"}
+    assert max(data["cycle_ms"]["mean"], data["cycle_ms"]["p95"]) <= data["cycle_ms"]["max"] + 1e-9
+    assert isinstance(data["deadline_misses"], int) and {"collision", "reached_goal"} <= set(data)
 
 
 def test_bad_input_names_the_field(crossing, capsys):
