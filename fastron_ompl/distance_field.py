@@ -51,6 +51,7 @@ try:
 except ImportError:  # pragma: no cover
     _nb = None
 
+SHAPES = ("box", "sphere", "cylinder", "capsule", "points")
 _NO_TIMES = np.zeros(1)
 SIGMA_FLOOR = 1e-4   # m: the spread of a pose known exactly (turns (i) into a step)
 SKIP_SIGMAS = 5.0    # a ball further than this many sigma from an obstacle contributes P < 3e-7
@@ -82,11 +83,13 @@ def shape_sdf(shape: str, dims: dict, X: np.ndarray) -> np.ndarray:
 
         d, _ = cKDTree(np.asarray(dims["points"], dtype=float)).query(X, workers=-1)
         return d - float(dims["radius"])
-    raise InputError(f"shape: the distance field knows box, sphere, cylinder, capsule and points, got {shape!r}")
+    raise InputError(f"shape: the distance field knows {', '.join(SHAPES)}, got {shape!r}")
 
 
 def shape_box(shape: str, dims: dict) -> tuple[np.ndarray, np.ndarray]:
     """``(centre, half extents)`` of a box containing the shape, in its frame."""
+    if shape not in SHAPES:
+        raise InputError(f"shape: the distance field knows {', '.join(SHAPES)}, got {shape!r}")
     if shape == "points":
         P = np.asarray(dims["points"], dtype=float)
         lo, hi = P.min(axis=0), P.max(axis=0)

@@ -1,0 +1,168 @@
+"""Tracked distance fields (the real-time loop's workspace model): exact signed distances, the
+rigid shift with the obstacle's pose, conservatism against coal, probabilities against a
+Monte-Carlo reference under pose covariance, bad input."""
+import coal
+import numpy as np
+import pytest
+
+from fastron_ompl.collision import GroundTruthChecker, coal_shape
+from fastron_ompl.distance_field import Instance, TrackedDistanceModel, shape_sdf
+from fastron_ompl.errors import InputError
+from fastron_ompl.motion import Motion
+from fastron_ompl.scene import Obstacle, load_scene, scenes_dir
+from fastron_ompl.transforms import make_pose, yaw_of
+from fastron_ompl.world import pose_from_mean
+
+SHAPES = [("box", {"size": np.array([0.3, 0.1, 0.2])}), ("sphere", {"radius": 0.12}),
+          ("cylinder", {"radius": 0.08, "length": 0.3}), ("capsule", {"radius": 0.05, "length": 0.25})]
+
+
+@pytest.mark.parametrize("shape,dims", SHAPES)
+def test_signed_distance_matches_coal(shape, dims):
+    rng = np.random.default_rng(1)
+    X = rng.uniform(-0.4, 0.4, (300, 3))
+    d = shape_sdf(shape, dims, X)
+    geom, probe = coal_shape(shape, dims), coal.Sphere(1e-9)
+    ref = []
+    for x in X:
+        req, res = coal.DistanceRequest(), coal.DistanceResult()
+        tf = coal.Transform3s()
+        tf.setTranslation(x)
+        ref.append(coal.distance(geom, coal.Transform3s(), probe, tf, req, res))
+    ref = np.array(ref)
+    out = ref > 1e-6
+    assert out.sum() > 100 and np.allclose(d[out], ref[out], atol=1e-6)
+    assert np.all(d[~out] <= 1e-6)                     # inside: negative
+
+
+@pytest.fixture(scope="module")
+def moving():
+    scene = load_scene(scenes_dir() / "panda_moving.yaml")
+    robot = scene.build_robot()
+    return scene, robot, TrackedDistanceModel(robot, scene.obstacles)
+
+
+def test_known_poses_are_conservative_against_coal(moving):
+    scene, robot, field = moving
+    Q = robot.sample_uniform(3000, np.random.default_rng(0))
+    for t in (1.0, 3.0):
+        poses = scene.obstacle_poses(t)
+        p = field.exact_at(poses, t).collision_probability(Q)
+        assert set(np.unique(p)) <= {0.0, 1.0}          # known poses: a 0/1 answer
+        y = GroundTruthChecker(robot, scene.obstacles, poses=poses).collides(Q)
+        assert y.mean() > 0.1
+        assert not np.any(y & (p < 0.5))               # never calls a collision free
+        assert np.mean(y == (p > 0.5)) >= 0.985        # the cover's and the grid's slack
+
+
+class _At(Motion):
+    """A fixed pose reported as moving (so the obstacle gets its own table)."""
+
+    kind = "linear"
+
+    def __init__(self, T):
+        self.T = T
+
+    def pose(self, t):
+        return self.T
+
+
+class _Fixed(_At):
+    kind = "static"
+
+
+def test_the_shift_is_exact_for_a_translating_and_rotating_box(moving):
+    """The table learned in the box's own frame, posed at a new pose, answers what a table built
+    for the box at that pose answers (the report's shift with J = I)."""
+    scene, robot, _ = moving
+    dims = {"size": np.array([0.25, 0.12, 0.18])}
+    T0 = make_pose([0.45, 0.0, 0.5], [0.0, 0.0, 0.0])
+    T1 = make_pose([0.35, 0.2, 0.6], [0.3, -0.2, 0.9])           # translated and rotated
+    box = Obstacle("box", "box", dims, T0, _At(T0))
+    field = TrackedDistanceModel(robot, [box])
+    static = Obstacle("box", "box", dims, T1, _Fixed(T1))
+    rebuilt = TrackedDistanceModel(robot, [static])
+    Q = robot.sample_uniform(4000, np.random.default_rng(2))
+    a = field.at([Instance(0, T1, None)]).collision_probability(Q) > 0.5
+    b = rebuilt.at([]).collision_probability(Q) > 0.5
+    assert a.mean() > 0.05 and np.mean(a == b) >= 0.99
+
+
+def _mc_reference(field, robot, scene, poses, cov, Q, n, rng):
+    """P(collision) by sampling obstacle poses and checking every ball exactly (numpy, no tables)."""
+    C = robot.points(Q, field.ball_joints, field.ball_offsets)            # (N, B, 3)
+    L = np.linalg.cholesky(cov)
+    hits = np.zeros(len(Q))
+    static = [(o, o.pose0) for o in scene.obstacles if not o.moving]
+    base = np.zeros(C.shape[:2], dtype=bool)
+    for o, T in static:
+        base |= shape_sdf(o.shape, o.dims, (C.reshape(-1, 3) - T[:3, 3]) @ T[:3, :3]).reshape(C.shape[:2]) \
+            <= field.ball_radii
+    for _ in range(n):
+        hit = base.copy()
+        for k in field.moving:
+            o = scene.obstacles[k]
+            m = np.r_[poses[k][:3, 3], yaw_of(poses[k])] + L @ rng.standard_normal(4)
+            T = pose_from_mean(m, poses[k])
+            X = (C.reshape(-1, 3) - T[:3, 3]) @ T[:3, :3]
+            hit |= shape_sdf(o.shape, o.dims, X).reshape(C.shape[:2]) <= field.ball_radii
+        hits += hit.any(axis=1)
+    return hits / n
+
+
+def _ece(p, y, bins=10):
+    idx = np.minimum((p * bins).astype(int), bins - 1)
+    return sum(np.sum(idx == b) / len(p) * abs(p[idx == b].mean() - y[idx == b].mean())
+               for b in range(bins) if np.any(idx == b))
+
+
+@pytest.mark.slow
+def test_probabilities_under_pose_covariance_match_monte_carlo(moving):
+    scene, robot, field = moving
+    rng = np.random.default_rng(3)
+    poses = scene.obstacle_poses(2.0)
+    cov = np.diag([0.02 ** 2, 0.015 ** 2, 0.01 ** 2, 0.08 ** 2])
+    cov[0, 1] = cov[1, 0] = 0.5 * 0.02 * 0.015
+    Q = robot.sample_uniform(1500, rng)
+    p = field.at([Instance(k, poses[k], cov) for k in field.moving]).collision_probability(Q)
+    mc = _mc_reference(field, robot, scene, poses, cov, Q, 300, rng)
+    near = ((mc > 0) & (mc < 1)) | ((p > 1e-3) & (p < 1 - 1e-3))
+    assert near.sum() >= 100                              # the test is about the uncertain ones
+    assert _ece(p, mc) <= 0.03 and _ece(p[near], mc[near]) <= 0.03
+    assert np.mean(np.abs(p - mc)[near]) <= 0.05
+
+
+def test_horizon_windows_and_the_current_model(moving):
+    scene, robot, field = moving
+    times = [1.0, 1.5, 2.0]
+    ins = [Instance(k, scene.obstacle_poses(t)[k], None, -np.inf if i == 0 else t - 0.25,
+                    np.inf if i == len(times) - 1 else t + 0.25)
+           for i, t in enumerate(times) for k in field.moving]
+    hz = field.at(ins, 1.0)
+    Q = robot.sample_uniform(2000, np.random.default_rng(4))
+    each = [field.exact_at(scene.obstacle_poses(t)).collision_probability(Q) for t in times]
+    assert np.array_equal(hz.collision_probability(Q), np.max(each, axis=0))     # max over the horizon
+    assert np.array_equal(hz.probability_at(Q, np.full(len(Q), 1.5)), each[1])  # the window holding 1.5
+    assert np.array_equal(hz.current().collision_probability(Q), each[0])
+
+
+def test_bad_input_names_the_field(moving):
+    scene, robot, field = moving
+    k = field.moving[0]
+    with pytest.raises(InputError, match="pose"):
+        field.at([Instance(k, np.eye(3), None)])
+    with pytest.raises(InputError, match="cov"):
+        field.at([Instance(k, np.eye(4), np.full((4, 4), np.nan))])
+    with pytest.raises(InputError, match="not a moving obstacle"):
+        field.at([Instance(0, np.eye(4), None)])                 # the table is static
+    m = field.exact_at(scene.obstacle_poses(1.0))
+    with pytest.raises(InputError, match="Q"):
+        m.collision_probability(np.full((1, robot.nq), np.nan))
+    with pytest.raises(InputError, match="Q"):
+        m.collision_probability(np.zeros((2, robot.nq - 1)))
+    with pytest.raises(InputError, match="times"):
+        m.probability_at(np.zeros((1, robot.nq)), [np.nan])
+    with pytest.raises(InputError, match="shape"):
+        TrackedDistanceModel(robot, [Obstacle("x", "cone", {}, np.eye(4), _At(np.eye(4)))])
+    with pytest.raises(InputError, match="margin"):
+        TrackedDistanceModel(robot, scene.obstacles, margin=-1.0)
