@@ -230,7 +230,8 @@ def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offse
     Instance ``i``: ``inst_int[i] = (group, table, certain)``; ``inst_f[i]`` = world -> table
     rotation (9, row-major), origin (3), position covariance in the table frame (9), world z in the
     table frame (3), yaw variance, time window start and end, rejection radius (1 + 3 + 9 + 3 + 4 =
-    29 values), a bounding radius and its centre in the world (1 + 3: see :meth:`TrackedDistanceModel.at`)."""
+    29 values), a rejection radius, the box centre in the world, the box radius, the reach factor and the
+    yaw allowance (1 + 3 + 1 + 1 + 1: see :meth:`TrackedDistanceModel.at`)."""
     nj = parents.shape[0]
     R = np.empty((1, nj, 3, 3))
     t = np.empty((1, nj, 3))
@@ -257,7 +258,7 @@ def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offse
                 if m[inst_int[i, 0]] >= 1.0:
                     continue
                 ex, ey, ez = lx - inst_f[i, 29], ly - inst_f[i, 30], lz - inst_f[i, 31]
-                rb = inst_f[i, 28] + link_r[L] + margin
+                rb = inst_f[i, 28] + (link_r[L] + margin) * inst_f[i, 33]
                 if ex * ex + ey * ey + ez * ez > rb * rb:
                     continue
                 # the link's sphere against the table's box, in the table's frame
@@ -269,7 +270,8 @@ def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offse
                 lb = _box_lower_bound(c, half, T, x, y, z)
                 if lb > 0.0:
                     lb += off[T]
-                if lb - link_r[L] - margin > inst_f[i, 27] + inst_f[i, 28] - inst_f[i, 32]:
+                lever = math.sqrt(x * x + y * y + z * z) + link_r[L]
+                if lb - link_r[L] - margin > inst_f[i, 27] + inst_f[i, 34] * lever:
                     continue
                 active[n_act] = i
                 n_act += 1
@@ -288,7 +290,7 @@ def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offse
                         continue
                     # bounding sphere of the table's box (world frame) grown by the rejection radius
                     ex, ey, ez = px - inst_f[i, 29], py - inst_f[i, 30], pz - inst_f[i, 31]
-                    rb = inst_f[i, 28] + reach
+                    rb = inst_f[i, 28] + reach * inst_f[i, 33]
                     if ex * ex + ey * ey + ez * ez > rb * rb:
                         continue
                     T = inst_int[i, 1]
@@ -312,6 +314,8 @@ def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offse
                     if lb - reach > inst_f[i, 27] + SKIP_SIGMAS * math.sqrt(inst_f[i, 24] * (x * x + y * y + z * z)):
                         continue
                     d = _sdf_at(vals, ptr, lo, shape, h, c, half, off, T, x, y, z, grad, True)
+                    if reach - d < -(inst_f[i, 27] + inst_f[i, 34] * math.sqrt(x * x + y * y + z * z)):
+                        continue                     # beyond SKIP_SIGMAS of the largest spread
                     gn = math.sqrt(grad[0] * grad[0] + grad[1] * grad[1] + grad[2] * grad[2])
                     var = SIGMA_FLOOR * SIGMA_FLOOR
                     if gn > 1e-9:
@@ -458,7 +462,7 @@ class TrackedDistanceModel:
             rows.append((group[ins.obstacle], self.table_of[ins.obstacle], T, C, float(ins.t0), float(ins.t1)))
         n = len(rows)
         I = np.zeros((n, 3), np.int64)
-        F = np.zeros((n, 33))
+        F = np.zeros((n, 35))
         for i, (g, tb, T, C, t0, t1) in enumerate(rows):
             Rt = T[:3, :3].T                          # world -> obstacle frame
             I[i] = (g, tb, 1 if C is None else 0)
@@ -471,13 +475,21 @@ class TrackedDistanceModel:
                 trace = float(np.trace(S))
             F[i, 25], F[i, 26] = t0, t1
             F[i, 27] = SKIP_SIGMAS * np.sqrt(max(trace, 0.0) + SIGMA_FLOOR ** 2)
-            # a ball centre further than this from the box centre gets P < 1e-9 (yaw: lever arm
-            # bounded by the box's half-diagonal plus the reach)
+            # rejection: a ball of reach r (radius + margin) further than F[28] + r F[33] from the
+            # box centre is more than SKIP_SIGMAS sigma from the obstacle. With k = SKIP_SIGMAS
+            # sigma_yaw, a ball at distance b from the box centre has a yaw lever arm <= b + |c|,
+            # so it matters only if b - rho <= r + F[27] + k (b + |c|).
             tab = self.tables[tb]
             rho = float(np.linalg.norm(tab.half)) + tab.offset
-            F[i, 28] = rho + F[i, 27] + SKIP_SIGMAS * np.sqrt(F[i, 24]) * (2 * rho + np.linalg.norm(tab.centre) + 1.0)
+            k = SKIP_SIGMAS * np.sqrt(F[i, 24])
+            F[i, 34] = k
+            if k < 0.9:
+                F[i, 28] = (rho + F[i, 27] + k * float(np.linalg.norm(T[:3, :3] @ tab.centre))) / (1 - k)
+                F[i, 33] = 1.0 / (1 - k)
+            else:                                     # a yaw this uncertain: every ball may matter
+                F[i, 28], F[i, 33] = 1e9, 1.0
             F[i, 29:32] = T[:3, :3] @ tab.centre + T[:3, 3]
-            F[i, 32] = rho                            # (so F[28] - F[32] is the spread allowance)
+            F[i, 32] = rho
         return PosedDistanceModel(self, I, F, 1 + len(self.moving), float(t))
 
     def exact_at(self, poses, t: float = 0.0) -> "PosedDistanceModel":
