@@ -3,6 +3,7 @@
 Two backends answer the same questions: ``coal`` (through pinocchio's geometry model; the default,
 about 7x faster from Python) and ``fcl`` (python-fcl). Labels follow the model's convention:
 ``+1`` = in collision, ``-1`` = free. Only robot-vs-obstacle pairs are checked (self-collision off).
+A point-cloud obstacle (``shape: points``) is a union of balls, one per point (:class:`PointCloudGeometry`).
 """
 from __future__ import annotations
 
@@ -42,6 +43,9 @@ class Contact:
 
 
 def coal_shape(shape: str, dims: dict):
+    if shape == "points":
+        raise InputError("shape: a point cloud is not one coal shape; GroundTruthChecker checks it "
+                         "as balls (PointCloudGeometry)")
     if shape == "box":
         return coal.Box(*map(float, dims["size"]))
     if shape == "sphere":
@@ -67,6 +71,8 @@ def _fcl_shape(shape: str, dims: dict):
 
 def bounding_radius(shape: str, dims: dict) -> float:
     """Radius of a sphere about the shape's centre that contains it."""
+    if shape == "points":    # about the cloud frame's origin
+        return float(np.max(np.linalg.norm(dims["points"], axis=1))) + float(dims["radius"])
     if shape == "sphere":
         return float(dims["radius"])
     if shape == "box":
@@ -78,6 +84,8 @@ def bounding_radius(shape: str, dims: dict) -> float:
 
 def half_extents(shape: str, dims: dict) -> np.ndarray:
     """Half extents of a box about the shape's centre (in its frame) that contains it."""
+    if shape == "points":    # about the cloud frame's origin
+        return np.max(np.abs(dims["points"]), axis=0) + float(dims["radius"])
     if shape == "box":
         return 0.5 * np.asarray(dims["size"], dtype=float)
     r = float(dims["radius"])
@@ -86,6 +94,94 @@ def half_extents(shape: str, dims: dict) -> np.ndarray:
     if shape == "cylinder":
         return np.array([r, r, 0.5 * dims["length"]])
     return np.array([r, r, 0.5 * dims["length"] + r])  # capsule
+
+
+class PointCloudGeometry:
+    """A point-cloud obstacle for the ground truth: every point a ball of radius ``radius`` (the scene
+    contract ``dims = {"points": (K, 3) in the obstacle frame, "radius": r}``).
+
+    The balls sit once in a broad-phase tree of the backend (coal's or python-fcl's DynamicAABBTree:
+    one C++ traversal per query instead of K geometry objects in pinocchio's pair list) in the cloud's
+    own frame; a robot primitive is brought into that frame, so a moving cloud is a pose change, never
+    a rebuild. In front of it, a KD-tree of the points (scipy ``cKDTree``) answers for a whole batch
+    at once which primitives' bounding spheres come within ``radius`` of a point; only those reach the
+    backend. The exact answer (ball vs primitive) is always the backend's.
+
+    ``prim_geoms``: the backend geometry of each robot primitive (index = primitive index).
+    """
+
+    def __init__(self, points, radius: float, prim_geoms, backend: str = "coal"):
+        from scipy.spatial import cKDTree
+
+        self.points = np.asarray(points, dtype=float)
+        self.radius = float(radius)
+        self.backend = backend
+        self.tree = cKDTree(self.points)
+        if backend == "coal":
+            ball = coal.Sphere(self.radius)
+            self._balls = [coal.CollisionObject(ball, coal.Transform3s(np.eye(3), p)) for p in self.points]
+            self.manager = coal.DynamicAABBTreeCollisionManager()
+            for b in self._balls:
+                self.manager.registerObject(b)
+            self._prims = [coal.CollisionObject(g, coal.Transform3s()) for g in prim_geoms]
+        else:
+            ball = fcl.Sphere(self.radius)
+            self._balls = [fcl.CollisionObject(ball, fcl.Transform(p)) for p in self.points]
+            self.manager = fcl.DynamicAABBTreeCollisionManager()
+            self.manager.registerObjects(self._balls)
+            self._prims = [fcl.CollisionObject(g, fcl.Transform()) for g in prim_geoms]
+        self.manager.setup()
+
+    def nearest(self, points, bound: float = np.inf) -> np.ndarray:
+        """Distance (M,) from each point (cloud frame) to the nearest cloud point (inf beyond ``bound``)."""
+        return self.tree.query(np.asarray(points, dtype=float).reshape(-1, 3), distance_upper_bound=bound)[0]
+
+    def _place(self, k, R, t):
+        obj = self._prims[k]
+        if self.backend == "coal":
+            obj.setTransform(coal.Transform3s(R, t))
+            obj.computeAABB()
+        else:
+            obj.setTransform(fcl.Transform(R, t))
+        return obj
+
+    def collide(self, k, R, t, margin: float = 0.0, max_contacts: int = 0):
+        """Primitive ``k`` at (R, t) in the cloud frame: True/False, or with ``max_contacts`` > 0 the
+        contacts as (position, normal from the primitive into the cloud, depth > 0) in the cloud frame."""
+        obj = self._place(k, R, t)
+        if self.backend == "coal":
+            cb = coal.CollisionCallBackDefault()
+            cb.data.request.security_margin = margin
+            if max_contacts:
+                cb.data.request.enable_contact = True
+                cb.data.request.num_max_contacts = max_contacts
+            self.manager.collide(obj, cb)
+            res = cb.data.result
+            if not max_contacts:
+                return res.isCollision()
+            # the broad phase calls (ball, primitive): normals point from the ball, depths are negative
+            return [(np.array(c.pos), -np.array(c.normal), -float(c.penetration_depth)) for c in res.getContacts()]
+        data = fcl.CollisionData()
+        data.request = fcl.CollisionRequest(num_max_contacts=max(1, max_contacts), enable_contact=bool(max_contacts))
+        self.manager.collide(obj, data, fcl.defaultCollisionCallback)
+        if not max_contacts:
+            return bool(data.result.is_collision)
+        return [(np.array(c.pos), -np.array(c.normal), float(c.penetration_depth)) for c in data.result.contacts]
+
+    def distance(self, k, R, t):
+        """Signed distance of primitive ``k`` at (R, t) to the cloud and the nearest points (robot,
+        cloud), in the cloud frame."""
+        obj = self._place(k, R, t)
+        if self.backend == "coal":
+            cb = coal.DistanceCallBackDefault()
+            self.manager.distance(obj, cb)
+            res = cb.data.result
+            return float(res.min_distance), np.array(res.getNearestPoint2()), np.array(res.getNearestPoint1())
+        data = fcl.DistanceData()
+        data.request = fcl.DistanceRequest(enable_nearest_points=True, enable_signed_distance=True)
+        self.manager.distance(obj, data, fcl.defaultDistanceCallback)
+        res = data.result
+        return float(res.min_distance), np.array(res.nearest_points[1]), np.array(res.nearest_points[0])
 
 
 class GroundTruthChecker:
@@ -115,6 +211,9 @@ class GroundTruthChecker:
         # broad phase: bounding spheres of the primitives against bounding boxes of the obstacles
         self._prim_radius = np.array([bounding_radius(p.shape, p.dims) for p in robot.primitives]) + self.margin
         self._obs_half = np.array([half_extents(o.shape, o.dims) for o in self.obstacles]).reshape(-1, 3)
+        # point clouds: obstacle index -> PointCloudGeometry (built by _init_coal / _init_fcl)
+        self._clouds: dict[int, PointCloudGeometry] = {}
+        self._cloud_idx = np.array([k for k, o in enumerate(self.obstacles) if o.shape == "points"], dtype=int)
         if backend == "coal":
             self._init_coal()
         else:
@@ -138,9 +237,11 @@ class GroundTruthChecker:
         self._gm.removeAllCollisionPairs()
         self._obs_ids = []
         for k, o in enumerate(self.obstacles):
+            # a cloud keeps its slot (pair index = primitive * n_obs + obstacle) with a stand-in whose
+            # pairs are switched off below; PointCloudGeometry answers for it
+            geom = coal_shape(o.shape, o.dims) if o.shape != "points" else coal.Sphere(float(o.dims["radius"]))
             self._obs_ids.append(self._gm.addGeometryObject(
-                pin.GeometryObject(f"obstacle:{getattr(o, 'name', k)}", 0, pin.SE3.Identity(),
-                                   coal_shape(o.shape, o.dims))))
+                pin.GeometryObject(f"obstacle:{getattr(o, 'name', k)}", 0, pin.SE3.Identity(), geom)))
         # pair index = primitive * n_obs + obstacle
         for i in range(self.n_prim):
             for oid in self._obs_ids:
@@ -155,10 +256,23 @@ class GroundTruthChecker:
                 warnings.simplefilter("ignore", DeprecationWarning)
                 req.enable_cached_gjk_guess = False
         self._model, self._data = self.robot.model, self.robot.model.createData()
+        if self._cloud_idx.size:
+            for i in range(self.n_prim):
+                for o in self._cloud_idx:
+                    self._gd.deactivateCollisionPair(i * self.n_obs + int(o))
+            prim_geoms = [self._gm.geometryObjects[p.geom_index].geometry for p in self.robot.primitives]
+            for o in self._cloud_idx:
+                d = self.obstacles[o].dims
+                self._clouds[int(o)] = PointCloudGeometry(d["points"], d["radius"], prim_geoms, "coal")
 
     def _init_fcl(self):
         self._fr = [fcl.CollisionObject(_fcl_shape(p.shape, p.dims), fcl.Transform()) for p in self.robot.primitives]
-        self._fo = [fcl.CollisionObject(_fcl_shape(o.shape, o.dims), fcl.Transform()) for o in self.obstacles]
+        self._fo = [fcl.CollisionObject(_fcl_shape(o.shape, o.dims), fcl.Transform()) if o.shape != "points" else None
+                    for o in self.obstacles]   # a cloud: None here, PointCloudGeometry answers for it
+        prim_geoms = [_fcl_shape(p.shape, p.dims) for p in self.robot.primitives]
+        for o in self._cloud_idx:
+            d = self.obstacles[o].dims
+            self._clouds[int(o)] = PointCloudGeometry(d["points"], d["radius"], prim_geoms, "fcl")
         self._creq = fcl.CollisionRequest()
         self._dreq = fcl.DistanceRequest(enable_nearest_points=True, enable_signed_distance=True)
 
@@ -175,7 +289,8 @@ class GroundTruthChecker:
                 self._gm.geometryObjects[oid].placement = pin.SE3(T[:3, :3], T[:3, 3])
         else:
             for obj, T in zip(self._fo, poses):
-                obj.setTransform(fcl.Transform(T[:3, :3], T[:3, 3]))
+                if obj is not None:
+                    obj.setTransform(fcl.Transform(T[:3, :3], T[:3, 3]))
 
     def _fcl_place(self, R, t):
         for obj, Rk, tk in zip(self._fr, R, t):
@@ -216,12 +331,13 @@ class GroundTruthChecker:
             for i in range(len(Q)):
                 self._fcl_place(R[i], t[i])
                 out[i] = self._fcl_any()
+        self._cloud_collisions(Q, hit=out)
         return out
 
     def _fcl_any(self) -> bool:
         for a in self._fr:
             for b in self._fo:
-                if fcl.collide(a, b, self._creq, fcl.CollisionResult()):
+                if b is not None and fcl.collide(a, b, self._creq, fcl.CollisionResult()):
                     return True
         return False
 
@@ -238,6 +354,7 @@ class GroundTruthChecker:
             return out
         if self.backend == "coal":
             cand = self.candidate_pairs(Q)
+            cand[:, :, self._cloud_idx] = False     # clouds: _cloud_collisions below
             for i in np.flatnonzero(cand.any(axis=(1, 2))):
                 pairs = np.argwhere(cand[i])
                 # only the few pairs the broad phase keeps (about 4 of 234 on panda_shelf): 39 us per
@@ -250,7 +367,8 @@ class GroundTruthChecker:
                 self._fcl_place(R[i], t[i])
                 for a, oa in enumerate(self._fr):
                     for b, ob in enumerate(self._fo):
-                        out[i, a, b] = fcl.collide(oa, ob, self._creq, fcl.CollisionResult()) > 0
+                        out[i, a, b] = ob is not None and fcl.collide(oa, ob, self._creq, fcl.CollisionResult()) > 0
+        self._cloud_collisions(Q, pairs=out)
         return out
 
     def ball_collisions(self, P, radii) -> np.ndarray:
@@ -273,13 +391,20 @@ class GroundTruthChecker:
             if not hasattr(self, "_ball_req"):
                 self._ball_req = coal.CollisionRequest()
                 self._ball_req.security_margin = self.margin
-                self._ball_obs = [coal_shape(ob.shape, ob.dims) for ob in self.obstacles]
+                self._ball_obs = [coal_shape(ob.shape, ob.dims) if ob.shape != "points" else None
+                                  for ob in self.obstacles]
             spheres = {float(v): coal.Sphere(float(v)) for v in np.unique(radii)}
             T_obs = [coal.Transform3s(T[:3, :3], T[:3, 3]) for T in self.poses]
             T_ball = coal.Transform3s()          # identity rotation; only its translation changes
         for o in range(self.n_obs):
-            # broad phase against the obstacle's bounding box, then the backend on what is left
             local = (flat - self._obs_t[o]) @ self._obs_R[o]
+            if o in self._clouds:
+                # ball vs the cloud's balls: centres closer than the sum of the radii (+ margin), the
+                # test coal's sphere-sphere solver makes, for all balls at once through the KD-tree
+                cloud = self._clouds[o]
+                hit |= cloud.nearest(local) <= r + cloud.radius + self.margin
+                continue
+            # broad phase against the obstacle's bounding box, then the backend on what is left
             gap = np.linalg.norm(np.maximum(np.abs(local) - self._obs_half[o], 0.0), axis=1)
             for i in np.flatnonzero(~hit & (gap <= r + self.margin + 1e-9)):
                 if self.backend == "coal":
@@ -297,7 +422,12 @@ class GroundTruthChecker:
         return np.stack([pc[:, self.prim_joint == j].any(axis=1) for j in joints], axis=1)
 
     def distances(self, Q) -> DistanceInfo:
-        """Signed distance and nearest points of the closest robot-obstacle pair, per configuration."""
+        """Signed distance and nearest points of the closest robot-obstacle pair, per configuration.
+
+        Point clouds: exact while apart; in penetration the distance is negative (so its sign is exact)
+        but is the overlap with the first overlapping ball the backend's broad phase meets, not the
+        deepest one (the backends' distance callbacks stop at the first overlap; a sampled surface
+        has no interior to measure a depth against anyway)."""
         Q = self.robot.check_q(Q, "Q")
         n = len(Q)
         self.n_checks += n
@@ -324,12 +454,16 @@ class GroundTruthChecker:
                 best = (np.inf, None, None, 0, 0)
                 for a, oa in enumerate(self._fr):
                     for b, ob in enumerate(self._fo):
+                        if ob is None:
+                            continue
                         res = fcl.DistanceResult()
                         dv = fcl.distance(oa, ob, self._dreq, res)
                         if dv < best[0]:
                             best = (dv, res.nearest_points[0], res.nearest_points[1], a, b)
                 dist[i], pr[i], po[i], prim[i], obs[i] = best
-        return DistanceInfo(dist, pr, po, prim, obs)
+        info = DistanceInfo(dist, pr, po, prim, obs)
+        self._cloud_distances(Q, info)
+        return info
 
     def contacts(self, q, max_contacts: int = 4) -> list[Contact]:
         """Contacts of one configuration with penetration depth (> 0)."""
@@ -353,6 +487,7 @@ class GroundTruthChecker:
                 for req in gd.collisionRequests:
                     req.enable_contact = False
                     req.num_max_contacts = 1
+            out += self._cloud_contacts(Q, max_contacts)
         else:
             R, t = self.robot.primitive_poses(Q)
             self._fcl_place(R[0], t[0])
@@ -360,7 +495,66 @@ class GroundTruthChecker:
             for a, oa in enumerate(self._fr):
                 for b, ob in enumerate(self._fo):
                     res = fcl.CollisionResult()
-                    if fcl.collide(oa, ob, req, res):
+                    if ob is not None and fcl.collide(oa, ob, req, res):
                         for c in res.contacts:
                             out.append(Contact(a, b, np.array(c.pos), np.array(c.normal), float(c.penetration_depth)))
+            out += self._cloud_contacts(Q, max_contacts)
+        return out
+
+    # ------------------------------------------------------------------ point clouds
+    def _cloud_frames(self, Q):
+        """Per cloud: (obstacle index, cloud, R (N, P, 3, 3), t (N, P, 3)) of the primitives in the cloud's
+        frame, and the gap (N, P) of each primitive's bounding sphere to the nearest ball (<= 0: may touch)."""
+        if not self._clouds:
+            return
+        R, t = self.robot.primitive_poses(Q)
+        for o, cloud in self._clouds.items():
+            Ro, to = self._obs_R[o], self._obs_t[o]
+            Rl = np.einsum("ba,ngbc->ngac", Ro, R)          # R_o^T R
+            tl = (t - to) @ Ro                                # R_o^T (t - t_o)
+            reach = self._prim_radius + cloud.radius          # _prim_radius includes the margin
+            gap = cloud.nearest(tl, bound=float(reach.max()) + 1e-6).reshape(t.shape[:2]) - reach
+            yield o, cloud, Rl, tl, gap
+
+    def _cloud_collisions(self, Q, hit=None, pairs=None) -> None:
+        """Clouds' share of :meth:`collides` (sets ``hit[i]``; configurations already hit are skipped)
+        or of :meth:`pair_collisions` (sets ``pairs[i, k, o]``)."""
+        for o, cloud, Rl, tl, gap in self._cloud_frames(Q):
+            near = gap <= 1e-9
+            for i in np.flatnonzero(near.any(axis=1)):
+                if hit is not None and hit[i]:
+                    continue
+                ks = np.flatnonzero(near[i])
+                for k in ks[np.argsort(gap[i, ks])]:          # the deepest bounding sphere first: likeliest hit
+                    if cloud.collide(k, Rl[i, k], tl[i, k], self.margin):
+                        if hit is not None:
+                            hit[i] = True
+                            break
+                        pairs[i, k, o] = True
+
+    def _cloud_distances(self, Q, info: DistanceInfo) -> None:
+        """Clouds' share of :meth:`distances`, in place. A primitive's signed distance to the balls is at
+        least (centre to nearest point) - (bounding radius) - (ball radius): primitives are visited in
+        the order of that bound and the search stops when it passes the best distance found, so the
+        answer is exact while most primitives never reach the backend."""
+        brad = self._prim_radius - self.margin
+        for o, cloud, Rl, tl, _ in self._cloud_frames(Q):
+            lb = cloud.nearest(tl).reshape(tl.shape[:2]) - brad - cloud.radius
+            Ro, to = self._obs_R[o], self._obs_t[o]
+            for i in range(len(Q)):
+                for k in np.argsort(lb[i]):
+                    if lb[i, k] >= info.distance[i]:
+                        break
+                    d, p_r, p_c = cloud.distance(k, Rl[i, k], tl[i, k])
+                    if d < info.distance[i]:
+                        info.distance[i], info.primitive[i], info.obstacle[i] = d, k, o
+                        info.robot_point[i], info.obstacle_point[i] = Ro @ p_r + to, Ro @ p_c + to
+
+    def _cloud_contacts(self, Q, max_contacts: int) -> list[Contact]:
+        out = []
+        for o, cloud, Rl, tl, gap in self._cloud_frames(Q):
+            Ro, to = self._obs_R[o], self._obs_t[o]
+            for k in np.flatnonzero(gap[0] <= 1e-9):
+                for pos, normal, depth in cloud.collide(k, Rl[0, k], tl[0, k], self.margin, max_contacts):
+                    out.append(Contact(int(k), o, Ro @ pos + to, Ro @ normal, depth))
         return out

@@ -11,11 +11,13 @@ Schema (YAML; every key is checked, unknown keys are errors)::
       self_collision: false           # optional (not used by the checker yet)
     obstacles:
       - name: table                   # unique
-        shape: box                    # box | sphere | cylinder | capsule
+        shape: box                    # box | sphere | cylinder | capsule | points
         size: [1.0, 0.6, 0.05]        # box: full extents x y z
         # radius: 0.1                 # sphere, cylinder, capsule
         # length: 0.3                 # cylinder, capsule (along the local z axis)
-        position: [0.5, 0.0, 0.2]
+        # file: cloud.npz             # points: .npz with `points` (K, 3) or .npy (K, 3), in the obstacle
+        # point_radius: 0.005         #   frame, relative to the scene file; each point a ball of this radius
+        position: [0.5, 0.0, 0.2]     # optional for points (default: the world origin)
         rpy: [0, 0, 0]                # optional
         motion: {type: static}        # optional; see fastron_ompl.motion.MOTION_TYPES
     problem:
@@ -46,6 +48,7 @@ SHAPES = {
     "sphere": {"radius"},
     "cylinder": {"radius", "length"},
     "capsule": {"radius", "length"},
+    "points": {"file", "point_radius"},   # dims: {"points": (K, 3) in the obstacle frame, "radius": float}
 }
 
 # Robots shipped by example-robot-data: name -> (path under robots/, default locked joints)
@@ -130,7 +133,7 @@ class TrackerSettings:
 class Obstacle:
     name: str
     shape: str
-    dims: dict                       # box: size (3,), else radius/length floats
+    dims: dict                       # box: size (3,); points: points (K, 3) and radius; else radius/length
     pose0: np.ndarray                # 4x4 world pose at t = 0
     motion: Motion
 
@@ -220,7 +223,55 @@ def _parse_settings(cls, block, where):
     return cls(**out)
 
 
-def _parse_obstacle(block, i, where, seed, names):
+def load_cloud(path: Path, where: str) -> np.ndarray:
+    """Points (K, 3) float64 from a ``.npz`` (array ``points``) or ``.npy`` file; any defect -> one
+    SceneError naming the file and the field."""
+    import zipfile
+
+    w = f"{where}.file ({path})"
+    if not path.is_file():
+        raise SceneError(f"{w}: point-cloud file not found")
+    suffix = path.suffix.lower()
+    if suffix not in (".npz", ".npy"):
+        raise SceneError(f"{w}: expected a .npz (with an array 'points') or .npy file, got {suffix or 'no suffix'!r}")
+    try:
+        if suffix == ".npz":
+            with np.load(path, allow_pickle=False) as z:
+                if "points" not in z.files:
+                    raise SceneError(f"{w}: no array 'points' in the .npz (has: {', '.join(z.files) or 'nothing'})")
+                raw = z["points"]
+        else:
+            raw = np.load(path, allow_pickle=False)
+            if not isinstance(raw, np.ndarray):
+                raise SceneError(f"{w}: expected one array of points, got {type(raw).__name__}")
+    except SceneError:
+        raise
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:  # truncated, not numpy, pickled objects
+        raise SceneError(f"{w}: not a readable {suffix} file ({type(e).__name__}: {e})") from None
+    field = "points" if suffix == ".npz" else "array"
+    if raw.dtype.kind not in "fiu":
+        raise SceneError(f"{w}: {field}: expected numbers, got dtype {raw.dtype}")
+    if raw.ndim != 2 or raw.shape[1] != 3:
+        raise SceneError(f"{w}: {field}: expected shape (K, 3), got {raw.shape}")
+    if raw.shape[0] == 0:
+        raise SceneError(f"{w}: {field}: the cloud is empty")
+    pts = np.ascontiguousarray(raw, dtype=float)
+    bad = np.flatnonzero(~np.isfinite(pts).all(axis=1))
+    if bad.size:
+        raise SceneError(f"{w}: {field}: {bad.size} non-finite point(s), the first at row {bad[0]}")
+    return pts
+
+
+def _parse_points(block, w, base_dir) -> dict:
+    f = block.get("file")
+    if not isinstance(f, str) or not f:
+        raise SceneError(f"{w}.file: expected a file name (relative to the scene file), got {f!r}")
+    radius = get_number(block, "point_radius", w, positive=True)
+    base = Path(base_dir) if base_dir is not None else Path.cwd()
+    return {"points": load_cloud((base / f).resolve(), w), "radius": radius}
+
+
+def _parse_obstacle(block, i, where, seed, names, base_dir=None):
     w = f"{where}: obstacles[{i}]"
     if not isinstance(block, dict):
         raise SceneError(f"{w}: expected a mapping, got {block!r}")
@@ -233,14 +284,17 @@ def _parse_obstacle(block, i, where, seed, names):
         raise SceneError(f"{w}.name: must be a unique string, got {name!r}")
     names.add(name)
     dims = {}
-    for key in sorted(SHAPES[shape]):
+    for key in sorted(SHAPES[shape]) if shape != "points" else ():
         if key == "size":
             dims["size"] = get_vector(block, "size", 3, w)
             if np.any(dims["size"] <= 0):
                 raise SceneError(f"{w}.size: extents must be > 0, got {dims['size'].tolist()}")
         else:
             dims[key] = get_number(block, key, w, positive=True)
-    pose0 = make_pose(get_vector(block, "position", 3, w), get_vector(block, "rpy", 3, w, default=(0, 0, 0)))
+    if shape == "points":
+        dims = _parse_points(block, w, base_dir)
+    position = get_vector(block, "position", 3, w, default=(0, 0, 0) if shape == "points" else None)
+    pose0 = make_pose(position, get_vector(block, "rpy", 3, w, default=(0, 0, 0)))
     motion = parse_motion(block.get("motion"), pose0, f"{w}.motion", seed)
     return Obstacle(name=name, shape=shape, dims=dims, pose0=pose0, motion=motion)
 
@@ -295,7 +349,7 @@ def scene_from_dict(data: dict, path: Path | None = None) -> Scene:
     if not isinstance(obs_blocks, list):
         raise SceneError(f"{where}: obstacles: expected a list")
     names: set = set()
-    obstacles = [_parse_obstacle(b, i, where, seed * 1000 + i, names) for i, b in enumerate(obs_blocks)]
+    obstacles = [_parse_obstacle(b, i, where, seed * 1000 + i, names, base_dir) for i, b in enumerate(obs_blocks)]
     prob = data.get("problem")
     if prob is None:
         raise SceneError(f"{where}: problem: required (start, goal)")
