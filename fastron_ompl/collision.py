@@ -107,10 +107,16 @@ class PointCloudGeometry:
     at once which primitives' bounding spheres come within ``radius`` of a point; only those reach the
     backend. The exact answer (ball vs primitive) is always the backend's.
 
-    ``prim_geoms``: the backend geometry of each robot primitive (index = primitive index).
+    Distances always go through python-fcl's tree: coal 3.0.3's ``DistanceCallBackDefault`` keeps the
+    distance of the last pair it computed, not the smallest (0.41 m reported for a true 0.043 m on a
+    3000-point cloud, with every coal manager type), and a Python callback cannot be given to coal;
+    python-fcl's default callback keeps the minimum. That tree is built on the first distance query.
+
+    ``primitives``: the robot's primitives; ``coal_geoms``: their coal geometry (default: built from
+    their shape and dims).
     """
 
-    def __init__(self, points, radius: float, prim_geoms, backend: str = "coal"):
+    def __init__(self, points, radius: float, primitives, backend: str = "coal", coal_geoms=None):
         from scipy.spatial import cKDTree
 
         self.points = np.asarray(points, dtype=float)
@@ -125,14 +131,21 @@ class PointCloudGeometry:
             self.manager = coal.DynamicAABBTreeCollisionManager()
             for b in self._balls:
                 self.manager.registerObject(b)
-            self._prims = [coal.CollisionObject(g, coal.Transform3s()) for g in prim_geoms]
+            geoms = coal_geoms if coal_geoms is not None else [coal_shape(p.shape, p.dims) for p in primitives]
+            self._prims = [coal.CollisionObject(g, coal.Transform3s()) for g in geoms]
+            self.manager.setup()
         else:
-            ball = fcl.Sphere(self.radius)
-            self._balls = [fcl.CollisionObject(ball, fcl.Transform(p)) for p in self.points]
-            self.manager = fcl.DynamicAABBTreeCollisionManager()
-            self.manager.registerObjects(self._balls)
-            self._prims = [fcl.CollisionObject(g, fcl.Transform()) for g in prim_geoms]
-        self.manager.setup()
+            self.manager, self._prims = self._fcl_tree(primitives)
+        self._primitives = primitives
+        self._fcl = None if backend == "coal" else (self.manager, self._prims)
+
+    def _fcl_tree(self, primitives):
+        ball = fcl.Sphere(self.radius)
+        self._fcl_balls = [fcl.CollisionObject(ball, fcl.Transform(p)) for p in self.points]
+        manager = fcl.DynamicAABBTreeCollisionManager()
+        manager.registerObjects(self._fcl_balls)
+        manager.setup()
+        return manager, [fcl.CollisionObject(_fcl_shape(p.shape, p.dims), fcl.Transform()) for p in primitives]
 
     def nearest(self, points, bound: float = np.inf) -> np.ndarray:
         """Distance (M,) from each point (cloud frame) to the nearest cloud point (inf beyond ``bound``)."""
@@ -173,15 +186,14 @@ class PointCloudGeometry:
     def distance(self, k, R, t):
         """Signed distance of primitive ``k`` at (R, t) to the cloud and the nearest points (robot,
         cloud), in the cloud frame."""
-        obj = self._place(k, R, t)
-        if self.backend == "coal":
-            cb = coal.DistanceCallBackDefault()
-            self.manager.distance(obj, cb)
-            res = cb.data.result
-            return float(res.min_distance), np.array(res.getNearestPoint2()), np.array(res.getNearestPoint1())
+        if self._fcl is None:
+            self._fcl = self._fcl_tree(self._primitives)
+        manager, prims = self._fcl
+        obj = prims[k]
+        obj.setTransform(fcl.Transform(R, t))
         data = fcl.DistanceData()
         data.request = fcl.DistanceRequest(enable_nearest_points=True, enable_signed_distance=True)
-        self.manager.distance(obj, data, fcl.defaultDistanceCallback)
+        manager.distance(obj, data, fcl.defaultDistanceCallback)
         res = data.result
         return float(res.min_distance), np.array(res.nearest_points[1]), np.array(res.nearest_points[0])
 
@@ -265,16 +277,16 @@ class GroundTruthChecker:
             prim_geoms = [self._gm.geometryObjects[p.geom_index].geometry for p in self.robot.primitives]
             for o in self._cloud_idx:
                 d = self.obstacles[o].dims
-                self._clouds[int(o)] = PointCloudGeometry(d["points"], d["radius"], prim_geoms, "coal")
+                self._clouds[int(o)] = PointCloudGeometry(d["points"], d["radius"], self.robot.primitives, "coal",
+                                                          coal_geoms=prim_geoms)
 
     def _init_fcl(self):
         self._fr = [fcl.CollisionObject(_fcl_shape(p.shape, p.dims), fcl.Transform()) for p in self.robot.primitives]
         self._fo = [fcl.CollisionObject(_fcl_shape(o.shape, o.dims), fcl.Transform()) if o.shape != "points" else None
                     for o in self.obstacles]   # a cloud: None here, PointCloudGeometry answers for it
-        prim_geoms = [_fcl_shape(p.shape, p.dims) for p in self.robot.primitives]
         for o in self._cloud_idx:
             d = self.obstacles[o].dims
-            self._clouds[int(o)] = PointCloudGeometry(d["points"], d["radius"], prim_geoms, "fcl")
+            self._clouds[int(o)] = PointCloudGeometry(d["points"], d["radius"], self.robot.primitives, "fcl")
         self._creq = fcl.CollisionRequest()
         self._dreq = fcl.DistanceRequest(enable_nearest_points=True, enable_signed_distance=True)
 
