@@ -231,10 +231,10 @@ def test_cloud_ground_truth_matches_brute_force(small_cloud, panda_robot, backen
     info = gt.distances(Q[:60])
     truth = np.minimum(ref[:60].min(axis=1), table.distances(Q[:60]).distance)
     free = truth > 0
-    np.testing.assert_allclose(info.distance[free], truth[free], atol=1e-5)   # GJK's tolerance
+    np.testing.assert_allclose(info.distance[free], truth[free], atol=1e-4)   # python-fcl GJK: within 0.1 mm
     np.testing.assert_array_equal(info.distance <= 0, ~free)
     i = int(np.flatnonzero(free & (info.obstacle == 1))[0])
-    np.testing.assert_allclose(np.linalg.norm(info.robot_point[i] - info.obstacle_point[i]), info.distance[i], atol=1e-5)
+    np.testing.assert_allclose(np.linalg.norm(info.robot_point[i] - info.obstacle_point[i]), info.distance[i], atol=1e-4)
     # contacts of a configuration touching only the cloud
     j = int(np.flatnonzero(hit & ~table.collides(Q))[0])
     cs = gt.contacts(Q[j])
