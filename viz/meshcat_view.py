@@ -222,7 +222,12 @@ class MeshcatView:
         for o in obstacles:
             moving = bool(getattr(o, "moving", False))
             rgba = colors.MOVING_RGBA if moving else colors.OBSTACLE_RGBA
-            self.vis[f"{node}/{o.name}/shape"].set_object(shape_geometry(o.shape, o.dims), material(rgba))
+            if o.shape == "points":    # a point cloud: its points, each drawn the size of its ball
+                pts = np.asarray(o.dims["points"], dtype=np.float32).T
+                rgb = np.tile(np.asarray(rgba[:3], dtype=np.float32)[:, None], (1, pts.shape[1]))
+                self.vis[f"{node}/{o.name}/shape"].set_object(mg.PointCloud(pts, rgb, size=2 * float(o.dims["radius"])))
+            else:
+                self.vis[f"{node}/{o.name}/shape"].set_object(shape_geometry(o.shape, o.dims), material(rgba))
             self.vis[f"{node}/{o.name}"].set_transform(np.asarray(o.pose(t), dtype=float))
 
     def obstacle_poses_at(self, target, poses: dict, node: str = "obstacles") -> None:
