@@ -15,7 +15,7 @@ Schema (YAML; every key is checked, unknown keys are errors)::
         size: [1.0, 0.6, 0.05]        # box: full extents x y z
         # radius: 0.1                 # sphere, cylinder, capsule
         # length: 0.3                 # cylinder, capsule (along the local z axis)
-        # file: cloud.npz             # points: .npz with `points` (K, 3) or .npy (K, 3), in the obstacle
+        # file: cloud.npz             # points: .npz with `points` (K, 3), .npy (K, 3) or .ply, in the obstacle
         # point_radius: 0.005         #   frame, relative to the scene file; each point a ball of this radius
         position: [0.5, 0.0, 0.2]     # optional for points (default: the world origin)
         rpy: [0, 0, 0]                # optional
@@ -223,19 +223,74 @@ def _parse_settings(cls, block, where):
     return cls(**out)
 
 
+_PLY_TYPES = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2",
+              "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
+              "float": "f4", "float32": "f4", "double": "f8", "float64": "f8"}
+
+
+def _read_ply(path: Path, w: str) -> np.ndarray:
+    """x, y, z of the vertices of a PLY file (ascii or binary, vertex the first element, scalar
+    properties), as a depth camera's tools write it."""
+    with open(path, "rb") as f:
+        if f.readline().strip() != b"ply":
+            raise SceneError(f"{w}: not a PLY file (no 'ply' magic line)")
+        fmt, n, props, element = None, None, [], None
+        for _ in range(1000):
+            line = f.readline()
+            if not line:
+                raise SceneError(f"{w}: PLY header has no 'end_header'")
+            words = line.decode("ascii", "replace").split()
+            if not words or words[0] in ("comment", "obj_info"):
+                continue
+            if words[0] == "end_header":
+                break
+            if words[0] == "format" and len(words) >= 2:
+                fmt = words[1]
+            elif words[0] == "element" and len(words) == 3:
+                element = words[1]
+                if element == "vertex":
+                    n = int(words[2]) if words[2].isdigit() else None
+                elif n is None:
+                    raise SceneError(f"{w}: PLY: the 'vertex' element must come first, got {element!r}")
+            elif words[0] == "property" and element == "vertex":
+                if len(words) != 3 or words[1] not in _PLY_TYPES:
+                    raise SceneError(f"{w}: PLY: unsupported vertex property {' '.join(words[1:])!r}")
+                props.append((words[2], _PLY_TYPES[words[1]]))
+        names = [nm for nm, _ in props]
+        if n is None or not {"x", "y", "z"} <= set(names):
+            raise SceneError(f"{w}: PLY: needs an 'element vertex N' with properties x, y, z")
+        if fmt == "ascii":
+            rows = [r.split() for r in f.read().splitlines()[:n]]     # bounded by the file, not by n
+            if len(rows) < n or any(len(r) < len(props) for r in rows):
+                raise SceneError(f"{w}: PLY: fewer than {n} complete vertex lines")
+            table = np.array([r[:len(props)] for r in rows], dtype=float).reshape(n, len(props))
+            return table[:, [names.index(c) for c in "xyz"]]
+        if fmt not in ("binary_little_endian", "binary_big_endian"):
+            raise SceneError(f"{w}: PLY: unknown format {fmt!r}")
+        end = "<" if fmt == "binary_little_endian" else ">"
+        dt = np.dtype([(nm, end + t) for nm, t in props])
+        data = np.frombuffer(f.read(dt.itemsize * n), dtype=dt)
+        if len(data) != n:
+            raise SceneError(f"{w}: PLY: file ends after {len(data)} of {n} vertices")
+        return np.column_stack([data[c] for c in "xyz"])
+
+
 def load_cloud(path: Path, where: str) -> np.ndarray:
-    """Points (K, 3) float64 from a ``.npz`` (array ``points``) or ``.npy`` file; any defect -> one
-    SceneError naming the file and the field."""
+    """Points (K, 3) float64 from a ``.npz`` (array ``points``), ``.npy`` or ``.ply`` file (vertex x, y,
+    z); any defect -> one SceneError naming the file and the field."""
     import zipfile
 
     w = f"{where}.file ({path})"
     if not path.is_file():
         raise SceneError(f"{w}: point-cloud file not found")
     suffix = path.suffix.lower()
-    if suffix not in (".npz", ".npy"):
-        raise SceneError(f"{w}: expected a .npz (with an array 'points') or .npy file, got {suffix or 'no suffix'!r}")
+    if suffix not in (".npz", ".npy", ".ply"):
+        raise SceneError(f"{w}: expected a .npz (with an array 'points'), .npy or .ply file, "
+                         f"got {suffix or 'no suffix'!r}")
     try:
-        if suffix == ".npz":
+        if suffix == ".ply":
+            raw = _read_ply(path, w)
+        elif suffix == ".npz":
             with np.load(path, allow_pickle=False) as z:
                 if "points" not in z.files:
                     raise SceneError(f"{w}: no array 'points' in the .npz (has: {', '.join(z.files) or 'nothing'})")
@@ -248,7 +303,7 @@ def load_cloud(path: Path, where: str) -> np.ndarray:
         raise
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:  # truncated, not numpy, pickled objects
         raise SceneError(f"{w}: not a readable {suffix} file ({type(e).__name__}: {e})") from None
-    field = "points" if suffix == ".npz" else "array"
+    field = {".npz": "points", ".npy": "array", ".ply": "vertex"}[suffix]
     if raw.dtype.kind not in "fiu":
         raise SceneError(f"{w}: {field}: expected numbers, got dtype {raw.dtype}")
     if raw.ndim != 2 or raw.shape[1] != 3:

@@ -160,12 +160,47 @@ def test_bad_cloud_file_is_one_scene_error_naming_file_and_field(tmp_path, case,
 
 
 def test_bad_cloud_suffix_and_radius(tmp_path):
-    msg = _bad(tmp_path, lambda p: p.write_text("ply\n"), file="c.ply")
-    assert "c.ply" in msg and ".npz" in msg
+    msg = _bad(tmp_path, lambda p: p.write_text("0 0 0\n"), file="c.xyz")
+    assert "c.xyz" in msg and ".npz" in msg
     good = lambda p: np.savez(p, points=np.ones((4, 3)))  # noqa: E731
     for r in (0.0, -0.01, "big"):
         msg = _bad(tmp_path, good, radius=r)
         assert "obstacles[1].point_radius" in msg, msg
+
+
+def _ply(path, pts, fmt="binary_little_endian", n=None, extra=""):
+    head = (f"ply\nformat {fmt} 1.0\ncomment depth camera\nelement vertex {len(pts) if n is None else n}\n"
+            f"property float x\nproperty float y\nproperty float z\nproperty uchar red\n{extra}end_header\n")
+    rows = np.zeros(len(pts), dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("red", "u1")])
+    rows["x"], rows["y"], rows["z"] = pts.T
+    if fmt == "ascii":
+        body = "".join(f"{x} {y} {z} 7\n" for x, y, z in pts).encode()
+    else:
+        body = rows.tobytes()
+    path.write_bytes(head.encode() + body)
+
+
+@pytest.mark.parametrize("fmt", ["binary_little_endian", "ascii"])
+def test_cloud_from_ply(tmp_path, fmt):
+    pts = np.random.default_rng(1).uniform(-1, 1, (30, 3)).astype(np.float32)
+    _ply(tmp_path / "c.ply", pts, fmt)
+    cloud = load_scene(_cloud_scene(tmp_path, file="c.ply")).obstacles[1]
+    np.testing.assert_allclose(cloud.dims["points"], pts, rtol=1e-6)
+
+
+@pytest.mark.parametrize("write, field", [
+    (lambda p: _ply(p, np.zeros((10, 3)), n=11), "ends after 10 of 11"),
+    (lambda p: _ply(p, np.zeros((10, 3)), fmt="ascii", n=11), "fewer than 11"),
+    (lambda p: p.write_text("ply\nformat ascii 1.0\nelement face 2\nproperty list uchar int vertex_indices\n"
+                            "element vertex 3\nend_header\n"), "must come first"),
+    (lambda p: p.write_text("ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nend_header\n0\n"), "x, y, z"),
+    (lambda p: p.write_text("ply\nformat ascii 1.0\n"), "end_header"),
+    (lambda p: p.write_text("not a ply\n"), "magic"),
+    (lambda p: _ply(p, np.array([[0, np.nan, 0]])), "non-finite"),
+])
+def test_bad_ply_is_one_scene_error(tmp_path, write, field):
+    msg = _bad(tmp_path, write, file="c.ply")
+    assert "obstacles[1].file" in msg and "c.ply" in msg and field in msg, msg
 
 
 def test_cloud_from_npy_and_rigid_motion(tmp_path):
