@@ -105,7 +105,8 @@ class PointCloudGeometry:
     own frame; a robot primitive is brought into that frame, so a moving cloud is a pose change, never
     a rebuild. In front of it, a KD-tree of the points (scipy ``cKDTree``) answers for a whole batch
     at once which primitives' bounding spheres come within ``radius`` of a point; only those reach the
-    backend. The exact answer (ball vs primitive) is always the backend's.
+    backend, which gives the exact answer (ball vs primitive). A spherical primitive is its own bounding
+    sphere, so for it that query already is the exact ball-ball test (GroundTruthChecker uses it so).
 
     Distances always go through python-fcl's tree: coal 3.0.3's ``DistanceCallBackDefault`` keeps the
     distance of the last pair it computed, not the smallest (0.41 m reported for a true 0.043 m on a
