@@ -235,17 +235,27 @@ def _b(v) -> bool:
     return str(v).strip().lower() in ("true", "1")
 
 
+def _median(rows, k) -> float:
+    v = [float(r[k]) for r in rows if r.get(k) not in (None, "")]
+    return float(np.median(v)) if v else float("nan")
+
+
+def _sum(rows, k) -> float:
+    return float(sum(float(r[k]) for r in rows if r.get(k) not in (None, "")))
+
+
 def summarise(rows) -> list[dict]:
-    """Per (scene, variant, model, p_max): episodes, collision and success rates with 95 % CIs,
-    mean time to goal (reached), mean replans, mean cycle time."""
+    """Per (scene, variant, model, p_max, clock): episodes, collision and success rates with 95 %
+    CIs, mean time to goal (reached), mean replans, mean cycle time, median per-episode p95 cycle
+    time, the share of cycles over their deadline and the median time held still."""
     groups: dict = {}
     for r in rows:
         if r.get("error"):
             continue
-        k = (r["scene"], r["variant"], r["model"], float(r["p_max"]))
+        k = (r["scene"], r["variant"], r["model"], float(r["p_max"]), str(r.get("mode") or "lockstep"))
         groups.setdefault(k, []).append(r)
     out = []
-    for (scene, variant, model, p), rs in sorted(groups.items()):
+    for (scene, variant, model, p, mode), rs in sorted(groups.items()):
         n = len(rs)
         kc = sum(_b(r["collision"]) for r in rs)
         ks = sum(_b(r["success"]) for r in rs)
@@ -255,23 +265,29 @@ def summarise(rows) -> list[dict]:
                     "success_rate": ks / n, "success_ci": wilson(ks, n),
                     "time_to_goal": float(np.mean(ttg)) if ttg else float("nan"),
                     "replans": float(np.mean([float(r["n_replans"]) for r in rs])),
-                    "cycle_ms": float(np.mean([float(r["cycle_ms_mean"]) for r in rs]))})
+                    "cycle_ms": float(np.mean([float(r["cycle_ms_mean"]) for r in rs])), "mode": mode,
+                    "cycle_ms_p95": _median(rs, "cycle_ms_p95"), "deadline_miss_rate":
+                        _sum(rs, "deadline_misses") / max(1.0, _sum(rs, "n_cycles")),
+                    "hold_seconds": _median(rs, "hold_seconds")})
     return out
 
 
 def format_table(summary, markdown: bool = False) -> str:
-    head = ["scene", "variant", "model", "p_max", "episodes", "collision rate [95% CI]", "success rate [95% CI]",
-            "time to goal s", "replans", "cycle ms"]
+    head = ["scene", "variant", "model", "clock", "p_max", "episodes", "collision rate [95% CI]",
+            "success rate [95% CI]", "time to goal s", "replans", "cycle ms", "cycle p95 ms", "deadline misses",
+            "held s"]
     lines = []
     if markdown:
         lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     else:
         lines.append("  ".join(head))
     for s in summary:
-        cells = [s["scene"], s["variant"], s["model"], f"{s['p_max']:g}", str(s["n"]),
+        cells = [s["scene"], s["variant"], s["model"], s.get("mode", "lockstep"), f"{s['p_max']:g}", str(s["n"]),
                  f"{s['collision_rate']:.3f} [{s['collision_ci'][0]:.3f}, {s['collision_ci'][1]:.3f}]",
                  f"{s['success_rate']:.3f} [{s['success_ci'][0]:.3f}, {s['success_ci'][1]:.3f}]",
-                 f"{s['time_to_goal']:.2f}", f"{s['replans']:.1f}", f"{s['cycle_ms']:.0f}"]
+                 f"{s['time_to_goal']:.2f}", f"{s['replans']:.1f}", f"{s['cycle_ms']:.0f}",
+                 f"{s.get('cycle_ms_p95', float('nan')):.0f}", f"{100 * s.get('deadline_miss_rate', 0.0):.1f} %",
+                 f"{s.get('hold_seconds', float('nan')):.2f}"]
         lines.append(("| " + " | ".join(cells) + " |") if markdown else "  ".join(cells))
     return "\n".join(lines)
 
