@@ -54,7 +54,7 @@ except ImportError:  # pragma: no cover
 SHAPES = ("box", "sphere", "cylinder", "capsule", "points")
 _NO_TIMES = np.zeros(1)
 SIGMA_FLOOR = 1e-4   # m: the spread of a pose known exactly (turns (i) into a step)
-SKIP_SIGMAS = 5.0    # a ball further than this many sigma from an obstacle contributes P < 3e-7
+SKIP_SIGMAS = 4.5    # a ball further than this many sigma from an obstacle contributes P < 4e-6
 
 
 # ---------------------------------------------------------------------------- signed distances

@@ -157,7 +157,8 @@ class _BatchedSigmaPoints(MerweScaledSigmaPoints):
         if x.size != self.n:
             raise ValueError(f"expected size(x) {self.n}, but size is {x.size}")
         lambda_ = self.alpha ** 2 * (self.n + self.kappa) - self.n
-        U = self.sqrt((lambda_ + self.n) * np.atleast_2d(P))
+        # numpy's lower factor, transposed: filterpy's scipy upper factor without scipy's per-call checks
+        U = np.linalg.cholesky((lambda_ + self.n) * np.atleast_2d(P)).T
         return np.vstack([x[None, :], self.subtract(x[None, :], -U), self.subtract(x[None, :], U)])
 
 
