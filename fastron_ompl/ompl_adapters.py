@@ -25,6 +25,12 @@ Notes on the ompl 2.0.1 nanobind bindings (measured):
   back at the validator, so there is no cycle) and asks it for the valid-segment count.
 * A state is read once per call (``[s[i] for i in range(nq)]``); each read from Python costs
   about 1-3 microseconds.
+* **Bounds.** Both adapters read the state space's bounds once, in ``__init__``, into plain
+  arrays: a state outside them (or with a non-finite value) is invalid without asking the model,
+  and so is a motion with such an end. A motion is discretised into at least
+  ``ceil(|s2 - s1| / longest valid segment)`` states (OMPL's ``validSegmentCount`` returns 0 when
+  that count overflows an int; it is never trusted below the length's need), and a motion needing
+  more than :data:`MAX_MOTION_STATES` states is rejected rather than checked for minutes.
 * **lastValid.** C++ callers of the three-argument ``checkMotion(s1, s2, lastValid)`` (KPIECE1,
   BKPIECE1, LBKPIECE1, SBL, ...) cannot reach a Python override in ompl 2.0.1: the binding's
   trampoline forwards that overload to the two-argument ``checkMotion(s1, s2)`` and leaves
@@ -56,7 +62,12 @@ __all__ = [
     "segment_states",
     "dense_path",
     "path_risk",
+    "space_bounds",
+    "MAX_MOTION_STATES",
 ]
+
+MAX_MOTION_STATES = 1_000_000   # a longer motion (a tiny resolution) is rejected, not checked for minutes
+_BOUNDS_TOL = 1e-9              # the tolerance of Robot.check_q
 
 
 @runtime_checkable
@@ -130,10 +141,35 @@ def segment_states(qa: np.ndarray, qb: np.ndarray, n_segments: int) -> np.ndarra
     return qa[None, :] + t[:, None] * (qb - qa)[None, :]
 
 
+def space_bounds(si_or_space, nq: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(low, high)`` (nq,) of a RealVector state space (or of ``si``'s), read once; a space without
+    bounds (not RealVector) gives an error rather than an unchecked adapter."""
+    space = si_or_space.getStateSpace() if hasattr(si_or_space, "getStateSpace") else si_or_space
+    try:
+        b = space.getBounds()
+        low, high = np.array(b.low, dtype=float), np.array(b.high, dtype=float)
+    except (AttributeError, TypeError):
+        raise InputError(f"si: expected a RealVector state space with bounds, got {type(space).__name__}") from None
+    if low.shape != (nq,) or high.shape != (nq,) or not (np.all(np.isfinite(low)) and np.all(np.isfinite(high))) \
+            or np.any(low > high):
+        raise InputError(f"si: state space bounds must be {nq} finite intervals, got {low.tolist()} .. {high.tolist()}")
+    return low - _BOUNDS_TOL, high + _BOUNDS_TOL
+
+
+def _inside(q, lh) -> bool:
+    """Every value of ``q`` (a list) within its (low, high) pair; False for NaN (comparisons fail)."""
+    for v, (lo, hi) in zip(q, lh):
+        if not lo <= v <= hi:
+            return False
+    return True
+
+
 class ProbabilisticValidityChecker(ob.StateValidityChecker):
     """Valid when ``model.collision_probability(q) <= p_max``.
 
-    Counters: ``n_calls`` (isValid calls = model calls = states evaluated). ``clearance(state)``
+    A state outside the space's bounds (read once here) or with a non-finite value is invalid; the
+    model is not asked. Counters: ``n_calls`` (isValid calls; model calls = states evaluated, except
+    for those out-of-bounds states). ``clearance(state)``
     returns, in order of preference: the model's ``clearance`` (a distance), minus its
     ``decision_function`` (classifier margin, positive on the free side), or ``p_max - p``.
     """
@@ -143,10 +179,15 @@ class ProbabilisticValidityChecker(ob.StateValidityChecker):
         self.model = _check_model(model)
         self.p_max = check_p_max(p_max)
         self.nq = int(si.getStateDimension())
+        self.low, self.high = space_bounds(si, self.nq)
+        self._lh = list(zip(self.low.tolist(), self.high.tolist()))
         self.n_calls = 0
 
     def probability(self, state) -> float:
+        """P(collision) of ``state``; 1.0 outside the bounds."""
         q = [state[i] for i in range(self.nq)]
+        if not _inside(q, self._lh):
+            return 1.0
         return float(self.model.collision_probability(np.array([q]))[0])
 
     # *rest: the trampoline also forwards isValid(state, dist) / isValid(state, dist, validState, ...)
@@ -154,10 +195,15 @@ class ProbabilisticValidityChecker(ob.StateValidityChecker):
     def isValid(self, state, *rest) -> bool:
         self.n_calls += 1
         q = [state[i] for i in range(self.nq)]
+        if not _inside(q, self._lh):
+            return False
         return bool(self.model.collision_probability(np.array([q]))[0] <= self.p_max)
 
     def clearance(self, state, *rest) -> float:
-        Q = np.array([[state[i] for i in range(self.nq)]])
+        q = [state[i] for i in range(self.nq)]
+        if not _inside(q, self._lh):
+            return -math.inf
+        Q = np.array([q])
         f = getattr(self.model, "clearance", None)
         if callable(f):
             return float(np.asarray(f(Q)).reshape(-1)[0])
@@ -184,6 +230,9 @@ class BatchedMotionValidator(ob.MotionValidator):
     sampling planner), a valid motion costs one extra call. ``stride=1``: a single batch. The verdict
     is the same either way.
 
+    A motion with an end outside the space's bounds or non-finite is invalid (no model call), and it
+    is never checked on fewer than ``ceil(|s2 - s1| / longest valid segment)`` states.
+
     Counters: ``n_motions``, ``n_invalid``, ``n_states`` (states evaluated), ``n_model_calls``.
     """
 
@@ -196,6 +245,8 @@ class BatchedMotionValidator(ob.MotionValidator):
         self.stride = int(stride)
         self._space = si.getStateSpace()  # not si: see the module notes (reference cycle)
         self.nq = int(si.getStateDimension())
+        self.low, self.high = space_bounds(si, self.nq)
+        self._lh = list(zip(self.low.tolist(), self.high.tolist()))
         self.n_motions = 0
         self.n_invalid = 0
         self.n_states = 0
@@ -206,10 +257,22 @@ class BatchedMotionValidator(ob.MotionValidator):
         self.n_motions = self.n_invalid = self.n_states = self.n_model_calls = 0
 
     def _segment(self, s1, s2):
+        """``(qa, qb, Q)``: the ends and the states to check, or ``Q = None`` when the motion is
+        invalid without a model call (an end out of bounds or non-finite, or too long to check)."""
         nq = self.nq
-        qa = np.array([s1[i] for i in range(nq)])
-        qb = np.array([s2[i] for i in range(nq)])
-        return qa, qb, segment_states(qa, qb, self._space.validSegmentCount(s1, s2))
+        a = [s1[i] for i in range(nq)]
+        b = [s2[i] for i in range(nq)]
+        qa, qb = np.array(a), np.array(b)
+        if not (_inside(a, self._lh) and _inside(b, self._lh)):
+            return qa, qb, None
+        n = int(self._space.validSegmentCount(s1, s2))
+        # validSegmentCount counts on OMPL's distance; never fewer states than the Euclidean length
+        # needs (it wraps to 0 on overflow), and never an unbounded batch
+        need = math.ceil(float(np.linalg.norm(qb - qa)) / self._space.getLongestValidSegmentLength() - 1e-9)
+        n = max(n, need, 1)
+        if n > MAX_MOTION_STATES:
+            return qa, qb, None
+        return qa, qb, segment_states(qa, qb, n)
 
     def _probabilities(self, Q) -> np.ndarray:
         self.n_model_calls += 1
@@ -249,7 +312,7 @@ class BatchedMotionValidator(ob.MotionValidator):
     def checkMotion(self, s1, s2, *rest) -> bool:
         self.n_motions += 1
         _, _, Q = self._segment(s1, s2)
-        ok = self._first_invalid(Q, exact_first=False) < 0
+        ok = Q is not None and self._first_invalid(Q, exact_first=False) < 0
         if not ok:
             self.n_invalid += 1
         return ok
@@ -262,6 +325,9 @@ class BatchedMotionValidator(ob.MotionValidator):
         """
         self.n_motions += 1
         qa, qb, Q = self._segment(s1, s2)
+        if Q is None:
+            self.n_invalid += 1
+            return False, qa, 0.0
         k = self._first_invalid(Q, exact_first=True)
         if k < 0:
             return True, qb, 1.0
@@ -271,6 +337,8 @@ class BatchedMotionValidator(ob.MotionValidator):
     def segment_risk(self, s1, s2) -> float:
         """Union bound on the probability that the motion collides: ``min(1, sum_j p_j)``."""
         _, _, Q = self._segment(s1, s2)
+        if Q is None:
+            return 1.0
         return float(min(1.0, self._probabilities(Q).sum()))
 
 
@@ -286,11 +354,15 @@ def path_risk(model, Q_path: np.ndarray, resolution: float, extent: float) -> fl
 
 def dense_path(Q_path, step: float) -> np.ndarray:
     """Waypoints (M, nq) interpolated so no two consecutive states are more than ``step`` apart."""
-    Q_path = np.asarray(Q_path, dtype=float)
-    if step <= 0:
+    from .validation import as_batch
+
+    Q_path = as_batch(Q_path, None, "Q_path")
+    if not (math.isfinite(step) and step > 0):
         raise InputError(f"step: expected a positive interpolation step, got {step}")
+    counts = np.maximum(1, np.ceil(np.linalg.norm(np.diff(Q_path, axis=0), axis=1) / step))
+    if counts.sum() > MAX_MOTION_STATES:
+        raise InputError(f"Q_path: {counts.sum():.3g} states at step {step}, more than {MAX_MOTION_STATES}")
     out = [Q_path[:1]]
-    for a, b in zip(Q_path[:-1], Q_path[1:]):
-        n = max(1, int(math.ceil(np.linalg.norm(b - a) / step)))
+    for a, b, n in zip(Q_path[:-1], Q_path[1:], counts.astype(int)):
         out.append(segment_states(a, b, n))
     return np.concatenate(out, axis=0)
