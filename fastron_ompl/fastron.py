@@ -21,6 +21,7 @@ import numpy as np
 from . import kernels
 from .errors import InputError
 from .features import apply_features
+from .validation import as_batch, check_width
 
 KERNELS = ("rbf", "rq")
 
@@ -103,7 +104,29 @@ class Fastron(ClassifierAnswers):
 
     # ------------------------------------------------------------------ helpers
     def _phi(self, Q) -> np.ndarray:
-        return apply_features(self.features, Q)
+        # identity features: a fitted model's queries need the support points' width
+        width = self.support_features_.shape[1] if self.features is None and hasattr(self, "support_features_") else None
+        return apply_features(self.features, Q, width)
+
+    def _features_of(self, Q, X) -> np.ndarray:
+        """Kernel inputs of a query: ``X`` (checked against the support set's width) or ``phi(Q)``."""
+        if X is None:
+            return self._phi(Q)
+        return check_width(X, self.support_features_.shape[1], "X")
+
+    @staticmethod
+    def _phi_input(Q, n=None, ncols=None) -> np.ndarray:
+        """The configurations kept with the training rows (support points remember them): a finite
+        (N, nq) batch, ``n`` rows when features ``X`` come with them; an empty batch is (0, nq)."""
+        if isinstance(Q, (list, tuple, np.ndarray)) and len(Q) == 0:
+            width = ncols if ncols is not None else (Q.shape[1] if isinstance(Q, np.ndarray) and Q.ndim == 2 else 0)
+            Q = np.zeros((0, width))
+        else:
+            Q = as_batch(Q, ncols, "Q", what="configuration values", rows="configurations",
+                         item="configuration value")
+        if n is not None and len(Q) != n:
+            raise InputError(f"Q: expected {n} configurations (one per feature row), got {len(Q)}")
+        return Q
 
     @staticmethod
     def _check_labels(y, n) -> np.ndarray:
@@ -123,8 +146,12 @@ class Fastron(ClassifierAnswers):
 
         ``X``: the features of ``Q`` when the caller already has them (skips the feature map).
         """
-        Q = np.asarray(Q, dtype=float)
-        X = self._phi(Q) if X is None else np.asarray(X, dtype=float)
+        if X is None:
+            Q = self._phi_input(Q)
+            X = apply_features(self.features, Q)     # a refit may change the width
+        else:
+            X = check_width(X, None, "X")
+            Q = self._phi_input(Q, len(X))
         y = self._check_labels(y, len(X))
         alpha = np.zeros(len(X))
         F = np.zeros(len(X))
@@ -140,16 +167,18 @@ class Fastron(ClassifierAnswers):
         """
         if not hasattr(self, "alpha_"):
             return self.fit(Q, y, X=X)
-        Q = np.asarray(Q, dtype=float)
+        nq = self.support_.shape[1]
         if X is not None:
-            Xn = np.asarray(X, dtype=float)
+            Xn = check_width(X, self.support_features_.shape[1], "X")
+            Q = self._phi_input(Q, len(Xn), nq)
         else:
+            Q = self._phi_input(Q, None, nq)
             Xn = self._phi(Q) if len(Q) else np.zeros((0, self.support_features_.shape[1]))
         yn = self._check_labels(y, len(Xn)) if len(Q) else np.zeros(0)
         ys = self.support_labels_.astype(float) if support_labels is None else \
             self._check_labels(support_labels, len(self.alpha_))
         Qm, Xm, ym = self._memory
-        QU = np.vstack([self.support_, Qm, Q.reshape(-1, self.support_.shape[1])])
+        QU = np.vstack([self.support_, Qm, Q])
         XU = np.vstack([self.support_features_, Xm, Xn])
         yU = np.concatenate([ys, ym, yn])
         alpha = np.concatenate([self.alpha_, np.zeros(len(Xm) + len(Xn))])
@@ -266,7 +295,7 @@ class Fastron(ClassifierAnswers):
         """Normalised margin ``F / (sum_j |alpha_j| k(q, s_j) + eps)`` in (-1, 1): near 0 where the
         support points around ``q`` disagree or are far away. Same sign as ``F``."""
         self._check_fitted()
-        X = self._phi(Q) if X is None else X
+        X = self._features_of(Q, X)
         if kernels.COMPILED and self.dtype == np.float32:
             F, M = self._compiled_decision(X, with_mass=True)
         else:
@@ -277,7 +306,7 @@ class Fastron(ClassifierAnswers):
     def decision_function(self, Q, X=None) -> np.ndarray:
         """F(q) = sum_j alpha_j k(q, s_j), batched over rows of Q; > 0 means collision."""
         self._check_fitted()
-        return self._decision_features(self._phi(Q) if X is None else X)
+        return self._decision_features(self._features_of(Q, X))
 
     threshold_ = None  # learned operating point on the margin (see set_operating_point); None: sign of F
 

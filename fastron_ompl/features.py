@@ -9,22 +9,31 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import InputError
+from .validation import as_batch
 
 
-def as_configurations(Q) -> np.ndarray:
-    """A batch (N, nq) of finite configurations from ``Q`` ((N, nq) or one (nq,) row)."""
-    Q = np.asarray(Q, dtype=float)
-    if Q.ndim == 1:
-        Q = Q[None, :]
-    if not np.all(np.isfinite(Q)):
-        raise InputError("Q: non-finite configuration value")
-    return Q
+def feature_robot(features):
+    """The robot a feature map reads configurations of (its joint count is the input width), or None."""
+    robot = getattr(features, "robot", None)
+    if robot is None and getattr(features, "parent", None) is not None:
+        robot = getattr(features.parent, "robot", None)      # a per-link model's column selection
+    return robot
 
 
-def apply_features(features, Q) -> np.ndarray:
-    """Kernel inputs of a configuration batch: ``features(Q)``, or ``Q`` itself when ``None``."""
-    Q = as_configurations(Q)
+def as_configurations(Q, features=None, ncols: int | None = None) -> np.ndarray:
+    """A batch (N, nq) of finite configurations from ``Q`` ((N, nq) or one (nq,) row), checked by
+    :func:`~fastron_ompl.validation.as_batch` against the width ``features`` read (its robot's
+    joint count) or ``ncols``."""
+    robot = feature_robot(features)
+    if robot is not None:
+        return robot.check_q(Q, "Q", check_limits=False)
+    return as_batch(Q, ncols, "Q", what="configuration values", rows="configurations", item="configuration value")
+
+
+def apply_features(features, Q, ncols: int | None = None) -> np.ndarray:
+    """Kernel inputs of a configuration batch: ``features(Q)``, or ``Q`` itself when ``None``
+    (``ncols``: the width then expected, e.g. a fitted model's support dimension)."""
+    Q = as_configurations(Q, features, ncols)
     return Q if features is None else features(Q)
 
 

@@ -88,7 +88,9 @@ class SignedDistanceGP:
 
     # ------------------------------------------------------------------ helpers
     def _phi(self, Q):
-        return apply_features(self.features, Q)
+        # identity features: once fitted, queries need the training width
+        width = self.X_.shape[1] if self.features is None and hasattr(self, "X_") else None
+        return apply_features(self.features, Q, width)
 
     def _k(self, A, B):
         return self.signal_std_ ** 2 * np.exp(-0.5 * _sqdist(A, B) / self.lengthscale_ ** 2)

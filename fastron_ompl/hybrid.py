@@ -42,9 +42,7 @@ class HybridChecker:
         return self
 
     def collides(self, Q) -> np.ndarray:
-        Q = np.asarray(Q, dtype=float)
-        if Q.ndim == 1:
-            Q = Q[None, :]
+        Q = self.checker.robot.check_q(Q, "Q", check_limits=False)
         F = self._centred_margin(Q)
         out = F > 0
         band = (F > self.lo) & (F < self.hi)

@@ -344,6 +344,12 @@ def decision(X: np.ndarray, ST: np.ndarray, a: np.ndarray, gamma: float, kind: s
     """
     if X.dtype != np.float32 or not X.flags.c_contiguous:
         X = np.ascontiguousarray(X, dtype=np.float32)
+    # the loops index D columns of X and M weights: never read past either
+    if X.ndim != 2 or ST.ndim != 2 or X.shape[1] != ST.shape[0] or a.shape != (ST.shape[1],):
+        from .errors import InputError
+
+        raise InputError(f"X: expected feature rows of width {ST.shape[0]} for {ST.shape[1]} support points "
+                         f"with {a.shape} weights, got shape {X.shape}")
     out = np.zeros(len(X), dtype=np.float32)
     mass = np.zeros(len(X) if with_mass else 1, dtype=np.float32)
     if len(a) and len(X):

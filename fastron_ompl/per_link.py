@@ -91,6 +91,7 @@ class PerLinkFastron(ClassifierAnswers):
         return Y
 
     def fit(self, Q, Y) -> "PerLinkFastron":
+        Q = self.robot.check_q(Q, "Q", check_limits=False)
         Y = self._check_Y(Y, len(Q))
         X = self.all_features(Q)
         for k in self.parts:
@@ -99,6 +100,7 @@ class PerLinkFastron(ClassifierAnswers):
 
     def update(self, Q, Y, support_labels=None) -> "PerLinkFastron":
         """Warm-start update; ``support_labels``: dict part -> labels of that part's support points."""
+        Q = Fastron._phi_input(Q, None, self.robot.nq)   # an empty batch is allowed here
         Y = self._check_Y(Y, len(Q))
         X = self.all_features(Q)
         for k in self.parts:

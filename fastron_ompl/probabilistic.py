@@ -61,6 +61,7 @@ from scipy.special import expit, log_ndtr, ndtr
 from .errors import InputError
 from .fastron import Fastron, kernel_matrix
 from .features import FKFeatures, JointFeatures
+from .validation import check_width
 
 LINKS = ("probit", "logistic")
 BIAS_KINDS = ("fixed", "random")
@@ -438,7 +439,7 @@ class ProbabilisticFastron:
                 raise InputError("model: has no support points")
             X, t = m.support_features_, 0.5 * (1.0 + m.support_labels_.astype(float))
         else:
-            X = self._phi(Q) if X is None else np.asarray(X, dtype=float)
+            X = self.model._features_of(Q, X)
             t = self._targets(targets, len(X))
         wts = np.ones(len(X)) if sample_weight is None else np.asarray(sample_weight, dtype=float).reshape(-1)
         if wts.size != len(X) or not np.all(np.isfinite(wts)) or np.any(wts < 0):
@@ -650,7 +651,7 @@ class ProbabilisticFastron:
         mu_j^2) Var[k_j]`` (moment matching; support points independent of each other and of ``w``).
         """
         self._check_fitted()
-        X = self._phi(Q) if X is None else np.asarray(X, dtype=float)
+        X = self._phi(Q) if X is None else check_width(X, self.support_features_.shape[1], "X")
         mu = np.empty(len(X))
         var = np.empty(len(X))
         w, Fv, sign, d = self.w_, self._var_factor, self._var_sign, self._var_diag
@@ -782,7 +783,7 @@ class SharedPosteriorStack:
 
     def collision_probability(self, X) -> np.ndarray:
         """(H, N) ``P(collision)`` of the feature rows ``X`` under every model."""
-        X = np.atleast_2d(np.asarray(X, dtype=float))
+        X = check_width(X, self.D, "X")
         H, M, r = self.H, self.M, self.r
         out = np.empty((H, len(X)))
         for s in range(0, len(X), self.rows):

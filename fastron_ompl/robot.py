@@ -14,6 +14,7 @@ import pinocchio as pin
 
 from . import kernels
 from .errors import InputError, SceneError
+from .validation import as_batch
 
 _AXES = {"X": np.array([1.0, 0, 0]), "Y": np.array([0, 1.0, 0]), "Z": np.array([0, 0, 1.0])}
 
@@ -137,15 +138,9 @@ class Robot:
     # ------------------------------------------------------------------ input checks
     def check_q(self, Q, name: str = "Q", check_limits: bool = True) -> np.ndarray:
         """Validate a batch of configurations: shape (N, nq) (or (nq,)), finite, inside the limits."""
-        Q = np.asarray(Q, dtype=float)
-        if Q.ndim == 1:
-            Q = Q[None, :]
-        if Q.ndim != 2 or Q.shape[1] != self.nq:
-            raise InputError(f"{name}: expected configurations with {self.nq} joint values "
-                             f"({', '.join(self.joint_names)}), got shape {Q.shape}")
-        if not np.all(np.isfinite(Q)):
-            row = int(np.flatnonzero(~np.all(np.isfinite(Q), axis=1))[0])
-            raise InputError(f"{name}[{row}]: non-finite joint value")
+        # shape, dtype and finiteness: the models' one helper (fastron_ompl.validation)
+        Q = as_batch(Q, self.nq, name, what=f"joint values ({', '.join(self.joint_names)})",
+                     rows="configurations", item="joint value")
         if check_limits:
             bad = (Q < self.lower - 1e-9) | (Q > self.upper + 1e-9)
             if bad.any():
@@ -171,9 +166,7 @@ class Robot:
     # ------------------------------------------------------------------ batched kinematics
     def joint_transforms(self, Q) -> tuple[np.ndarray, np.ndarray]:
         """World rotations (N, njoints, 3, 3) and origins (N, njoints, 3) of every joint frame."""
-        Q = np.asarray(Q, dtype=float)
-        if Q.ndim == 1:
-            Q = Q[None, :]
+        Q = self.check_q(Q, "Q", check_limits=False)   # the compiled loop indexes nq columns
         n = Q.shape[0]
         R = np.empty((n, self.njoints, 3, 3))
         t = np.empty((n, self.njoints, 3))

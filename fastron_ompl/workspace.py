@@ -267,10 +267,8 @@ class WorkspaceFastron(ClassifierAnswers):
     def _query(self, Q, stop_above: float) -> np.ndarray:
         """max over balls of the tabulated margin per configuration (a row stops above ``stop_above``)."""
         self._check_fitted()
-        Q = np.asarray(Q, dtype=float)
-        if Q.ndim == 1:
-            Q = Q[None, :]
-        if Q.ndim != 2 or Q.shape[1] != self.robot.nq or not kernels.COMPILED:
+        if not (type(Q) is np.ndarray and Q.dtype == np.float64 and Q.ndim == 2 and Q.shape[1] == self.robot.nq
+                and Q.flags.c_contiguous and kernels.COMPILED):
             Q = self.robot.check_q(Q, "Q", check_limits=False)
         if self.base_collides_:
             return np.ones(len(Q))

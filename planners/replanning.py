@@ -42,6 +42,7 @@ import numpy as np
 
 from fastron_ompl.errors import InputError
 from fastron_ompl.ompl_adapters import check_p_max
+from fastron_ompl.validation import as_batch
 
 from .spacetime import HorizonModel, path_times, predict_horizon, relative_motion, timed_dense_path
 
@@ -72,7 +73,7 @@ class AllUnsafe:
     """The stale-model answer: P(collision) = 1 for every configuration."""
 
     def collision_probability(self, Q) -> np.ndarray:
-        return np.ones(len(np.atleast_2d(Q)))
+        return np.ones(len(as_batch(Q, None, "Q")))
 
     def probability_at(self, Q, times) -> np.ndarray:
         return self.collision_probability(Q)

@@ -26,6 +26,7 @@ import time
 import numpy as np
 
 from fastron_ompl.errors import InputError
+from fastron_ompl.validation import as_batch
 
 __all__ = ["HorizonModel", "predict_horizon", "relative_motion", "path_times", "timed_dense_path"]
 
@@ -59,7 +60,7 @@ class HorizonModel:
         their Fastron, so the features of ``Q`` (forward kinematics) are computed once for all."""
         from fastron_ompl.probabilistic import ProbabilisticFastron
 
-        Q = np.atleast_2d(np.asarray(Q, dtype=float))
+        Q = as_batch(Q, None, "Q")   # width: each model checks its own
         feats: dict = {}
         out = []
         models = self.models
@@ -88,7 +89,7 @@ class HorizonModel:
     def probability_at(self, Q, times) -> np.ndarray:
         """P(collision) of ``Q[i]`` at absolute time ``times[i]``: the larger of the two horizon
         steps around it; before ``times[0]`` the current model; after the horizon the maximum."""
-        Q = np.atleast_2d(np.asarray(Q, dtype=float))
+        Q = as_batch(Q, None, "Q")   # width: each model checks its own
         tau = np.asarray(times, dtype=float).reshape(-1)
         if tau.size != len(Q):
             raise InputError(f"times: expected {len(Q)} times (one per state), got {tau.size}")
@@ -167,7 +168,7 @@ def relative_motion(world, t_obs: float, lead: float, h: float):
 def path_times(robot, Q, speed: float = 1.0) -> np.ndarray:
     """Arrival times (from 0) at the waypoints of ``Q`` (M, nq) when every segment is run with all
     joints synchronised and the slowest at ``speed`` times its velocity limit."""
-    Q = np.atleast_2d(np.asarray(Q, dtype=float))
+    Q = as_batch(Q, None, "Q")   # width: each model checks its own
     vmax = robot.speed_limits(speed)
     if len(Q) < 2:
         return np.zeros(len(Q))
@@ -180,7 +181,7 @@ def timed_dense_path(robot, Q, step: float, t0: float, speed: float = 1.0) -> tu
     robot is at each, starting at ``Q[0]`` at ``t0``."""
     from fastron_ompl.ompl_adapters import dense_path
 
-    Q = np.atleast_2d(np.asarray(Q, dtype=float))
+    Q = as_batch(Q, None, "Q")   # width: each model checks its own
     if len(Q) < 2:
         return Q.copy(), np.full(len(Q), float(t0))
     D = dense_path(Q, step)
