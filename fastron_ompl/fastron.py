@@ -90,6 +90,12 @@ class Fastron(ClassifierAnswers):
             raise InputError(f"kernel: expected one of {KERNELS}, got {kernel!r}")
         if not 0.0 < float(conflict_kernel) <= 1.0:
             raise InputError(f"conflict_kernel: expected a number in (0, 1], got {conflict_kernel!r}")
+        from .validation import check_setting
+
+        for name, v in (("gamma", gamma), ("beta", beta), ("max_updates", max_updates),
+                        ("max_support_points", max_support_points), ("memory", memory), ("chunk", chunk),
+                        ("cache_mb", cache_mb)):
+            check_setting(name, v, name)
         self.conflict_kernel = float(conflict_kernel)
         self.gamma = float(gamma)
         self.beta = float(beta)

@@ -58,6 +58,6 @@ def run(args) -> int:
     print(f"held-out ({args.test}): accuracy {ev['accuracy']:.4f}, collision recall {ev['recall']:.4f}, "
           f"specificity {ev['specificity']:.4f} (colliding share {ev['colliding_share']:.3f})")
     if args.out:
-        save_model(model, args.out)
+        save_model(model, args.out, scene=scene)
         print(f"model written to {args.out}")
     return 0

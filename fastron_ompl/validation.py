@@ -59,3 +59,86 @@ def _raise_nonfinite(A, name, item="value"):
 def check_width(X, ncols: int, name: str = "X") -> np.ndarray:
     """Feature rows passed in directly (``X=`` of the models): the same check as :func:`as_batch`."""
     return as_batch(X, ncols, name, what="features", item="feature")
+
+
+# ---------------------------------------------------------------------- physical bounds of settings
+#
+# name -> (low, high, kind): kind 'int' (an integer), 'num' (a finite number), 'open' (a number > low).
+# One table for the scene loader (model / sensor / tracker sections, SceneError) and the model files
+# (the same hyperparameters, InputError). The ranges are generous around every shipped scene; a
+# value outside them cannot give a usable model or a run that ends in reasonable time.
+SETTING_BOUNDS = {
+    # model (fastron_ompl.scene.ModelSettings, Fastron / PerLinkFastron / WorkspaceFastron params)
+    "gamma": (1e-4, 1e5, "num"),               # kernel width (joint units^-2, or 1/m^2)
+    "beta": (1.0, 1e6, "num"),                 # conditional bias: the collision target
+    "max_updates": (1, 10_000_000, "int"),
+    "max_support_points": (1, 1_000_000, "int"),
+    "conflict_kernel": (0.0, 1.0, "open"),
+    "memory": (0, 100_000_000, "int"),
+    "n_initial": (1, 2_000_000, "int"),
+    "allowance": (0, 2_000_000, "int"),
+    "rounds": (0, 10_000, "int"),
+    "sigma": (0.0, 10.0, "open"),              # normalised joint units
+    "exploration": (0.0, 1.0, "num"),
+    "ball_spacing": (1e-3, 1.0, "num"),        # m
+    "grid_spacing": (5e-3, 1.0, "num"),        # m
+    "label_margin": (0.0, 1.0, "num"),         # m
+    "recall": (0.0, 1.0, "num"),
+    "n_calibration": (0, 2_000_000, "int"),
+    "posterior_samples": (10, 1_000_000, "int"),
+    "max_points": (1, 10_000_000, "int"),
+    "random_state": (0, 2**32 - 1, "int"),
+    "chunk": (1, 10_000_000, "int"),
+    "cache_mb": (0.0, 1e6, "num"),
+    # sensor (fastron_ompl.scene.SensorSettings)
+    "sensor.rate": (1e-3, 1e4, "num"),         # Hz
+    "sensor.position_noise": (0.0, 10.0, "num"),   # m
+    "sensor.heading_noise": (0.0, 10.0, "num"),    # rad
+    "sensor.dropout": (0.0, 1.0, "num"),
+    "sensor.outlier": (0.0, 1.0, "num"),
+    "sensor.outlier_scale": (0.0, 1e3, "num"),     # m
+    # tracker (fastron_ompl.scene.TrackerSettings)
+    "tracker.rate": (1e-3, 1e4, "num"),        # Hz
+    "tracker.time_constant": (1e-3, 1e3, "num"),   # s
+    "tracker.speed_noise": (0.0, 1e3, "num"),
+    "tracker.heading_noise": (0.0, 1e3, "num"),
+    "tracker.altitude_noise": (0.0, 1e3, "num"),
+    "tracker.gate": (0.5, 1.0, "open_high"),   # a chi-square quantile < 1
+    "tracker.max_rejections": (1, 10_000, "int"),
+    "tracker.init_window": (1e-3, 100.0, "num"),   # s
+    "tracker.cv_accel_noise": (1e-6, 1e3, "num"),  # m/s^2
+}
+
+
+def describe_bounds(name: str) -> str:
+    lo, hi, kind = SETTING_BOUNDS[name]
+    if kind == "int":
+        return f"an integer in [{lo}, {hi}]"
+    if kind == "open":
+        return f"a number in ({lo:g}, {hi:g}]"
+    if kind == "open_high":
+        return f"a number in [{lo:g}, {hi:g})"
+    return f"a number in [{lo:g}, {hi:g}]"
+
+
+def check_setting(name: str, value, where: str, error=InputError):
+    """``value`` of setting ``name`` (a key of :data:`SETTING_BOUNDS`; other names must be plain
+    strings, booleans or null) inside its physical range, else ``error`` naming ``where``."""
+    b = SETTING_BOUNDS.get(name)
+    if b is None:
+        if value is not None and not isinstance(value, (str, bool)):
+            raise error(f"{where}: expected a string, true/false or null, got {value!r}")
+        return value
+    lo, hi, kind = b
+    if value is None:
+        return value                       # optional settings (None: taken from elsewhere)
+    ok = not isinstance(value, bool) and isinstance(value, (int, float, np.integer, np.floating))
+    if ok and kind == "int":
+        ok = float(value).is_integer() if isinstance(value, (float, np.floating)) and np.isfinite(value) else \
+            isinstance(value, (int, np.integer))
+    if ok:
+        v = float(value)
+        ok = np.isfinite(v) and (lo < v if kind == "open" else lo <= v) and (v < hi if kind == "open_high" else v <= hi)
+    if not ok:
+        raise error(f"{where}: expected {describe_bounds(name)}, got {value!r}")
+    return value

@@ -27,6 +27,7 @@ from .fastron import ClassifierAnswers, Fastron
 
 RADIUS_STEP = 5e-4   # ball radii are rounded up to this (m), so near-equal radii share a model
 _EPS = 1e-3          # the margin's eps (as in Fastron.margin)
+MAX_GRID_CELLS = 2e8  # all radii's grids together (float32: 0.8 GB)
 
 
 def ball_chain(robot, spacing: float):
@@ -142,6 +143,10 @@ class WorkspaceFastron(ClassifierAnswers):
             hi.append(np.max([b[1] for b in boxes], axis=0) + self.grid_spacing)
         self._grid_lo = np.array(lo)
         self._grid_shape = (np.ceil((np.array(hi) - self._grid_lo) / self.grid_spacing).astype(np.int64) + 1)
+        cells = float(np.prod(self._grid_shape.astype(float), axis=1).sum())
+        if cells > MAX_GRID_CELLS:
+            raise InputError(f"grid_spacing: {self.grid_spacing} m needs {cells:.3g} grid cells for this arm's reach, "
+                             f"more than {MAX_GRID_CELLS:.0e}; use a coarser grid")
 
     # ------------------------------------------------------------------ data
     def get_params(self) -> dict:

@@ -58,7 +58,7 @@ def get_model(scene, robot, gt, model_file, seed: int, quiet: bool = False, stre
     from fastron_ompl.active_learning import load_model, save_model, train_model
 
     if model_file is not None and Path(model_file).is_file():
-        return load_model(model_file, robot), f"loaded {model_file}", 0
+        return load_model(model_file, robot, scene=scene), f"loaded {model_file}", 0
     settings = scene.model
     total = settings.n_initial + 2 * 101 + settings.rounds * settings.allowance
     n0 = gt.n_checks
@@ -81,7 +81,7 @@ def get_model(scene, robot, gt, model_file, seed: int, quiet: bool = False, stre
     source = "trained"
     if model_file is not None:
         Path(model_file).parent.mkdir(parents=True, exist_ok=True)
-        save_model(model, model_file, settings)
+        save_model(model, model_file, settings, scene=scene)
         source = f"trained, saved to {model_file}"
     return model, source, gt.n_checks - n0
 

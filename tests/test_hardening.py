@@ -192,3 +192,171 @@ def test_horizon_and_handle_validate(planar2_models):
             h.probability_at(bad, [0.0])
     with pytest.raises(InputError):
         AllUnsafe().collision_probability("abc")
+
+
+# ---------------------------------------------------------------- finding 3: models that never predict a collision
+
+def _saved(model, tmp_path, name="m.npz", **kw):
+    from fastron_ompl.active_learning import save_model
+
+    path = tmp_path / name
+    save_model(model, path, **kw)
+    with np.load(path) as z:
+        return path, {k: z[k] for k in z.files}
+
+
+def _rewrite(path, data, meta=None):
+    import json
+
+    if meta is not None:
+        data = dict(data, meta=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8))
+    with open(path, "wb") as fh:
+        np.savez(fh, **data)
+
+
+def _meta(data):
+    import json
+
+    return json.loads(bytes(data["meta"]).decode())
+
+
+@pytest.mark.parametrize("field,value", [("alpha", np.nan), ("gamma", float("nan")), ("threshold", float("nan")),
+                                         ("gamma", 1e30), ("beta", 0.0), ("empty", None), ("all_free", None)])
+def test_degenerate_model_file_is_refused(planar2, planar2_models, tmp_path, field, value):
+    from fastron_ompl.active_learning import load_model
+
+    scene, robot, gt = planar2
+    path, data = _saved(planar2_models["fk"], tmp_path)
+    meta = _meta(data)
+    if field == "alpha":
+        data["alpha_0"] = data["alpha_0"].copy()
+        data["alpha_0"][3] = value
+    elif field == "threshold":
+        meta["threshold"] = value
+    elif field == "empty":
+        for k in ("support_0", "alpha_0", "labels_0"):
+            data[k] = data[k][:0]
+    elif field == "all_free":
+        data["alpha_0"] = -np.abs(data["alpha_0"])
+    else:
+        meta["parts"][0]["params"][field] = value
+    _rewrite(path, data, meta)
+    with pytest.raises(InputError, match=str(path)):
+        load_model(path, robot)
+
+
+def test_model_for_another_scene_is_refused(planar4, tmp_path):
+    from fastron_ompl.active_learning import load_model
+    from fastron_ompl.scene import load_scene, scenes_dir
+
+    scene, robot, gt = planar4
+    crossing = load_scene(scenes_dir() / "planar_4dof_crossing.yaml")
+    Q = robot.sample_uniform(400, np.random.default_rng(0))
+    m = Fastron(gamma=10.0, features=FKFeatures(robot)).fit(Q, gt.labels(Q))
+    path, _ = _saved(m, tmp_path, scene=crossing)
+    assert load_model(path, robot, scene=crossing).n_support_ == m.n_support_
+    with pytest.raises(InputError, match=r"model trained for planar_4dof_crossing .*scene is planar_4dof"):
+        load_model(path, robot, scene=scene)
+
+
+def test_model_for_another_robot_is_refused(planar2, planar4, planar2_models, tmp_path):
+    from fastron_ompl.active_learning import load_model
+
+    path, data = _saved(planar2_models["fk"], tmp_path)
+    with pytest.raises(InputError, match="joints"):
+        load_model(path, planar4[1])
+    meta = _meta(data)
+    meta["robot"]["upper"][0] += 0.5
+    _rewrite(path, data, meta)
+    with pytest.raises(InputError, match="joint limits"):
+        load_model(path, planar2[1])
+
+
+@pytest.mark.parametrize("gamma,beta", [(1e30, 100.0), (30.0, 1e300)])
+def test_fit_with_zero_training_recall_raises(planar2, gamma, beta):
+    """Settings the scene loader allows are checked by the fit itself: here the constructor bounds
+    refuse gamma 1e30 / beta 1e300 (train reported recall 0 and went on)."""
+    scene, robot, gt = planar2
+    settings = dataclasses.replace(scene.model, gamma=gamma, beta=beta, n_initial=300, rounds=0)
+    with pytest.raises(InputError, match="gamma|beta"):
+        train_model(settings, robot, gt, np.random.default_rng(0))
+
+
+def test_zero_recall_check(planar2, planar2_models):
+    from fastron_ompl.active_learning import check_training_recall
+
+    scene, robot, gt = planar2
+    Q = robot.sample_uniform(500, np.random.default_rng(3))
+    y = gt.labels(Q)
+    assert check_training_recall(planar2_models["fk"], Q, y) > 0.5
+    never = Fastron(gamma=30.0, features=FKFeatures(robot)).fit(Q[y < 0][:50], y[y < 0][:50])   # no collision seen
+    with pytest.raises(InputError, match="recall 0"):
+        check_training_recall(never, Q, y)
+
+
+@pytest.mark.parametrize("case", ["not-npz", "npy", "truncated", "no-meta", "bad-json", "meta-list", "no-alpha",
+                                  "pickle", "bad-type", "labels", "bad-key"])
+def test_malformed_model_files(planar2, planar2_models, tmp_path, case):
+    from fastron_ompl.active_learning import load_model
+
+    scene, robot, gt = planar2
+    path, data = _saved(planar2_models["fk"], tmp_path)
+    meta = _meta(data)
+    if case == "not-npz":
+        path.write_bytes(b"\x00\xffnot a zip" * 10)
+    elif case == "npy":
+        np.save(open(path, "wb"), np.zeros(3))
+    elif case == "truncated":
+        path.write_bytes(path.read_bytes()[:200])
+    elif case == "no-meta":
+        del data["meta"]
+        _rewrite(path, data)
+    elif case == "bad-json":
+        _rewrite(path, dict(data, meta=np.frombuffer(b"{not json", dtype=np.uint8)))
+    elif case == "meta-list":
+        _rewrite(path, data, [1, 2])
+    elif case == "no-alpha":
+        del data["alpha_0"]
+        _rewrite(path, data)
+    elif case == "pickle":
+        _rewrite(path, dict(data, alpha_0=np.array([object()] * len(data["alpha_0"]))))
+    elif case == "bad-type":
+        meta["type"] = ["Fastron"]
+        _rewrite(path, data, meta)
+    elif case == "labels":
+        data["labels_0"] = np.zeros_like(data["labels_0"])
+        _rewrite(path, data)
+    elif case == "bad-key":
+        meta["parts"][0]["params"]["gamma"] = "wide"
+        _rewrite(path, data, meta)
+    with pytest.raises(InputError, match=str(path)):
+        load_model(path, robot)
+
+
+def test_model_files_round_trip(planar2, planar2_models, panda_workspace_small, tmp_path):
+    """What the repo writes still loads (every model kind), with and without a scene."""
+    from fastron_ompl.active_learning import load_model
+
+    scene, robot, gt = planar2
+    Q = robot.sample_uniform(200, np.random.default_rng(5))
+    for kind in ("fk", "per_link"):
+        path, _ = _saved(planar2_models[kind], tmp_path, f"{kind}.npz", scene=scene)
+        back = load_model(path, robot, scene=scene)
+        assert np.array_equal(back.collides(Q), planar2_models[kind].collides(Q))
+    probot, wmodel = panda_workspace_small
+    path, _ = _saved(wmodel, tmp_path, "ws.npz")
+    Qp = probot.sample_uniform(100, np.random.default_rng(6))
+    assert np.array_equal(load_model(path, probot).collides(Qp), wmodel.collides(Qp))
+
+
+def test_format_1_files_still_load(planar2, planar2_models, tmp_path):
+    from fastron_ompl.active_learning import load_model
+
+    scene, robot, gt = planar2
+    path, data = _saved(planar2_models["fk"], tmp_path)
+    meta = _meta(data)
+    for k in ("format", "robot", "scene"):
+        meta.pop(k, None)
+    _rewrite(path, data, meta)
+    Q = robot.sample_uniform(100, np.random.default_rng(7))
+    assert np.array_equal(load_model(path, robot, scene=scene).collides(Q), planar2_models["fk"].collides(Q))
