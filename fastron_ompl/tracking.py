@@ -28,9 +28,19 @@ up to ``T`` and returns per step the pose mean and covariance of ``[x, y, z, yaw
 
 Observations: ``None`` (missing frame) predicts only; outliers are gated by the normalised
 innovation squared ``NIS = nu^T S^-1 nu`` against the chi-square quantile ``gate`` and recorded in
-``rejected``; after ``max_rejections`` consecutive rejections the track restarts. Bad observations
-(NaN, wrong shape, time going backwards) raise :class:`InputError` naming the field and leave the
-filter unchanged.
+``rejected`` (a non-finite NIS is a rejection too); after ``max_rejections`` consecutive rejections
+the track restarts from the observations that follow (never from the gated ones: a new track needs
+``init_window`` seconds of mutually consistent observations). Bad observations (NaN, wrong shape,
+beyond :data:`MAX_COORDINATE`, time going backwards or beyond :data:`MAX_TIME`) raise
+:class:`InputError` naming the field and leave the filter unchanged.
+
+Robustness: the covariance is kept symmetric positive definite (after every predict and update a
+matrix whose Cholesky factor fails is symmetrised and its eigenvalues floored, a PSD repair); a
+track without an accepted observation for :data:`MAX_COAST` seconds is *lost* -- it re-initialises
+from new observations and meanwhile answers the last estimate with a covariance growing at
+``UNKNOWN_SPEED`` (inflated), so a long gap or a jump in time costs O(1), not one predict step per
+``T_s``; prediction horizons are bounded (``dt > 0``, at most :data:`MAX_PREDICTION` seconds and
+:data:`MAX_HORIZON_STEPS` steps) with an error naming the argument.
 
 :class:`ConstantVelocityKF` is the baseline: filterpy ``KalmanFilter`` on ``[x, vx, y, vy, z, vz]``
 with white-noise acceleration, same observations, gating and initialisation.
@@ -62,6 +72,26 @@ MIN_POSITION_NOISE = 1e-3        # m: floor on the filter's R (a noise-free sens
 MIN_HEADING_NOISE = 1e-3         # rad
 NUMERICAL_FLOOR = 1e-10          # per-second variance added to non-setpoint states (keeps P > 0)
 UNKNOWN_SPEED = 1.0              # m/s: covariance growth of a track that has not started yet
+MAX_COAST = 5.0                  # s without an accepted observation after which a track is lost (restarts)
+MAX_TIME = 1e9                   # s: observation / query times beyond +-this are refused
+MAX_COORDINATE = 1e6             # m (and rad for yaw): observations beyond this are refused
+MAX_PREDICTION = 600.0           # s: estimates and horizons at most this far ahead of the filter
+MAX_HORIZON_STEPS = 100_000      # predict steps per horizon
+PSD_FLOOR = 1e-12                # eigenvalue floor of the PSD repair
+
+
+def repair_covariance(P: np.ndarray) -> np.ndarray:
+    """``P`` if it is symmetric positive definite (its Cholesky factor exists), else the nearest
+    such matrix by symmetrising and flooring the eigenvalues (relative to the largest)."""
+    try:
+        np.linalg.cholesky(P)
+        return P
+    except np.linalg.LinAlgError:
+        pass
+    S = 0.5 * (P + P.T)
+    w, V = np.linalg.eigh(S)
+    floor = max(PSD_FLOOR, PSD_FLOOR * float(np.max(np.abs(w))))
+    return (V * np.maximum(w, floor)) @ V.T
 
 
 # ----------------------------------------------------------------------------- model (eq. 16-20)
@@ -207,6 +237,12 @@ class TrackConfig:
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise InputError(f"tracker.{name}: must be a finite number > 0, got {v}")
+        from .validation import check_setting
+
+        # bounded rates and time constants: a filter step of 1e-300 s would never reach the next frame
+        check_setting("tracker.rate", self.rate, "tracker.rate")
+        check_setting("sensor.rate", self.obs_rate, "tracker.obs_rate")
+        check_setting("tracker.time_constant", self.time_constant, "tracker.time_constant")
         if not 0.0 < self.gate < 1.0:
             raise InputError(f"tracker.gate: must be a probability in (0, 1), got {self.gate}")
         if not self.init_window >= 0:
@@ -335,6 +371,9 @@ class _Track:
         self.restarts: list[float] = []
         self.missing = 0
         self.updates = 0
+        self._t_seen: float | None = None     # time of the last accepted observation (or of the start)
+        self._last_seen = None                # (t, observation-like vector) answered while lost
+        self._t_lost: float | None = None     # when the track was lost (time cannot go back before it)
 
     _can_use_heading = True
 
@@ -366,7 +405,9 @@ class _Track:
             raise InputError(f"{self.name}: observation.t: expected a number, got {t!r}") from None
         if not np.isfinite(t):
             raise InputError(f"{self.name}: observation.t: non-finite time {t}")
-        last = self.t if self.initialized else (self._buffer[-1][0] if self._buffer else None)
+        if abs(t) > MAX_TIME:
+            raise InputError(f"{self.name}: observation.t: {t} s is outside [-{MAX_TIME:g}, {MAX_TIME:g}] s")
+        last = self.t if self.initialized else (self._buffer[-1][0] if self._buffer else self._t_lost)
         if last is not None and t < last - 1e-12:
             raise InputError(f"{self.name}: observation.t: {t} is before the track's time {last}")
         if z is None:
@@ -384,6 +425,10 @@ class _Track:
         bad = np.flatnonzero(~np.isfinite(arr))
         if bad.size:
             raise InputError(f"{self.name}: observation.{OBS_NAMES[bad[0]]}: non-finite value {arr[bad[0]]}")
+        bad = np.flatnonzero(np.abs(arr) > MAX_COORDINATE)
+        if bad.size:
+            raise InputError(f"{self.name}: observation.{OBS_NAMES[bad[0]]}: {arr[bad[0]]} is beyond "
+                             f"+-{MAX_COORDINATE:g} (m, rad)")
         return t, arr
 
     # ---- main entry point
@@ -395,6 +440,8 @@ class _Track:
         it was gated out, ``None`` if there was nothing to fuse (missing, or track not started).
         """
         t, z = self._check(t, z)
+        if self.initialized and t - self._t_seen > MAX_COAST:
+            self._lose(t)                     # a long gap: re-initialise rather than coast through it
         if not self.initialized:
             if z is not None:
                 self._buffer.append((t, z))
@@ -405,8 +452,12 @@ class _Track:
             self.missing += 1
             return None
         saved = self._get()
-        nis = self._update(z[:self.dim_z])
-        if nis > self.gate_threshold:
+        with np.errstate(all="ignore"):
+            nis = self._update(z[:self.dim_z])
+        # a NaN NIS compares False with the gate: reject it explicitly, and any update that left the
+        # state non-finite
+        if not (np.isfinite(nis) and nis <= self.gate_threshold and np.all(np.isfinite(self._get()[0]))
+                and np.all(np.isfinite(self._get()[1]))):
             self._set(saved)
             self.rejected.append(Rejection(t, z.copy(), nis, self.gate_threshold))
             self._rejections_in_a_row += 1
@@ -414,6 +465,7 @@ class _Track:
                 self._restart(t, z)
             return False
         self._rejections_in_a_row = 0
+        self._t_seen = t
         self.updates += 1
         self.nis_log.append((t, nis))
         if self.obs_dim == 4 and not self.use_heading:
@@ -424,9 +476,20 @@ class _Track:
         return True
 
     def _restart(self, t, z):
+        """After ``max_rejections`` gated observations in a row: start again from the observations
+        that follow (the gated ones, ``z`` included, are not used: they may all be outliers)."""
+        self._lose(t)
+
+    def _lose(self, t):
+        """Drop the filter state; until a new track starts, answer the last estimate with a
+        covariance growing at ``UNKNOWN_SPEED`` from the last accepted observation's time."""
+        m, _ = self._pose(*self._get()[:2])
+        t_seen = self._t_seen if self._t_seen is not None else self.t
+        self._last_seen = (float(t_seen), m[:self.obs_dim].copy())
         self.initialized = False
+        self._t_lost = t
         self.restarts.append(t)
-        self._buffer = [(t, z)]
+        self._buffer = []
         self._rejections_in_a_row = 0
 
     def _advance(self, t):
@@ -498,6 +561,7 @@ class _Track:
         self.t = float(ts[-1])
         self._init_state(pos, cov_pv, vel, yaw_obs)
         self.initialized = True
+        self._t_seen = self.t
         self._buffer = []
         self._record()
 
@@ -519,8 +583,12 @@ class _Track:
         Inside the filtered history this interpolates the filtered estimates (case f_P <= f_O; with
         f_P > f_O every f_P tick is a filter step); after the last filter step it predicts.
         """
+        t = _check_query_time(t, self.name)
         if not self.initialized:
             return self._unstarted(t)
+        if t - self.t > MAX_PREDICTION:
+            raise InputError(f"{self.name}: t: {t} s is {t - self.t:.3g} s after the track's last step; "
+                             f"estimates reach at most {MAX_PREDICTION:g} s ahead")
         if t <= self.t + 1e-12:
             if t < self.times[0] - 1e-12:
                 raise InputError(f"{self.name}: t: {t} is before the track started ({self.times[0]})")
@@ -536,9 +604,12 @@ class _Track:
         return h.means[-1], h.covs[-1]
 
     def _unstarted(self, t):
-        if not self._buffer:
+        if self._buffer:
+            t0, z = self._buffer[-1]
+        elif self._last_seen is not None:   # a lost track: its last estimate
+            t0, z = self._last_seen
+        else:
             raise InputError(f"{self.name}: no observation yet")
-        t0, z = self._buffer[-1]
         yaw, vy = (float(z[3]), self.config.heading_noise ** 2) if self.obs_dim == 4 else self._fixed_yaw()
         cov = np.diag([self.R[0, 0]] * 3 + [vy])
         cov[:3, :3] += np.eye(3) * (UNKNOWN_SPEED * max(t - t0, self.config.init_window)) ** 2
@@ -552,12 +623,9 @@ class _Track:
         ``init_window`` seconds of observations) the last observation is held with a covariance
         growing at ``UNKNOWN_SPEED``.
         """
-        if not (np.isfinite(T) and T > 0):
-            raise InputError(f"T: horizon must be a finite number > 0, got {T}")
-        dt = 1.0 / self.config.rate if dt is None else float(dt)
-        n = max(1, int(np.ceil(T / dt - 1e-9)))
+        T, dt, n = check_horizon(T, dt, self.config.rate)
         if not self.initialized:
-            t0 = self._buffer[-1][0] if self._buffer else 0.0
+            t0 = self._buffer[-1][0] if self._buffer else (self._last_seen[0] if self._last_seen else 0.0)
             times = t0 + dt * np.arange(1, n + 1)
             mc = [self._unstarted(t) for t in times]
             return Horizon(times, np.array([m for m, _ in mc]), np.array([c for _, c in mc]))
@@ -584,6 +652,34 @@ class _Track:
     @property
     def P(self):
         return self._get()[1]
+
+
+def _check_query_time(t, name):
+    try:
+        t = float(t)
+    except (TypeError, ValueError):
+        raise InputError(f"{name}: t: expected a number, got {t!r}") from None
+    if not (np.isfinite(t) and abs(t) <= MAX_TIME):
+        raise InputError(f"{name}: t: expected a finite time within +-{MAX_TIME:g} s, got {t}")
+    return t
+
+
+def check_horizon(T, dt, rate: float) -> tuple[float, float, int]:
+    """``(T, dt, steps)`` of a prediction horizon: ``0 < T <= MAX_PREDICTION``, ``dt > 0`` (default
+    ``1 / rate``), at most ``MAX_HORIZON_STEPS`` steps; else InputError naming the argument."""
+    try:
+        T = float(T)
+        dt = 1.0 / rate if dt is None else float(dt)
+    except (TypeError, ValueError):
+        raise InputError(f"T, dt: expected numbers, got {T!r}, {dt!r}") from None
+    if not (np.isfinite(T) and 0 < T <= MAX_PREDICTION):
+        raise InputError(f"T: horizon must be a number in (0, {MAX_PREDICTION:g}] s, got {T}")
+    if not (np.isfinite(dt) and dt > 0):
+        raise InputError(f"dt: horizon step must be a finite number > 0, got {dt}")
+    n = max(1, int(np.ceil(T / dt - 1e-9)))
+    if n > MAX_HORIZON_STEPS:
+        raise InputError(f"dt: {T} s at steps of {dt} s is {n} steps, more than {MAX_HORIZON_STEPS}")
+    return T, dt, n
 
 
 def _speed_heading(vel, cov_v):
@@ -664,7 +760,8 @@ class ObstacleUKF(_Track):
         Cu[:3, :3] = np.eye(3) * var_p
         Cu[3:5, 3:5] = C
         Cxy_v = np.eye(2) * cov_pv_                       # cov([px, py], [vx, vy])
-        Cu[0:2, 3:5] = Cxy_v @ J.T
+        # the linearisation J is meaningless at (near) zero speed, where C is replaced: no cross term
+        Cu[0:2, 3:5] = Cxy_v @ J.T if s >= 1e-6 else 0.0
         Cu[3:5, 0:2] = Cu[0:2, 3:5].T
         if yaw_obs is not None and self.use_heading:
             last, _, _ = yaw_obs
@@ -682,17 +779,21 @@ class ObstacleUKF(_Track):
         P = M @ Cu @ M.T + np.diag(gap) + np.diag(np.full(DIM_X, NUMERICAL_FLOOR))
         x = np.array([s, psi, pos[2], s, psi, pos[2], pos[0], pos[1]])
         self.ukf.x = x
-        self.ukf.P = 0.5 * (P + P.T)
+        # the capped heading variance (see _speed_heading) can leave the cross terms too large
+        self.ukf.P = repair_covariance(0.5 * (P + P.T))
         self.ukf.x_post, self.ukf.P_post = x.copy(), self.ukf.P.copy()
 
     def _predict(self, dt):
         """Prediction step (eq. 25-28) over ``dt``."""
         self.ukf.Q = self.Q(dt)
         self.ukf.predict(dt=dt)
+        self.ukf.P = repair_covariance(self.ukf.P)
 
     def _update(self, z):
         """Update step (eq. 29-35); returns the NIS ``nu^T S^-1 nu``."""
         self.ukf.update(z)
+        if np.all(np.isfinite(self.ukf.P)):
+            self.ukf.P = repair_covariance(self.ukf.P)
         nu = self.ukf.y
         return float(nu @ self.ukf.SI @ nu)
 
@@ -751,9 +852,12 @@ class ConstantVelocityKF(_Track):
 
     def _predict(self, dt):
         self.kf.predict(F=self.F(dt), Q=self.Q(dt))
+        self.kf.P = repair_covariance(self.kf.P)
 
     def _update(self, z):
         self.kf.update(z)
+        if np.all(np.isfinite(self.kf.P)):
+            self.kf.P = repair_covariance(self.kf.P)
         nu = self.kf.y
         return float(nu @ self.kf.SI @ nu)
 
@@ -829,6 +933,8 @@ class SceneTracker:
 
     def predict_horizon(self, T: float, dt: float | None = None) -> dict:
         """name -> :class:`Horizon` for every obstacle (static ones: fixed pose, zero covariance)."""
+        rate = getattr(getattr(self.scene, "tracker", None), "rate", 10.0)
+        T, dt_checked, _ = check_horizon(T, dt, rate)
         out = {name: tr.predict_horizon(T, dt) for name, tr in self.tracks.items()}
         ref = next(iter(out.values()), None)
         for o in self.scene.obstacles:

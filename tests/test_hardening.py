@@ -360,3 +360,168 @@ def test_format_1_files_still_load(planar2, planar2_models, tmp_path):
     _rewrite(path, data, meta)
     Q = robot.sample_uniform(100, np.random.default_rng(7))
     assert np.array_equal(load_model(path, robot, scene=scene).collides(Q), planar2_models["fk"].collides(Q))
+
+
+# ---------------------------------------------------------------- finding 4: the tracker (UKF, CV-KF)
+
+MANOEUVRE = {"type": "setpoint", "speed": 0.4, "heading": 0.3, "time_constant": 0.5, "speed_noise": 0.1,
+             "heading_noise": 0.6, "altitude_noise": 0.02, "speed_limits": [0.0, 1.5]}
+
+
+def _tracker(method="ukf", heading=False, seconds=2.0):
+    from fastron_ompl.scene import scene_from_dict, scenes_dir
+    from fastron_ompl.sensor import SimulatedSensor, sensor_rng
+    from fastron_ompl.tracking import SceneTracker
+
+    sensor = {"rate": 10, "position_noise": 0.02}
+    if heading:
+        sensor["heading_noise"] = 0.05
+    scene = scene_from_dict({"seed": 1, "robot": {"urdf": "planar_2dof.urdf"},
+                             "obstacles": [{"name": "obs", "shape": "sphere", "radius": 0.1, "position": [0, 0, 0.2],
+                                            "motion": dict(MANOEUVRE, yaw_follows_heading=heading)}],
+                             "problem": {"start": [0.0, 0.0], "goal": [1.0, 1.0]}, "sensor": sensor},
+                            scenes_dir() / "test_scene.yaml")
+    frames = SimulatedSensor.from_scene(scene, rng=sensor_rng(1)).frames(seconds)
+    return scene, SceneTracker(scene, method=method).run(frames).tracks["obs"]
+
+
+def _pd(P):
+    return np.allclose(P, P.T) and np.linalg.eigvalsh(0.5 * (P + P.T)).min() > 0
+
+
+def _truth(scene, t):
+    return scene.obstacles[0].pose(t)[:3, 3]
+
+
+@pytest.mark.parametrize("method", ["ukf", "cv"])
+def test_long_missing_stretch_keeps_covariance_pd_and_recovers(method):
+    scene, tr = _tracker(method)
+    t = tr.t
+    for _ in range(250):                 # 25 s of missing frames
+        t += 0.1
+        tr.step(t, None)
+    for _ in range(30):
+        t += 0.1
+        tr.step(t, _truth(scene, t))
+        if tr.initialized:
+            assert _pd(tr.P)
+    assert tr.initialized and tr.restarts
+    assert np.linalg.norm(tr.estimate(t)[0][:3] - _truth(scene, t)) < 0.2
+
+
+@pytest.mark.parametrize("method", ["ukf", "cv"])
+def test_one_long_gap_reinitialises_with_inflated_covariance(method):
+    scene, tr = _tracker(method)
+    t0 = tr.t
+    P0 = tr.estimate(t0)[1]
+    t = t0 + 100.0
+    assert tr.step(t, _truth(scene, t)) is None          # not fused into a 100 s prediction: a restart
+    m, C = tr.estimate(t)
+    assert np.trace(C[:3, :3]) > 100 * np.trace(P0[:3, :3])   # inflated
+    for _ in range(20):
+        t += 0.1
+        tr.step(t, _truth(scene, t))
+    assert tr.initialized and _pd(tr.P)
+    assert np.linalg.norm(tr.estimate(t)[0][:3] - _truth(scene, t)) < 0.2
+
+
+def test_restart_is_not_initialised_from_the_gated_outliers():
+    scene, tr = _tracker()
+    t = tr.t
+    for _ in range(tr.config.max_rejections):
+        t += 0.1
+        assert tr.step(t, [1e5, 1e5, 0.0]) is False
+    assert tr.restarts and not tr.initialized
+    # the gated outliers are not part of the new track: it starts from what follows
+    for _ in range(12):
+        t += 0.1
+        tr.step(t, _truth(scene, t))
+    assert tr.initialized and _pd(tr.P)
+    assert np.linalg.norm(tr.estimate(t)[0][:3] - _truth(scene, t)) < 0.2
+
+
+def test_twelve_far_outliers_never_raise():
+    scene, tr = _tracker()
+    t = tr.t
+    for _ in range(12):
+        t += 0.1
+        tr.step(t, [1e6, 1e6, 0.0])
+    for _ in range(40):
+        t += 0.1
+        tr.step(t, _truth(scene, t))
+        if tr.initialized:
+            assert _pd(tr.P)
+    assert np.linalg.norm(tr.estimate(t)[0][:3] - _truth(scene, t)) < 0.2
+
+
+@pytest.mark.parametrize("heading", [False, True])
+def test_huge_or_nan_nis_observation_is_not_fused(heading):
+    scene, tr = _tracker(heading=heading)
+    x, P = tr.x.copy(), tr.P.copy()
+    with pytest.raises(InputError, match="observation"):
+        tr.step(tr.t + 0.1, [1e308] * (4 if heading else 3))
+    np.testing.assert_array_equal(tr.x, x)
+    np.testing.assert_array_equal(tr.P, P)
+
+
+def test_nan_nis_is_a_rejection(monkeypatch):
+    scene, tr = _tracker()
+    x = tr.x.copy()
+    monkeypatch.setattr(tr, "_update", lambda z: float("nan"))
+    assert tr.step(tr.t + 0.1, _truth(scene, tr.t + 0.1)) is False
+    assert tr.rejected and np.isnan(tr.rejected[-1].nis)
+
+
+@pytest.mark.parametrize("method", ["ukf", "cv"])
+@pytest.mark.parametrize("dt", [0.0, -0.1, float("nan"), float("inf")])
+def test_horizon_step_must_be_positive(method, dt):
+    scene, tr = _tracker(method)
+    with pytest.raises(InputError, match="dt"):
+        tr.predict_horizon(1.0, dt=dt)
+
+
+def test_covariance_repair():
+    from fastron_ompl.tracking import repair_covariance
+
+    P = np.diag([1.0, 2.0, 3.0])
+    assert repair_covariance(P) is P                      # a valid covariance is left as it is
+    bad = np.array([[1.0, 2.0], [2.0, 1.0]])              # eigenvalues 3, -1
+    fixed = repair_covariance(bad)
+    assert _pd(fixed) and np.allclose(fixed, fixed.T)
+
+
+# ---------------------------------------------------------------- finding 5: hangs (tracker part)
+
+def _fast(fn, limit=5.0):
+    import time
+
+    t0 = time.perf_counter()
+    out = fn()
+    assert time.perf_counter() - t0 < limit    # a hang shows up as minutes, not as a ratio
+    return out
+
+
+def test_step_far_in_the_future_does_not_loop():
+    scene, tr = _tracker()
+    _fast(lambda: tr.step(tr.t + 1e4, None))
+    _fast(lambda: tr.step(tr.t + 1e4 + 1e4, [0.0, 0.0, 0.2]) if not tr.initialized else None)
+    with pytest.raises(InputError, match="observation.t"):
+        tr.step(1e300, None)
+
+
+def test_far_estimates_and_horizons_are_refused():
+    scene, tr = _tracker()
+    with pytest.raises(InputError, match="t"):
+        tr.estimate(tr.t + 1e9)
+    with pytest.raises(InputError, match="T"):
+        tr.predict_horizon(1e9)
+    with pytest.raises(InputError, match="dt"):
+        tr.predict_horizon(500.0, dt=1e-6)
+
+
+@pytest.mark.parametrize("key,value", [("rate", 1e300), ("time_constant", 1e-300)])
+def test_tracker_rates_are_bounded(key, value):
+    from fastron_ompl.tracking import TrackConfig
+
+    with pytest.raises(InputError, match=key):
+        TrackConfig(**{key: value})
