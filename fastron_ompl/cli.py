@@ -36,9 +36,27 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(runners[args.command](args) or 0)
-    except (SceneError, InputError) as e:
-        print(f"fastron-ompl {args.command}: error: {e}", file=sys.stderr)
+    except (SceneError, InputError) as e:      # bad input: one line, no traceback
+        print(f"fastron-ompl {args.command}: error: {_one_line(e)}", file=sys.stderr)
         return 2
+    except OSError as e:                       # a path the user gave (missing, a directory, no permission)
+        print(f"fastron-ompl {args.command}: error: {e.filename or ''}: {e.strerror or e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"fastron-ompl {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except Exception:                          # a bug: show it, and ask for a report
+        import traceback
+
+        traceback.print_exc()
+        print(f"fastron-ompl {args.command}: internal error (a bug, not your input): please report it with the "
+              "command line and the traceback above", file=sys.stderr)
+        return 1
+
+
+def _one_line(e) -> str:
+    """The message on one line (YAML errors quote the file over several)."""
+    return " ".join(str(e).split())
 
 
 if __name__ == "__main__":

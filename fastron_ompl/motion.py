@@ -237,9 +237,11 @@ def get_vector(block: dict, key: str, n: int, where: str, default=None) -> np.nd
             raise SceneError(f"{where}.{key}: required")
         return np.asarray(default, dtype=float)
     value = block[key]
+    if not _all_numbers(value):   # no booleans, numeric strings or nested lists
+        raise SceneError(f"{where}.{key}: expected a list of {n} numbers, got {value!r}")
     try:
         arr = np.asarray(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise SceneError(f"{where}.{key}: expected {n} numbers, got {value!r}") from None
     if arr.size != n:
         raise SceneError(f"{where}.{key}: expected {n} numbers, got {arr.size}")
@@ -255,11 +257,11 @@ def get_number(block: dict, key: str, where: str, default=None, positive: bool =
             raise SceneError(f"{where}.{key}: required")
         return float(default)
     value = block[key]
-    if isinstance(value, bool):
+    if not _is_number(value):     # not a boolean, not a string that happens to parse
         raise SceneError(f"{where}.{key}: expected a number, got {value!r}")
     try:
         x = float(value)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise SceneError(f"{where}.{key}: expected a number, got {value!r}") from None
     if not np.isfinite(x):
         raise SceneError(f"{where}.{key}: non-finite value {value!r}")
@@ -270,10 +272,21 @@ def get_number(block: dict, key: str, where: str, default=None, positive: bool =
     return x
 
 
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
+
+
+def _all_numbers(value) -> bool:
+    """A flat list / tuple / numeric array of numbers (what a vector field may hold)."""
+    if isinstance(value, np.ndarray):
+        return value.dtype.kind in "iuf"
+    return isinstance(value, (list, tuple)) and all(_is_number(v) for v in value)
+
+
 def check_keys(block: dict, allowed: set[str], where: str) -> None:
     if not isinstance(block, dict):
         raise SceneError(f"{where}: expected a mapping, got {type(block).__name__}")
-    unknown = sorted(set(block) - set(allowed))
+    unknown = sorted(set(block) - set(allowed), key=repr)
     if unknown:
         raise SceneError(f"{where}: unknown key {unknown[0]!r} (allowed: {', '.join(sorted(allowed))})")
 
@@ -378,6 +391,6 @@ def parse_motion(block, pose0: np.ndarray, where: str, seed: int) -> Motion:
     if not isinstance(block, dict):
         raise SceneError(f"{where}: expected a mapping with a 'type', got {block!r}")
     kind = block.get("type")
-    if kind not in MOTION_TYPES:
+    if not isinstance(kind, str) or kind not in MOTION_TYPES:
         raise SceneError(f"{where}.type: unknown motion {kind!r} (known: {', '.join(sorted(MOTION_TYPES))})")
     return MOTION_TYPES[kind](block, pose0, where, seed)

@@ -38,7 +38,8 @@ import numpy as np
 import yaml
 
 from .errors import SceneError
-from .motion import Motion, check_keys, get_number, get_vector, parse_motion
+from .validation import SETTING_BOUNDS, check_setting
+from .motion import Motion, _all_numbers, _is_number, check_keys, get_number, get_vector, parse_motion
 from .transforms import make_pose
 
 SHAPES = {
@@ -177,6 +178,9 @@ class Scene:
                                     package_dirs=self.robot.package_dirs)
         except SceneError as e:
             raise SceneError(f"{where}: {e}") from None
+        except (ValueError, RuntimeError, OSError, IndexError) as e:   # pinocchio on a file that is not a URDF
+            raise SceneError(f"{where}: robot.urdf: {self.robot.urdf} is not a loadable URDF "
+                             f"({type(e).__name__}: {str(e).strip()[:200]})") from None
         for key in ("start", "goal"):
             q = getattr(self, key)
             if q.size != robot.nq:
@@ -188,6 +192,72 @@ class Scene:
                 raise SceneError(f"{where}: problem.{key}[{j}] ({robot.joint_names[j]}) = {q[j]} is outside "
                                  f"the joint limits [{robot.lower[j]}, {robot.upper[j]}]")
         return robot
+
+
+# ---------------------------------------------------------------------- physical bounds (a layer before parsing)
+
+MAX_SEED = 2**62
+# obstacle and motion fields -> (low, high) of every value (m, rad, s, m/s, rad/s); checked on the
+# raw mapping before the parsers build anything, so no motion is simulated with absurd numbers
+OBSTACLE_BOUNDS = {
+    "position": (-1e3, 1e3), "rpy": (-1e3, 1e3), "size": (1e-6, 1e3), "radius": (1e-6, 1e3), "length": (1e-6, 1e3),
+}
+MOTION_BOUNDS = {
+    "velocity": (-100.0, 100.0), "angular_velocity": (-100.0, 100.0),
+    "speed": (0.0, 100.0), "heading": (-1e3, 1e3), "altitude": (-1e3, 1e3),
+    "time_constant": (1e-3, 1e3), "speed_noise": (0.0, 100.0), "heading_noise": (0.0, 100.0),
+    "altitude_noise": (0.0, 100.0), "speed_limits": (0.0, 100.0), "step": (1e-4, 1.0),
+    "points": (-1e3, 1e3), "times": (0.0, 1e6),
+}
+CHANGE_BOUNDS = {"t": (0.0, 1e6), "speed": (0.0, 100.0), "heading": (-1e3, 1e3), "altitude": (-1e3, 1e3)}
+MAX_OBSTACLES = 1000
+MAX_WAYPOINTS = 10_000
+MAX_CHANGES = 100_000
+
+
+def _check_range(value, lo, hi, where):
+    """Every number in ``value`` (a number or a (nested) list of numbers) within [lo, hi]; values of
+    other kinds are left to the parser's own type checks."""
+    vals = value if isinstance(value, (list, tuple)) else [value]
+    for v in vals:
+        if isinstance(v, (list, tuple)):
+            _check_range(v, lo, hi, where)
+        elif _is_number(v) and math.isfinite(v) and not (lo <= float(v) <= hi):   # non-finite: the parser's error
+            raise SceneError(f"{where}: {v!r} is outside the allowed range [{lo:g}, {hi:g}]")
+
+
+def check_physical(data: dict, where: str) -> None:
+    """Physical bounds of the obstacle and motion fields of a raw scene mapping (each error names
+    the field and the allowed range); counts of obstacles, waypoints and changes bounded too."""
+    obs = data.get("obstacles")
+    if not isinstance(obs, list):
+        return
+    if len(obs) > MAX_OBSTACLES:
+        raise SceneError(f"{where}: obstacles: {len(obs)} obstacles, at most {MAX_OBSTACLES}")
+    for i, b in enumerate(obs):
+        if not isinstance(b, dict):
+            continue
+        w = f"{where}: obstacles[{i}]"
+        for key, (lo, hi) in OBSTACLE_BOUNDS.items():
+            if key in b:
+                _check_range(b[key], lo, hi, f"{w}.{key}")
+        m = b.get("motion")
+        if not isinstance(m, dict):
+            continue
+        for key, (lo, hi) in MOTION_BOUNDS.items():
+            if key in m:
+                _check_range(m[key], lo, hi, f"{w}.motion.{key}")
+        if isinstance(m.get("points"), list) and len(m["points"]) > MAX_WAYPOINTS:
+            raise SceneError(f"{w}.motion.points: {len(m['points'])} waypoints, at most {MAX_WAYPOINTS}")
+        changes = m.get("changes")
+        if isinstance(changes, list):
+            if len(changes) > MAX_CHANGES:
+                raise SceneError(f"{w}.motion.changes: {len(changes)} changes, at most {MAX_CHANGES}")
+            for j, c in enumerate(changes):
+                if isinstance(c, dict):
+                    for key, (lo, hi) in CHANGE_BOUNDS.items():
+                        if key in c:
+                            _check_range(c[key], lo, hi, f"{w}.motion.changes[{j}].{key}")
 
 
 def _parse_settings(cls, block, where):
@@ -202,7 +272,7 @@ def _parse_settings(cls, block, where):
         v = block[f.name]
         kinds = getattr(cls, "KINDS", {}).get(f.name)
         if kinds is not None:
-            if v not in kinds:
+            if not isinstance(v, str) or v not in kinds:
                 raise SceneError(f"{where}.{f.name}: expected one of {sorted(kinds)}, got {v!r}")
             out[f.name] = v
         elif f.type in ("bool",):
@@ -217,6 +287,12 @@ def _parse_settings(cls, block, where):
             out[f.name] = None
         else:
             out[f.name] = get_number(block, f.name, where, nonnegative=True)
+    # physical bounds of each setting (fastron_ompl.validation.SETTING_BOUNDS), naming the range
+    section = where.rsplit(": ", 1)[-1]
+    for name, v in out.items():
+        key = name if f"{section}.{name}" not in SETTING_BOUNDS else f"{section}.{name}"
+        if key in SETTING_BOUNDS:
+            check_setting(key, v, f"{where}.{name}", SceneError)
     return cls(**out)
 
 
@@ -225,7 +301,7 @@ def _parse_obstacle(block, i, where, seed, names):
     if not isinstance(block, dict):
         raise SceneError(f"{w}: expected a mapping, got {block!r}")
     shape = block.get("shape")
-    if shape not in SHAPES:
+    if not isinstance(shape, str) or shape not in SHAPES:
         raise SceneError(f"{w}.shape: expected one of {sorted(SHAPES)}, got {shape!r}")
     check_keys(block, {"name", "shape", "position", "rpy", "motion"} | SHAPES[shape], w)
     name = block.get("name", f"obstacle{i}")
@@ -253,7 +329,7 @@ def _parse_robot(block, where, base_dir):
     if ("name" in block) == ("urdf" in block):
         raise SceneError(f"{w}: give exactly one of 'name' or 'urdf'")
     if "name" in block:
-        if block["name"] not in ROBOTS:
+        if not isinstance(block["name"], str) or block["name"] not in ROBOTS:
             raise SceneError(f"{w}.name: unknown robot {block['name']!r} (known: {', '.join(sorted(ROBOTS))})")
         rel, locked = ROBOTS[block["name"]]
         share = example_robot_data_dir()
@@ -261,7 +337,9 @@ def _parse_robot(block, where, base_dir):
         package_dirs = [str(share.parent)]
         locked = dict(locked)
     else:
-        urdf = (base_dir / str(block["urdf"])).resolve()
+        if not isinstance(block["urdf"], str) or not block["urdf"]:
+            raise SceneError(f"{w}.urdf: expected a file path, got {block['urdf']!r}")
+        urdf = (base_dir / block["urdf"]).resolve()
         if not urdf.is_file():
             raise SceneError(f"{w}.urdf: file not found: {urdf}")
         package_dirs = [str(urdf.parent)]
@@ -286,10 +364,13 @@ def scene_from_dict(data: dict, path: Path | None = None) -> Scene:
     if not isinstance(data, dict):
         raise SceneError(f"{where}: expected a mapping at the top level")
     check_keys(data, {"name", "seed", "robot", "obstacles", "problem", "model", "sensor", "tracker"}, where)
+    check_physical(data, where)
     base_dir = path.parent if path is not None else Path.cwd()
     seed = data.get("seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, int):
-        raise SceneError(f"{where}: seed: expected an integer, got {seed!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or abs(seed) > MAX_SEED:
+        raise SceneError(f"{where}: seed: expected an integer in [-{MAX_SEED}, {MAX_SEED}], got {seed!r}")
+    if "name" in data and not (isinstance(data["name"], str) and data["name"]):
+        raise SceneError(f"{where}: name: expected a non-empty string, got {data['name']!r}")
     robot = _parse_robot(data.get("robot"), where, base_dir)
     obs_blocks = data.get("obstacles", [])
     if not isinstance(obs_blocks, list):
@@ -304,6 +385,8 @@ def scene_from_dict(data: dict, path: Path | None = None) -> Scene:
     for key in ("start", "goal"):
         if key not in prob:
             raise SceneError(f"{where}: problem.{key}: required")
+        if not _all_numbers(prob[key]):
+            raise SceneError(f"{where}: problem.{key}: expected a list of numbers, got {prob[key]!r}")
         try:
             q = np.asarray(prob[key], dtype=float).reshape(-1)
         except (TypeError, ValueError):
@@ -332,15 +415,118 @@ def scene_from_dict(data: dict, path: Path | None = None) -> Scene:
 
 
 def load_scene(path) -> Scene:
-    """Read and validate a scene file. Errors name the file and the field."""
+    """Read and validate a scene file. Errors name the file and the field.
+
+    The file is read within bounds (:data:`MAX_SCENE_BYTES`, UTF-8, nesting depth
+    :data:`MAX_YAML_DEPTH`, :data:`MAX_YAML_NODES` nodes with aliases expanded, no duplicate keys):
+    whatever it holds, the answer is a Scene or a SceneError, quickly."""
     path = Path(path)
     if not path.is_file():
         raise SceneError(f"{path}: scene file not found")
+    return scene_from_dict(read_yaml(path), path)
+
+
+# ---------------------------------------------------------------------- bounded YAML reading
+
+MAX_SCENE_BYTES = 1 << 20     # a scene is a few kB; a URDF is a separate file
+MAX_YAML_DEPTH = 32           # nesting of mappings and lists
+MAX_YAML_NODES = 100_000      # nodes once aliases are expanded (a "billion laughs" file has 1e9)
+
+
+class _BoundedLoader(yaml.SafeLoader):
+    """PyYAML's safe loader that refuses duplicate keys."""
+
+    def construct_mapping(self, node, deep=False):
+        seen = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            try:
+                dup = key in seen
+                seen.add(key)
+            except TypeError:
+                raise SceneError(f"line {key_node.start_mark.line + 1}: a mapping key must be a plain value, "
+                                 f"got {type(key).__name__}") from None
+            if dup:
+                raise SceneError(f"line {key_node.start_mark.line + 1}: duplicate key {key!r}")
+        return super().construct_mapping(node, deep=deep)
+
+
+def _expanded_size(root) -> int:
+    """Nodes of the document with every alias expanded, stopping once past MAX_YAML_NODES (aliases
+    share their anchor's node object: memoised per node, so this costs one pass over the file's
+    own nodes); also enforces MAX_YAML_DEPTH."""
+    memo: dict[int, int] = {}
+    active: set[int] = set()        # nodes whose children are being counted (a cycle leads back here)
+    stack = [(root, 0, False)]
+    while stack:
+        node, depth, done = stack.pop()
+        if id(node) in memo and not done:
+            continue
+        if depth > MAX_YAML_DEPTH:
+            raise SceneError(f"line {node.start_mark.line + 1}: nested deeper than {MAX_YAML_DEPTH} levels")
+        if isinstance(node, yaml.ScalarNode):
+            memo[id(node)] = 1
+            continue
+        children = [c for kv in node.value for c in kv] if isinstance(node, yaml.MappingNode) else list(node.value)
+        if done:
+            active.discard(id(node))
+            n = 1 + sum(memo.get(id(c), 1) for c in children)
+            memo[id(node)] = min(n, MAX_YAML_NODES + 1)
+            continue
+        if any(id(c) in active or c is node for c in children):
+            raise SceneError(f"line {node.start_mark.line + 1}: an alias refers to a value that contains it")
+        active.add(id(node))
+        memo[id(node)] = 1          # in progress
+        stack.append((node, depth, True))
+        stack.extend((c, depth + 1, False) for c in children if id(c) not in memo)
+    return memo[id(root)]
+
+
+def read_yaml(path):
+    """The YAML document of ``path``, bounded as described in :func:`load_scene`."""
+    path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text())
+        size = path.stat().st_size
+        if size > MAX_SCENE_BYTES:
+            raise SceneError(f"{path}: {size} bytes, more than a scene file's {MAX_SCENE_BYTES} (is it a scene?)")
+        raw = path.read_bytes()[:MAX_SCENE_BYTES + 1]
+    except OSError as e:
+        raise SceneError(f"{path}: cannot read the scene file ({e.strerror or e})") from None
+    if len(raw) > MAX_SCENE_BYTES:
+        raise SceneError(f"{path}: more than {MAX_SCENE_BYTES} bytes (is it a scene?)")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise SceneError(f"{path}: not a UTF-8 text file (byte {e.start}: {raw[e.start:e.start + 1]!r})") from None
+    if "\x00" in text:
+        raise SceneError(f"{path}: not a text file (NUL byte)")
+    # the depth of brackets is bounded before the parser (it recurses once per level)
+    depth = best = 0
+    for ch in text:
+        if ch in "[{":
+            depth += 1
+            best = max(best, depth)
+        elif ch in "]}":
+            depth = max(0, depth - 1)
+    if best > MAX_YAML_DEPTH:
+        raise SceneError(f"{path}: brackets nested deeper than {MAX_YAML_DEPTH} levels")
+    loader = _BoundedLoader(text)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        if _expanded_size(node) > MAX_YAML_NODES:
+            raise SceneError(f"more than {MAX_YAML_NODES} values once aliases are expanded "
+                             "(anchors and aliases repeat too much)")
+        return loader.construct_document(node)
+    except SceneError as e:
+        raise SceneError(f"{path}: {e}") from None
     except yaml.YAMLError as e:
         raise SceneError(f"{path}: not valid YAML: {e}") from None
-    return scene_from_dict(data, path)
+    except RecursionError:
+        raise SceneError(f"{path}: nested too deeply") from None
+    finally:
+        loader.dispose()
 
 
 def scenes_dir() -> Path:

@@ -10,10 +10,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from .errors import InputError, SceneError
-from .scene import load_scene, scene_from_dict
+from .scene import load_scene, read_yaml, scene_from_dict
 from .sensor import SimulatedSensor, sensor_rng
 from .tracking import chi2_band, score_run
 
@@ -37,7 +36,7 @@ def load_scene_seeded(path, seed=None):
     path = Path(path)
     if not path.is_file():
         raise SceneError(f"{path}: scene file not found")
-    data = yaml.safe_load(path.read_text())
+    data = read_yaml(path)           # the scene loader's bounded reading
     if isinstance(data, dict):
         data = dict(data, seed=int(seed))
     return scene_from_dict(data, path)

@@ -113,7 +113,7 @@ SETTING_BOUNDS = {
 def describe_bounds(name: str) -> str:
     lo, hi, kind = SETTING_BOUNDS[name]
     if kind == "int":
-        return f"an integer in [{lo}, {hi}]"
+        return f"an integer >= {lo} and <= {hi}"
     if kind == "open":
         return f"a number in ({lo:g}, {hi:g}]"
     if kind == "open_high":

@@ -525,3 +525,191 @@ def test_tracker_rates_are_bounded(key, value):
 
     with pytest.raises(InputError, match=key):
         TrackConfig(**{key: value})
+
+
+# ---------------------------------------------------------------- findings 5, 6, 8: the scene loader and the CLI
+
+def _scene_file(tmp_path, data=None, text=None, name="s.yaml"):
+    import yaml
+
+    from fastron_ompl.scene import scenes_dir
+
+    p = tmp_path / name
+    if text is not None:
+        p.write_bytes(text if isinstance(text, bytes) else text.encode())
+    else:
+        p.write_text(yaml.safe_dump(data))
+    (tmp_path / "planar_2dof.urdf").write_text((scenes_dir() / "planar_2dof.urdf").read_text())
+    return p
+
+
+def _base_scene():
+    import yaml
+
+    from fastron_ompl.scene import scenes_dir
+
+    return yaml.safe_load((scenes_dir() / "tracking_demo.yaml").read_text())
+
+
+def _expect_scene_error(path, *fragments):
+    from fastron_ompl.errors import SceneError
+    from fastron_ompl.scene import load_scene
+
+    with pytest.raises(SceneError) as e:
+        _fast(lambda: load_scene(path).build_robot())
+    for f in (str(path),) + fragments:
+        assert f in str(e.value), str(e.value)
+
+
+def _set(d, dotted, value):
+    keys = dotted.split(".")
+    for k in keys[:-1]:
+        d = d[int(k)] if isinstance(d, list) else d.setdefault(k, {})
+    if isinstance(d, list):
+        d[int(keys[-1])] = value
+    else:
+        d[keys[-1]] = value
+
+
+# field, value, fragments the message must contain (field and allowed range)
+BAD_SETTINGS = [
+    ("model.gamma", 0, ("model.gamma", "[0.0001, 100000]")),
+    ("model.gamma", 1e30, ("model.gamma",)),
+    ("model.beta", 0, ("model.beta", "[1, 1e+06]")),
+    ("model.beta", 1e300, ("model.beta",)),
+    ("model.rounds", 10**30, ("model.rounds", "<= 10000")),
+    ("model.n_initial", 0, ("model.n_initial", ">= 1")),
+    ("model.max_updates", 10**12, ("model.max_updates",)),
+    ("model.grid_spacing", 1e-6, ("model.grid_spacing",)),
+    ("sensor.rate", 1e300, ("sensor.rate", "[0.001, 10000]")),
+    ("sensor.position_noise", 1e30, ("sensor.position_noise",)),
+    ("sensor.dropout", 1.5, ("sensor.dropout",)),
+    ("tracker.rate", 1e300, ("tracker.rate",)),
+    ("tracker.gate", 1.0, ("tracker.gate",)),
+    ("tracker.max_rejections", 10**9, ("tracker.max_rejections",)),
+    ("obstacles.0.motion.step", 1e-7, ("motion.step", "[0.0001, 1]")),
+    ("obstacles.0.motion.speed_noise", 1e30, ("motion.speed_noise",)),
+    ("obstacles.0.position", [1e30, 0.0, 0.0], ("obstacles[0].position", "[-1000, 1000]")),
+    ("obstacles.0.size", [1e30, 0.1, 0.2], ("obstacles[0].size",)),
+    ("obstacles.1.motion.points", [[1e300, 0.6, 0.0], [1.0, 0.6, 0.0]], ("motion.points",)),
+    ("obstacles.1.radius", 1e30, ("obstacles[1].radius",)),
+    ("seed", 10**30, ("seed",)),
+]
+
+
+@pytest.mark.parametrize("field,value,fragments", BAD_SETTINGS, ids=[f"{f}={v!r}"[:40] for f, v, _ in BAD_SETTINGS])
+def test_settings_outside_physical_bounds(tmp_path, field, value, fragments):
+    data = _base_scene()
+    _set(data, field, value)
+    _expect_scene_error(_scene_file(tmp_path, data), *fragments)
+
+
+def test_linear_velocity_bound(tmp_path):
+    data = _base_scene()
+    data["obstacles"][0]["motion"] = {"type": "linear", "velocity": [1e300, 0.0, 0.0]}
+    _expect_scene_error(_scene_file(tmp_path, data), "motion.velocity", "[-100, 100]")
+
+
+LAUGHS = "".join([
+    "a: &a [x, x, x, x, x, x, x, x, x]\n",
+    "b: &b [*a, *a, *a, *a, *a, *a, *a, *a, *a]\n",
+    "c: &c [*b, *b, *b, *b, *b, *b, *b, *b, *b]\n",
+    "d: &d [*c, *c, *c, *c, *c, *c, *c, *c, *c]\n",
+    "e: &e [*d, *d, *d, *d, *d, *d, *d, *d, *d]\n",
+    "f: &f [*e, *e, *e, *e, *e, *e, *e, *e, *e]\n",
+    "g: &g [*f, *f, *f, *f, *f, *f, *f, *f, *f]\n",
+    "h: &h [*g, *g, *g, *g, *g, *g, *g, *g, *g]\n",
+    "name: [*h, *h, *h, *h, *h, *h, *h, *h, *h]\n",
+])
+
+
+@pytest.mark.parametrize("content,fragment", [
+    (LAUGHS, "aliases"),
+    ("a: " + "[" * 5000 + "]" * 5000, "nested"),
+    ("a: &x [1, *x]\n", "alias"),
+    (b"\xff\xfe\x00\x01binary\x00", "UTF-8"),
+    ("name: x\n".encode("utf-16"), "UTF-8"),
+    (b"name: caf\xe9\n", "UTF-8"),
+    ("name: a\x00b\n", "NUL"),
+    ("name: a\nname: b\n", "duplicate key 'name'"),
+    ("robot: {urdf: planar_2dof.urdf, urdf: other.urdf}\n", "duplicate key 'urdf'"),
+    ("{[1]: 2}\n", "mapping key"),
+    ("x" * (2 << 20), "bytes"),
+])
+def test_malformed_files_fail_fast(tmp_path, content, fragment):
+    _expect_scene_error(_scene_file(tmp_path, text=content), fragment)
+
+
+@pytest.mark.parametrize("field,value,fragment", [
+    ("obstacles.0.shape", ["box"], "obstacles[0].shape"),
+    ("obstacles.0.shape", {"box": 1}, "obstacles[0].shape"),
+    ("model.kernel", ["rbf"], "model.kernel"),
+    ("model.features", {"a": 1}, "model.features"),
+    ("obstacles.0.motion.type", ["setpoint"], "motion.type"),
+    ("robot", {"name": ["panda"]}, "robot.name"),
+    ("robot", {"urdf": ["planar_2dof.urdf"]}, "robot.urdf"),
+    ("name", ["x"], "name"),
+    ("name", 12, "name"),
+    ("obstacles.0.name", 3, "obstacles[0].name"),
+    ("obstacles.0.position", [True, 0.0, 0.0], "obstacles[0].position"),
+    ("obstacles.0.position", ["0.5", 0.0, 0.0], "obstacles[0].position"),
+    ("obstacles.0.size", [[0.2, 0.1, 0.2]], "obstacles[0].size"),
+    ("obstacles.0.motion.speed", "0.25", "motion.speed"),
+    ("obstacles.0.motion.speed", True, "motion.speed"),
+    ("problem.start", [True, 0.0], "problem.start"),
+    ("problem.goal", ["1.0", "1.0"], "problem.goal"),
+    ("model.gamma", "10", "model.gamma"),
+    ("model.gamma", True, "model.gamma"),
+])
+def test_wrong_types(tmp_path, field, value, fragment):
+    data = _base_scene()
+    _set(data, field, value)
+    _expect_scene_error(_scene_file(tmp_path, data), fragment)
+
+
+def test_urdf_that_is_not_a_urdf(tmp_path):
+    data = _base_scene()
+    (tmp_path / "junk.urdf").write_text("this is not xml\n")
+    data["robot"] = {"urdf": "junk.urdf"}
+    _expect_scene_error(_scene_file(tmp_path, data), "robot.urdf")
+    (tmp_path / "other.urdf").write_text("<robot name='r'><link name='a'/><joint/></robot>")
+    data["robot"] = {"urdf": "other.urdf"}
+    _expect_scene_error(_scene_file(tmp_path, data), "urdf")
+
+
+def test_cli_bad_input_is_one_line_exit_2(tmp_path, capsys):
+    from fastron_ompl.cli import main
+
+    p = _scene_file(tmp_path, text=LAUGHS)
+    assert main(["train", str(p)]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1 and str(p) in err
+    p = _scene_file(tmp_path, text=b"\xff\xfe binary", name="b.yaml")
+    assert main(["plan", str(p)]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_cli_bad_model_file_is_one_line(tmp_path, capsys):
+    from fastron_ompl.cli import main
+    from fastron_ompl.scene import scenes_dir
+
+    mf = tmp_path / "m.npz"
+    mf.write_bytes(b"PK\x03\x04 not really a zip")
+    assert main(["plan", str(scenes_dir() / "planar_2dof.yaml"), "--model-file", str(mf), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and str(mf) in err and len(err.strip().splitlines()) == 1
+
+
+def test_cli_bug_shows_traceback_and_asks_for_a_report(capsys, monkeypatch):
+    import fastron_ompl.train_cli as train_cli
+    from fastron_ompl.cli import main
+    from fastron_ompl.scene import scenes_dir
+
+    def boom(args):
+        raise ZeroDivisionError("a bug")
+
+    monkeypatch.setattr(train_cli, "run", boom)
+    assert main(["train", str(scenes_dir() / "planar_2dof.yaml")]) == 1
+    err = capsys.readouterr().err
+    assert "Traceback" in err and "ZeroDivisionError" in err and "please report" in err
