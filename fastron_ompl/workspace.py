@@ -27,6 +27,7 @@ from .fastron import ClassifierAnswers, Fastron
 
 RADIUS_STEP = 5e-4   # ball radii are rounded up to this (m), so near-equal radii share a model
 _EPS = 1e-3          # the margin's eps (as in Fastron.margin)
+MAX_GRID_CELLS = 2e8  # all radii's grids together (float32: 0.8 GB)
 
 
 def ball_chain(robot, spacing: float):
@@ -142,6 +143,10 @@ class WorkspaceFastron(ClassifierAnswers):
             hi.append(np.max([b[1] for b in boxes], axis=0) + self.grid_spacing)
         self._grid_lo = np.array(lo)
         self._grid_shape = (np.ceil((np.array(hi) - self._grid_lo) / self.grid_spacing).astype(np.int64) + 1)
+        cells = float(np.prod(self._grid_shape.astype(float), axis=1).sum())
+        if cells > MAX_GRID_CELLS:
+            raise InputError(f"grid_spacing: {self.grid_spacing} m needs {cells:.3g} grid cells for this arm's reach, "
+                             f"more than {MAX_GRID_CELLS:.0e}; use a coarser grid")
 
     # ------------------------------------------------------------------ data
     def get_params(self) -> dict:
@@ -267,10 +272,8 @@ class WorkspaceFastron(ClassifierAnswers):
     def _query(self, Q, stop_above: float) -> np.ndarray:
         """max over balls of the tabulated margin per configuration (a row stops above ``stop_above``)."""
         self._check_fitted()
-        Q = np.asarray(Q, dtype=float)
-        if Q.ndim == 1:
-            Q = Q[None, :]
-        if Q.ndim != 2 or Q.shape[1] != self.robot.nq or not kernels.COMPILED:
+        if not (type(Q) is np.ndarray and Q.dtype == np.float64 and Q.ndim == 2 and Q.shape[1] == self.robot.nq
+                and Q.flags.c_contiguous and kernels.COMPILED):
             Q = self.robot.check_q(Q, "Q", check_limits=False)
         if self.base_collides_:
             return np.ones(len(Q))
