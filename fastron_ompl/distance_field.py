@@ -541,9 +541,13 @@ class PosedDistanceModel:
             raise InputError("times: expected finite query times")
         return self._run(Q, times, np.inf)
 
-    def collides(self, Q, p_max: float = 0.5) -> np.ndarray:
-        """Boolean (N,): P(collision) above ``p_max`` (a row stops as soon as it is)."""
+    def exceeds(self, Q, p_max: float) -> np.ndarray:
+        """Boolean (N,): P(collision) above ``p_max`` (a row stops as soon as it is): the OMPL
+        adapters' validity decision."""
         return self._run(Q, None, float(p_max)) > p_max
+
+    def collides(self, Q) -> np.ndarray:
+        return self.exceeds(Q, 0.5)
 
     def predict_proba(self, Q) -> np.ndarray:
         p = self.collision_probability(Q)

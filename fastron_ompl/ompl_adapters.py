@@ -72,10 +72,20 @@ _BOUNDS_TOL = 1e-9              # the tolerance of Robot.check_q
 
 @runtime_checkable
 class CollisionModel(Protocol):
-    """What the adapters need from a collision model."""
+    """What the adapters need from a collision model. A model may also offer
+    ``exceeds(Q, p_max) -> (N,) bool`` (P(collision) > p_max): the validity decision alone, which it
+    can reach with early exits; the adapters use it when present."""
 
     def collision_probability(self, Q) -> np.ndarray:  # (N, nq) -> (N,) in [0, 1]
         ...
+
+
+def _exceeds_fn(model, p_max: float):
+    """``Q -> P(collision) > p_max`` row by row, through the model's ``exceeds`` when it has one."""
+    own = getattr(model, "exceeds", None)
+    if callable(own):
+        return lambda Q: np.asarray(own(Q, p_max), dtype=bool)
+    return lambda Q: np.asarray(model.collision_probability(Q), dtype=float) > p_max
 
 
 class GroundTruthModel:
@@ -178,6 +188,7 @@ class ProbabilisticValidityChecker(ob.StateValidityChecker):
         super().__init__(si)
         self.model = _check_model(model)
         self.p_max = check_p_max(p_max)
+        self._exceeds = _exceeds_fn(self.model, self.p_max)
         self.nq = int(si.getStateDimension())
         self.low, self.high = space_bounds(si, self.nq)
         self._lh = list(zip(self.low.tolist(), self.high.tolist()))
@@ -197,7 +208,7 @@ class ProbabilisticValidityChecker(ob.StateValidityChecker):
         q = [state[i] for i in range(self.nq)]
         if not _inside(q, self._lh):
             return False
-        return bool(self.model.collision_probability(np.array([q]))[0] <= self.p_max)
+        return not bool(self._exceeds(np.array([q]))[0])
 
     def clearance(self, state, *rest) -> float:
         q = [state[i] for i in range(self.nq)]
@@ -240,6 +251,7 @@ class BatchedMotionValidator(ob.MotionValidator):
         super().__init__(si)
         self.model = _check_model(model)
         self.p_max = check_p_max(p_max)
+        self._exceeds = _exceeds_fn(self.model, self.p_max)
         if int(stride) < 1:
             raise InputError(f"stride: expected a positive integer, got {stride!r}")
         self.stride = int(stride)
@@ -279,6 +291,12 @@ class BatchedMotionValidator(ob.MotionValidator):
         self.n_states += len(Q)
         return np.asarray(self.model.collision_probability(Q), dtype=float)
 
+    def _above(self, Q) -> np.ndarray:
+        """Rows of ``Q`` above ``p_max`` (bool)."""
+        self.n_model_calls += 1
+        self.n_states += len(Q)
+        return self._exceeds(Q)
+
     def _passes(self, n: int):
         """Coarse and fine state indices of an ``n``-state motion (cached per ``n``: most motions of a
         planner share a handful of lengths, and building the index arrays costs more than using them)."""
@@ -294,9 +312,9 @@ class BatchedMotionValidator(ob.MotionValidator):
         """Index of a state of ``Q`` above ``p_max`` (the first one if ``exact_first``), -1 if none."""
         idx, fine = self._passes(len(Q))
         if len(fine) == 0:
-            bad = np.flatnonzero(self._probabilities(Q) > self.p_max)
+            bad = np.flatnonzero(self._above(Q))
             return int(bad[0]) if bad.size else -1
-        bad = np.flatnonzero(self._probabilities(Q[idx]) > self.p_max)
+        bad = np.flatnonzero(self._above(Q[idx]))
         k = -1
         if bad.size:
             k = int(idx[bad[0]])
@@ -304,7 +322,7 @@ class BatchedMotionValidator(ob.MotionValidator):
                 return k
             fine = fine[fine < k]     # an earlier failure can only be a fine state
         if len(fine):
-            bad = np.flatnonzero(self._probabilities(Q[fine]) > self.p_max)
+            bad = np.flatnonzero(self._above(Q[fine]))
             if bad.size:
                 return int(fine[bad[0]])
         return k

@@ -144,6 +144,12 @@ def test_horizon_windows_and_the_current_model(moving):
     assert np.array_equal(hz.collision_probability(Q), np.max(each, axis=0))     # max over the horizon
     assert np.array_equal(hz.probability_at(Q, np.full(len(Q), 1.5)), each[1])  # the window holding 1.5
     assert np.array_equal(hz.current().collision_probability(Q), each[0])
+    cov = np.diag([0.02 ** 2, 0.02 ** 2, 0.01 ** 2, 0.05 ** 2])
+    soft = field.at([Instance(i.obstacle, i.pose, cov, i.t0, i.t1) for i in ins], 1.0)
+    p = soft.collision_probability(Q)
+    assert 0.02 < np.mean((p > 1e-3) & (p < 0.999))
+    for p_max in (0.01, 0.05, 0.3):                     # the early-exit decision the adapters use
+        assert np.array_equal(soft.exceeds(Q, p_max), p > p_max)
 
 
 def test_bad_input_names_the_field(moving):
