@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from fastron_ompl.active_learning import active_samples, train_model
+from fastron_ompl.calibration import brier, ece, reliability
 from fastron_ompl.collision import GroundTruthChecker
 from fastron_ompl.gp import SignedDistanceGP
 from fastron_ompl.mc_labels import PoseDistribution, collision_frequencies, distances_under_poses
@@ -46,28 +47,6 @@ from fastron_ompl.sensor import SimulatedSensor, sensor_rng
 from fastron_ompl.tracking import SceneTracker
 
 P_MAX = (0.01, 0.05, 0.1)
-
-
-def reliability(p, f, bins=10):
-    edges = np.linspace(0, 1, bins + 1)
-    b = np.clip(np.digitize(p, edges[1:-1]), 0, bins - 1)
-    rows = []
-    for k in range(bins):
-        m = b == k
-        rows.append((float(edges[k]), float(edges[k + 1]), int(m.sum()),
-                     float(p[m].mean()) if m.any() else float("nan"),
-                     float(f[m].mean()) if m.any() else float("nan")))
-    return rows
-
-
-def ece(p, f, bins=10):
-    rows = reliability(p, f, bins)
-    n = len(p)
-    return float(sum(c / n * abs(mp - mf) for _, _, c, mp, mf in rows if c))
-
-
-def brier(p, f):
-    return float(np.mean((p - f) ** 2 + f * (1 - f)))
 
 
 def per_config_us(fn, Q, repeat=3):

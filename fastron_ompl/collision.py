@@ -291,6 +291,15 @@ class GroundTruthChecker:
                     hit[i] = fcl.collide(ball, self._fo[o], self._creq, fcl.CollisionResult()) > 0
         return out
 
+    def base_collides(self) -> bool:
+        """Does a primitive of the fixed base (joint 0) touch an obstacle (the same in every
+        configuration; checked at the middle of the joint box, one labelled configuration)."""
+        base = self.prim_joint == 0
+        if not base.any():
+            return False
+        q = 0.5 * (self.robot.lower + self.robot.upper)
+        return bool(self.pair_collisions(q[None])[0, base].any())
+
     def joint_collisions(self, Q, joints) -> np.ndarray:
         """Boolean (N, len(joints)): does any primitive carried by joint k touch an obstacle."""
         pc = self.pair_collisions(Q).any(axis=2)

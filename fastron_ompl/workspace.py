@@ -30,7 +30,14 @@ _EPS = 1e-3          # the margin's eps (as in Fastron.margin)
 
 
 def ball_chain(robot, spacing: float):
-    """Balls covering the robot's moving primitives: ``(joints, offsets, radii)``.
+    """Balls covering the robot's moving primitives: ``(joints, offsets, radii)`` (see
+    :func:`cover_primitives`; the fixed base, joint 0, is left out)."""
+    return cover_primitives([p for p in robot.primitives if p.joint != 0], spacing)
+
+
+def cover_primitives(primitives, spacing: float):
+    """Balls covering ``primitives`` (robot primitives): ``(joints, offsets, radii)``, each centre
+    in its primitive's joint frame.
 
     Sphere: itself. Cylinder / capsule: balls on the axis from end to end, ``n >= 2`` at gap
     ``s <= spacing``, radius ``sqrt(r^2 + (s/2)^2)`` (covers the cylinder between two balls and its
@@ -41,9 +48,7 @@ def ball_chain(robot, spacing: float):
     if not (np.isfinite(spacing) and spacing > 0):
         raise InputError(f"ball_spacing: expected a distance > 0 in metres, got {spacing}")
     balls = []   # (joint, centre in joint frame, radius)
-    for p in robot.primitives:
-        if p.joint == 0:
-            continue
+    for p in primitives:
         c, R = p.placement[:3, 3], p.placement[:3, :3]
         if p.shape == "sphere":
             balls.append((p.joint, c, p.dims["radius"]))
@@ -161,11 +166,12 @@ class WorkspaceFastron(ClassifierAnswers):
         return self.robot.points(Q, self.ball_joints, self.ball_offsets)
 
     def labels_from_checker(self, checker, Q) -> np.ndarray:
-        """Per-ball labels (N, n_balls) in +1/-1 from ``checker``, and the base status as a side effect."""
+        """Per-ball labels (N, n_balls) in +1/-1 from ``checker``, and the base status as a side effect.
+
+        ``checker``: a label source with ``ball_collisions(P, radii)`` and ``base_collides()`` -- the
+        ground-truth checker (coal / fcl) or the :class:`~fastron_ompl.exact_balls.ExactBallChecker`."""
         Q = self.robot.check_q(Q, "Q")
-        base = checker.prim_joint == 0
-        if base.any():
-            self.base_collides_ = bool(checker.pair_collisions(Q[:1])[:, base].any())
+        self.base_collides_ = bool(checker.base_collides())
         hit = checker.ball_collisions(self.robot.points(Q, self.ball_joints, self.ball_offsets), self.ball_radii)
         return np.where(hit, 1, -1).astype(np.int8)
 

@@ -38,9 +38,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="load the model from this .npz if it exists, else train and save it there")
     parser.add_argument("--no-repair", action="store_true", help="verify the path but do not repair it")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
-    parser.add_argument("--model", default="fastron", choices=("fastron", "probabilistic", "gp"),
+    parser.add_argument("--model", default="fastron", choices=("fastron", "probabilistic", "gp", "exact-balls"),
                         help="collision model behind the checker: the Fastron's 0/1 answer, its Laplace weight "
-                             "posterior, or a GP over signed distance (default fastron)")
+                             "posterior, a GP over signed distance, or the exact check of the arm's ball cover "
+                             "(no training; fastron_ompl.exact_balls) (default fastron)")
 
 
 def resolve_scene(name: str) -> Path:
@@ -108,9 +109,15 @@ def run(args) -> int:
     robot = scene.build_robot()
     gt = GroundTruthChecker.from_scene(scene, robot)
     t0 = time.perf_counter()
-    model, source, n_train = get_model(scene, robot, gt, args.model_file, args.seed, quiet=args.quiet)
     kind = getattr(args, "model", "fastron")    # callers building args by hand may omit it
-    if kind != "fastron":
+    if kind == "exact-balls":
+        # the checker is the model: nothing to train; coal still verifies the path
+        from fastron_ompl.exact_balls import ExactBallChecker
+        model, n_train = ExactBallChecker.from_scene(scene, robot, ball_spacing=scene.model.ball_spacing), 0
+        source = f"{model.n_balls} balls, cover tolerance {model.cover_tolerance_ * 1e3:.1f} mm"
+    else:
+        model, source, n_train = get_model(scene, robot, gt, args.model_file, args.seed, quiet=args.quiet)
+    if kind not in ("fastron", "exact-balls"):
         from fastron_ompl.probabilistic import make_probability_model
         model = make_probability_model(kind, model, robot, gt, np.random.default_rng(args.seed))
         source += f", wrapped as {kind}"

@@ -1,0 +1,650 @@
+"""Exact collision check of a ball cover of the arm against obstacle primitives and point clouds.
+
+The arm is replaced by a ball cover (default: :func:`~fastron_ompl.workspace.ball_chain`, the
+workspace model's 83 balls on the Panda at 2 cm spacing; any ``(joints, offsets, radii)`` cover
+works). A ball of centre ``c`` and radius ``r`` is in collision with an obstacle ``O`` when
+
+    d_O(c) <= r + margin,                                                     (1)
+
+``d_O`` the signed distance to the solid obstacle (negative inside): box ``|max(|l| - h, 0)| +
+min(max_i(|l_i| - h_i), 0)`` with ``l = R^T (c - t)`` the centre in the box frame; sphere ``|l| - r_o``;
+cylinder (axis z, radius ``r_o``, half length ``h``) with ``a = |l_xy| - r_o``, ``b = |l_z| - h``:
+``|max((a, b), 0)| + min(max(a, b), 0)``; capsule ``|l - clamp(l_z, -h, h) e_z| - r_o``. For a point
+cloud (points ``x_i`` of radius ``rho``) ``d_O(c) = min_i |c - x_i| - rho``, answered by a KD-tree
+built once per cloud in the cloud's own frame. Equation (1) is exact for the balls; the cover
+contains the arm, so the check is conservative: it can call a configuration colliding when the
+real arm is up to ``cover_tolerance_`` (metres) from an obstacle, never the other way round.
+
+A configuration collides when any ball does (or the fixed base does, below). One compiled call
+(numba, nogil) does forward kinematics and (1) for a batch, with two cuts per row: balls are
+grouped (at most ``group_size`` neighbouring balls of one link, bounding radius ``R_g`` about
+``c_g``), a group is skipped for an obstacle when ``d_O(c_g) > R_g + margin`` (``d_O`` is
+1-Lipschitz, so no ball of the group can hit), and a row stops at its first colliding ball.
+
+The fixed base (primitives on joint 0) does not depend on the configuration: it is covered with
+balls the same way and checked at every :meth:`ExactBallChecker.set_poses`; when it touches an
+obstacle, every configuration collides (``base_collides_``), as for the workspace model.
+
+Re-posing is cheap (:meth:`~ExactBallChecker.set_poses` validates and copies ``O`` 4x4 poses and
+checks the base: microseconds, no rebuild), so one checker can follow moving obstacles cycle by
+cycle: ``checker.set_poses(predicted_poses)`` and query again.
+"""
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+
+from . import kernels
+from .errors import InputError
+from .workspace import ball_chain, cover_primitives
+
+try:
+    import numba as _nb
+except ImportError:  # pragma: no cover - numba is a declared dependency
+    _nb = None
+
+PRIMITIVE_SHAPES = {"box": 0, "sphere": 1, "cylinder": 2, "capsule": 3}
+SHAPES = tuple(PRIMITIVE_SHAPES) + ("points",)
+MODE_ANY, MODE_BALLS, MODE_DISTANCE = 0, 1, 2
+
+
+# ---------------------------------------------------------------------- compiled kernels
+
+def _sd(kind, prm, oR, ot, o, x, y, z):
+    """Signed distance (1) from the world point (x, y, z) to primitive ``o``."""
+    dx, dy, dz = x - ot[o, 0], y - ot[o, 1], z - ot[o, 2]
+    lx = oR[o, 0, 0] * dx + oR[o, 1, 0] * dy + oR[o, 2, 0] * dz
+    ly = oR[o, 0, 1] * dx + oR[o, 1, 1] * dy + oR[o, 2, 1] * dz
+    lz = oR[o, 0, 2] * dx + oR[o, 1, 2] * dy + oR[o, 2, 2] * dz
+    k = kind[o]
+    if k == 0:      # box, prm = half extents
+        qx, qy, qz = abs(lx) - prm[o, 0], abs(ly) - prm[o, 1], abs(lz) - prm[o, 2]
+        ox, oy, oz = max(qx, 0.0), max(qy, 0.0), max(qz, 0.0)
+        return np.sqrt(ox * ox + oy * oy + oz * oz) + min(max(qx, max(qy, qz)), 0.0)
+    if k == 1:      # sphere, prm[0] = radius
+        return np.sqrt(lx * lx + ly * ly + lz * lz) - prm[o, 0]
+    if k == 2:      # cylinder, prm = radius, half length
+        a = np.sqrt(lx * lx + ly * ly) - prm[o, 0]
+        b = abs(lz) - prm[o, 1]
+        oa, ob = max(a, 0.0), max(b, 0.0)
+        return np.sqrt(oa * oa + ob * ob) + min(max(a, b), 0.0)
+    h = prm[o, 1]   # capsule, prm = radius, half length
+    ez = lz - min(max(lz, -h), h)
+    return np.sqrt(lx * lx + ly * ly + ez * ez) - prm[o, 0]
+
+
+def _row_ok(Q, s, lower, upper):
+    """Row ``s`` finite and inside the limits (compiled without fastmath, which would assume finite)."""
+    for a in range(Q.shape[1]):
+        v = Q[s, a]
+        if not np.isfinite(v) or v < lower[a] - 1e-9 or v > upper[a] + 1e-9:
+            return False
+    return True
+
+
+def _centres(R, t, joints, offsets, C):
+    """C[k] = R[joints[k]] @ offsets[k] + t[joints[k]] for one configuration (R: (1, J, 3, 3))."""
+    for k in range(joints.shape[0]):
+        j = joints[k]
+        for a in range(3):
+            C[k, a] = (t[0, j, a] + R[0, j, a, 0] * offsets[k, 0] + R[0, j, a, 1] * offsets[k, 1]
+                       + R[0, j, a, 2] * offsets[k, 2])
+
+
+def _scan(Cb, Cg, radii, grp_ptr, grp_radius, kind, prm, oR, ot, margin, mode, balls_row, best):
+    """One configuration's balls against the obstacles. MODE_ANY: True at the first hit. MODE_BALLS:
+    fills ``balls_row`` (every ball). MODE_DISTANCE: returns the min of ``d_O(c) - r`` in ``best[0]``."""
+    hit = False
+    for g in range(grp_ptr.shape[0] - 1):
+        for o in range(kind.shape[0]):
+            dg = _sd(kind, prm, oR, ot, o, Cg[g, 0], Cg[g, 1], Cg[g, 2]) - grp_radius[g]
+            if mode == MODE_DISTANCE:
+                if dg >= best[0]:
+                    continue
+            elif dg > margin:
+                continue
+            for k in range(grp_ptr[g], grp_ptr[g + 1]):
+                d = _sd(kind, prm, oR, ot, o, Cb[k, 0], Cb[k, 1], Cb[k, 2]) - radii[k]
+                if mode == MODE_DISTANCE:
+                    if d < best[0]:
+                        best[0] = d
+                elif d <= margin:
+                    hit = True
+                    if mode == MODE_ANY:
+                        return True
+                    balls_row[k] = True
+    return hit
+
+
+def fk_ball_check(Q, lower, upper, parents, revolute, axes, M_R, M_t, idx_q, joints, offsets, radii,
+                  grp_ptr, grp_joint, grp_offset, grp_radius, kind, prm, oR, ot, margin, mode, hit, balls, dist):
+    """Forward kinematics and (1) for a batch, fused. ``mode`` MODE_ANY fills ``hit`` (N,) with early
+    exit; MODE_BALLS also ``balls`` (N, B); MODE_DISTANCE fills ``dist`` (N,) (min over balls and
+    obstacles of ``d_O(c) - r``, no margin). Returns the number of rows that are non-finite or
+    outside the limits (left False / NaN; the caller raises)."""
+    nj = parents.shape[0]
+    R = np.empty((1, nj, 3, 3))
+    t = np.empty((1, nj, 3))
+    Cb = np.empty((joints.shape[0], 3))
+    Cg = np.empty((grp_joint.shape[0], 3))
+    best = np.empty(1)
+    dummy = np.zeros(joints.shape[0], dtype=np.bool_)
+    bad = 0
+    for s in range(Q.shape[0]):
+        if not _row_ok(Q, s, lower, upper):
+            bad += 1
+            hit[s] = False
+            if mode == MODE_DISTANCE:
+                dist[s] = np.nan
+            continue
+        kernels.joint_transforms(Q[s:s + 1], parents, revolute, axes, M_R, M_t, idx_q, R, t)
+        _centres(R, t, joints, offsets, Cb)
+        _centres(R, t, grp_joint, grp_offset, Cg)
+        best[0] = np.inf
+        row = balls[s] if mode == MODE_BALLS else dummy
+        hit[s] = _scan(Cb, Cg, radii, grp_ptr, grp_radius, kind, prm, oR, ot, margin, mode, row, best)
+        if mode == MODE_DISTANCE:
+            dist[s] = best[0]
+    return bad
+
+
+def fk_ball_check_packed(Q, ib, fb, margin, mode, hit, balls, dist):
+    """:func:`fk_ball_check` with its arrays packed into one int64 and one float64 buffer (see
+    :meth:`ExactBallChecker._pack`): numba's per-argument dispatch cost (~0.25 us per array on this
+    machine) was most of a one-state call with 23 arguments."""
+    nj, nb, ng, no, nq = ib[0], ib[1], ib[2], ib[3], Q.shape[1]
+    i = 5
+    parents = ib[i:i + nj]; i += nj
+    revolute = ib[i:i + nj]; i += nj
+    idx_q = ib[i:i + nj]; i += nj
+    joints = ib[i:i + nb]; i += nb
+    grp_ptr = ib[i:i + ng + 1]; i += ng + 1
+    grp_joint = ib[i:i + ng]; i += ng
+    kind = ib[i:i + no]
+    f = 0
+    lower = fb[f:f + nq]; f += nq
+    upper = fb[f:f + nq]; f += nq
+    axes = fb[f:f + 3 * nj].reshape((nj, 3)); f += 3 * nj
+    M_R = fb[f:f + 9 * nj].reshape((nj, 3, 3)); f += 9 * nj
+    M_t = fb[f:f + 3 * nj].reshape((nj, 3)); f += 3 * nj
+    offsets = fb[f:f + 3 * nb].reshape((nb, 3)); f += 3 * nb
+    radii = fb[f:f + nb]; f += nb
+    grp_offset = fb[f:f + 3 * ng].reshape((ng, 3)); f += 3 * ng
+    grp_radius = fb[f:f + ng]; f += ng
+    prm = fb[f:f + 3 * no].reshape((no, 3)); f += 3 * no
+    oR = fb[f:f + 9 * no].reshape((no, 3, 3)); f += 9 * no
+    ot = fb[f:f + 3 * no].reshape((no, 3))
+    return fk_ball_check(Q, lower, upper, parents, revolute, axes, M_R, M_t, idx_q, joints, offsets, radii,
+                         grp_ptr, grp_joint, grp_offset, grp_radius, kind, prm, oR, ot, margin, mode, hit, balls, dist)
+
+
+def world_balls_check(P, radii, kind, prm, oR, ot, margin, out):
+    """out[i, k] |= (1) for the ball of radius ``radii[k]`` at the world point ``P[i, k]``."""
+    for i in range(P.shape[0]):
+        for k in range(P.shape[1]):
+            if out[i, k]:
+                continue
+            for o in range(kind.shape[0]):
+                if _sd(kind, prm, oR, ot, o, P[i, k, 0], P[i, k, 1], P[i, k, 2]) - radii[k] <= margin:
+                    out[i, k] = True
+                    break
+    return out
+
+
+def points_signed_distance(P, kind, prm, oR, ot, out):
+    """out[i] = min over primitives of the signed distance (1) of the point P[i] (inf if none)."""
+    for i in range(P.shape[0]):
+        best = np.inf
+        for o in range(kind.shape[0]):
+            d = _sd(kind, prm, oR, ot, o, P[i, 0], P[i, 1], P[i, 2])
+            if d < best:
+                best = d
+        out[i] = best
+    return out
+
+
+def fk_ball_mc(Q, lower, upper, parents, revolute, axes, M_R, M_t, idx_q, joints, offsets, radii, grp_ptr,
+               grp_joint, grp_offset, grp_radius, kind_s, prm_s, oR_s, ot_s, kind_m, prm_m, oR_m, ot_m, margin,
+               skip, counts):
+    """Monte-Carlo counts: ``counts[s]`` = number of pose samples ``k`` (``oR_m[k]``, ``ot_m[k]``: the
+    moving obstacles' poses in sample ``k``) under which configuration ``s`` collides. Forward
+    kinematics once per configuration; the static obstacles are checked once (a hit counts every
+    sample). Rows with ``skip[s]`` are left alone. Returns the number of bad rows (as above)."""
+    nj = parents.shape[0]
+    n_samples = oR_m.shape[0]
+    R = np.empty((1, nj, 3, 3))
+    t = np.empty((1, nj, 3))
+    Cb = np.empty((joints.shape[0], 3))
+    Cg = np.empty((grp_joint.shape[0], 3))
+    best = np.empty(1)
+    dummy = np.zeros(joints.shape[0], dtype=np.bool_)
+    bad = 0
+    for s in range(Q.shape[0]):
+        if skip[s]:
+            continue
+        if not _row_ok(Q, s, lower, upper):
+            bad += 1
+            continue
+        kernels.joint_transforms(Q[s:s + 1], parents, revolute, axes, M_R, M_t, idx_q, R, t)
+        _centres(R, t, joints, offsets, Cb)
+        _centres(R, t, grp_joint, grp_offset, Cg)
+        if _scan(Cb, Cg, radii, grp_ptr, grp_radius, kind_s, prm_s, oR_s, ot_s, margin, MODE_ANY, dummy, best):
+            counts[s] = n_samples
+            continue
+        c = 0
+        for k in range(n_samples):
+            if _scan(Cb, Cg, radii, grp_ptr, grp_radius, kind_m, prm_m, oR_m[k], ot_m[k], margin, MODE_ANY,
+                     dummy, best):
+                c += 1
+        counts[s] = c
+    return bad
+
+
+if _nb is not None:
+    _sd = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_sd)
+    _row_ok = _nb.njit(fastmath=False, cache=True, nogil=True)(_row_ok)
+    _centres = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_centres)
+    _scan = _nb.njit(fastmath=True, cache=True, nogil=True)(_scan)
+    fk_ball_check = _nb.njit(fastmath=True, cache=True, nogil=True)(fk_ball_check)
+    fk_ball_check_packed = _nb.njit(fastmath=True, cache=True, nogil=True)(fk_ball_check_packed)
+    world_balls_check = _nb.njit(fastmath=True, cache=True, nogil=True)(world_balls_check)
+    points_signed_distance = _nb.njit(fastmath=True, cache=True, nogil=True)(points_signed_distance)
+    fk_ball_mc = _nb.njit(fastmath=True, cache=True, nogil=True)(fk_ball_mc)
+
+
+# ---------------------------------------------------------------------- helpers
+
+def primitive_params(shape: str, dims: dict, where: str = "obstacle") -> np.ndarray:
+    """The kernel's 3 parameters of a primitive: box half extents; sphere (r, 0, 0); cylinder and
+    capsule (r, half length, 0). Errors name ``where``."""
+    if shape not in PRIMITIVE_SHAPES:
+        raise InputError(f"{where}.shape: the exact ball checker handles {', '.join(SHAPES)}; got {shape!r}")
+    try:
+        if shape == "box":
+            v = 0.5 * np.asarray(dims["size"], dtype=float).reshape(3)
+        elif shape == "sphere":
+            v = np.array([float(dims["radius"]), 0.0, 0.0])
+        else:
+            v = np.array([float(dims["radius"]), 0.5 * float(dims["length"]), 0.0])
+    except (KeyError, TypeError, ValueError):
+        raise InputError(f"{where}.dims: malformed dimensions for a {shape}: {dims!r}") from None
+    if not (np.all(np.isfinite(v)) and np.all(v[: 3 if shape == "box" else 1] > 0) and np.all(v >= 0)):
+        raise InputError(f"{where}.dims: dimensions of a {shape} must be finite and > 0, got {dims!r}")
+    return v
+
+
+def check_poses(poses, n: int, name: str = "poses") -> np.ndarray:
+    """``n`` rigid 4x4 poses as an (n, 4, 4) array: finite, rotation orthonormal with det +1, last row
+    (0, 0, 0, 1); otherwise an error naming ``name[k]``."""
+    try:
+        T = np.asarray(poses, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(f"{name}: expected {n} 4x4 poses") from None
+    if T.shape != (n, 4, 4):
+        raise InputError(f"{name}: expected {n} 4x4 poses (one per obstacle), got shape {T.shape}")
+    bad = ~np.all(np.isfinite(T), axis=(1, 2))
+    if bad.any():
+        raise InputError(f"{name}[{int(np.flatnonzero(bad)[0])}]: non-finite pose")
+    R = T[:, :3, :3]
+    err = np.abs(R.transpose(0, 2, 1) @ R - np.eye(3)).max(axis=(1, 2))
+    bad = (err > 1e-6) | (np.linalg.det(R) < 0) | (np.abs(T[:, 3] - [0, 0, 0, 1]).max(axis=1) > 1e-9)
+    if bad.any():
+        raise InputError(f"{name}[{int(np.flatnonzero(bad)[0])}]: not a rigid transform "
+                         "(rotation must be orthonormal with det +1, last row 0 0 0 1)")
+    return T
+
+
+def check_cover(cover, robot):
+    """``(joints (B,), offsets (B, 3), radii (B,))`` of a ball cover, validated against ``robot``."""
+    try:
+        joints, offsets, radii = cover
+        joints = np.asarray(joints, dtype=np.int64).reshape(-1)
+        offsets = np.asarray(offsets, dtype=float)
+        radii = np.asarray(radii, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise InputError("cover: expected (joints, offsets, radii)") from None
+    B = len(joints)
+    if B == 0 or offsets.shape != (B, 3) or radii.shape != (B,):
+        raise InputError(f"cover: expected B >= 1 joints, offsets (B, 3) and radii (B,), got "
+                         f"{joints.shape}, {offsets.shape}, {radii.shape}")
+    if np.any((joints < 1) | (joints >= robot.njoints)):
+        raise InputError(f"cover.joints: expected moving joint indices in 1..{robot.njoints - 1}")
+    if not (np.all(np.isfinite(offsets)) and np.all(np.isfinite(radii)) and np.all(radii > 0)):
+        raise InputError("cover: offsets must be finite and radii finite and > 0")
+    return joints, offsets, radii
+
+
+def group_balls(joints, offsets, radii, group_size: int):
+    """Groups of at most ``group_size`` neighbouring balls of one joint (sorted along the joint's
+    principal axis of its ball centres): ``(order, ptr, joint, centre, radius)`` with ``order`` the
+    ball permutation, the bounding ball of group ``g`` at ``centre[g]`` with radius ``radius[g]``
+    (it contains every ball of the group)."""
+    order, ptr, gj, gc, gr = [], [0], [], [], []
+    for j in np.unique(joints):
+        idx = np.flatnonzero(joints == j)
+        X = offsets[idx]
+        if len(idx) > 1:
+            _, _, Vt = np.linalg.svd(X - X.mean(axis=0), full_matrices=False)
+            idx = idx[np.argsort((X - X.mean(axis=0)) @ Vt[0], kind="stable")]
+        n_groups = int(np.ceil(len(idx) / group_size))
+        for chunk in np.array_split(idx, n_groups):
+            c = 0.5 * (offsets[chunk].min(axis=0) + offsets[chunk].max(axis=0))
+            order.extend(chunk.tolist())
+            ptr.append(len(order))
+            gj.append(j)
+            gc.append(c)
+            gr.append(float(np.max(np.linalg.norm(offsets[chunk] - c, axis=1) + radii[chunk])) + 1e-12)
+    return (np.array(order, dtype=np.int64), np.array(ptr, dtype=np.int64), np.array(gj, dtype=np.int64),
+            np.array(gc, dtype=float).reshape(-1, 3), np.array(gr, dtype=float))
+
+
+def fibonacci_sphere(n: int) -> np.ndarray:
+    """``n`` nearly uniform unit vectors (Fibonacci lattice)."""
+    i = np.arange(n) + 0.5
+    z = 1.0 - 2.0 * i / n
+    phi = np.pi * (1.0 + 5 ** 0.5) * i
+    rho = np.sqrt(1.0 - z * z)
+    return np.stack([rho * np.cos(phi), rho * np.sin(phi), z], axis=1)
+
+
+def cover_tolerance(robot, joints, offsets, radii, n_points: int = 2000) -> np.ndarray:
+    """Per ball, how far it reaches beyond the robot's primitives on its joint: the max over
+    ``n_points`` points of its surface of the distance to the union of those primitives (0 when the
+    ball lies inside them). The sampled max is below the true sup by at most about ``r`` times the
+    lattice's covering angle (~``3.6 / sqrt(n_points)``: 1.6 mm for a 9 cm ball at 2000 points)."""
+    U = fibonacci_sphere(n_points)
+    out = np.zeros(len(radii))
+    for j in np.unique(joints):
+        prims = [p for p in robot.primitives if p.joint == j]
+        if not prims:
+            out[joints == j] = np.inf   # nothing to cover: the ball is all over-approximation
+            continue
+        kind = np.array([PRIMITIVE_SHAPES[p.shape] for p in prims], dtype=np.int64)
+        prm = np.array([primitive_params(p.shape, p.dims, f"robot primitive {p.name}") for p in prims])
+        oR = np.ascontiguousarray(np.array([p.placement[:3, :3] for p in prims]))
+        ot = np.ascontiguousarray(np.array([p.placement[:3, 3] for p in prims]))
+        for k in np.flatnonzero(joints == j):
+            P = np.ascontiguousarray(offsets[k] + radii[k] * U)
+            d = points_signed_distance(P, kind, prm, oR, ot, np.empty(len(P)))
+            out[k] = max(0.0, float(d.max()))
+    return out
+
+
+class _Cloud:
+    """A point-cloud obstacle: KD-tree over its points in its own frame, their bounding box, radius."""
+
+    def __init__(self, dims, where):
+        from scipy.spatial import cKDTree
+
+        if not isinstance(dims, dict) or "points" not in dims or "radius" not in dims:
+            raise InputError(f"{where}.dims: a point cloud needs 'points' (K, 3) and 'radius'")
+        try:
+            pts = np.asarray(dims["points"], dtype=float)
+            self.radius = float(dims["radius"])
+        except (TypeError, ValueError):
+            raise InputError(f"{where}.dims: points must be a (K, 3) array of numbers and radius a number") from None
+        if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) == 0:
+            raise InputError(f"{where}.dims.points: expected a non-empty (K, 3) array, got shape {pts.shape}")
+        if not np.all(np.isfinite(pts)):
+            raise InputError(f"{where}.dims.points: non-finite point at row {int(np.flatnonzero(~np.all(np.isfinite(pts), axis=1))[0])}")
+        if not (np.isfinite(self.radius) and self.radius >= 0):
+            raise InputError(f"{where}.dims.radius: expected a finite point radius >= 0 (m), got {dims['radius']!r}")
+        self.tree = cKDTree(pts)
+        self.lo, self.hi = pts.min(axis=0), pts.max(axis=0)
+        self.n_points = len(pts)
+
+    def hits(self, P, radii, R, t, margin, workers, out):
+        """out[i, k] |= ball (P[i, k], radii[k]) within ``radius + margin`` of a point; P world (N, K, 3)."""
+        L = (P - t) @ R                                      # R^T (p - t), the cloud's frame
+        reach = radii[None, :] + self.radius + margin        # (1, K)
+        gap = np.linalg.norm(np.maximum(np.maximum(self.lo - L, L - self.hi), 0.0), axis=2)
+        near = ~out & (gap <= reach)
+        if near.any():
+            rows, cols = np.nonzero(near)
+            d, _ = self.tree.query(L[rows, cols], k=1, distance_upper_bound=float(reach.max()) * (1 + 1e-9) + 1e-12,
+                                   workers=workers)
+            out[rows[d <= reach[0, cols]], cols[d <= reach[0, cols]]] = True
+        return out
+
+    def distances(self, P, R, t, workers):
+        """Distance (N, K) from the world points P to the nearest point of the cloud, minus its radius."""
+        L = (P - t) @ R
+        d, _ = self.tree.query(L.reshape(-1, 3), k=1, workers=workers)
+        return d.reshape(P.shape[:2]) - self.radius
+
+
+# ---------------------------------------------------------------------- the checker
+
+class ExactBallChecker:
+    """Exact, compiled check of a ball cover of ``robot`` against ``obstacles`` (see the module notes).
+
+    Parameters: ``obstacles`` -- objects with ``shape`` (box | sphere | cylinder | capsule | points),
+    ``dims`` (box ``size`` (3,), sphere ``radius``, cylinder / capsule ``radius`` and ``length`` along
+    local z; points: ``points`` (K, 3) in the obstacle frame and ``radius`` per point) and ``pose0``
+    (used when ``poses`` is None); ``margin`` (m) -- collision when closer than this (eq. 1);
+    ``cover`` -- ``(joints, offsets, radii)``, default ``ball_chain(robot, ball_spacing)``;
+    ``group_size`` -- balls per culling group; ``workers`` -- threads of the KD-tree queries.
+
+    Attributes: ``cover_`` (joints, offsets, radii as given), ``n_balls``, ``cover_tolerance_`` (m: how far
+    the cover reaches beyond the arm's primitives at most, :func:`cover_tolerance`; a configuration
+    whose arm is farther than ``cover_tolerance_ + margin`` from every obstacle is always free here),
+    ``ball_tolerance_`` (per ball), ``base_collides_``, ``n_checks`` (configurations / ball rows checked).
+
+    Protocols: the OMPL adapters' model (``collision_probability``, ``clearance``), the ground-truth
+    checker's label interface (``collides``, ``labels``, ``ball_collisions``, ``base_collides``,
+    ``set_poses``, ``with_margin``, ``n_checks``), so it can label the workspace model's training.
+    Bad input raises :class:`~fastron_ompl.errors.InputError` naming the field.
+    """
+
+    def __init__(self, robot, obstacles, poses=None, margin: float = 0.0, cover=None, ball_spacing: float = 0.02,
+                 group_size: int = 8, workers: int = 1):
+        if not (np.isfinite(margin) and margin >= 0):
+            raise InputError(f"margin: expected a finite distance >= 0 (m), got {margin}")
+        if isinstance(group_size, bool) or int(group_size) < 1:
+            raise InputError(f"group_size: expected a positive integer, got {group_size!r}")
+        self.robot = robot
+        self.obstacles = list(obstacles)
+        self.margin = float(margin)
+        self.ball_spacing = float(ball_spacing)
+        self.group_size = int(group_size)
+        self.workers = int(workers)
+        self.n_checks = 0
+        self.n_obs = len(self.obstacles)
+        self.prim_joint = np.array([p.joint for p in robot.primitives])
+        # obstacles: primitives go to the compiled kernel, clouds to KD-trees
+        self._prim_idx, self._cloud_idx, kinds, prms, self._clouds = [], [], [], [], []
+        for k, o in enumerate(self.obstacles):
+            where = f"obstacles[{k}] ({getattr(o, 'name', k)})"
+            shape = getattr(o, "shape", None)
+            if shape == "points":
+                self._cloud_idx.append(k)
+                self._clouds.append(_Cloud(getattr(o, "dims", None), where))
+            else:
+                prms.append(primitive_params(shape, getattr(o, "dims", {}), where))
+                kinds.append(PRIMITIVE_SHAPES[shape])
+                self._prim_idx.append(k)
+        self._prim_idx = np.array(self._prim_idx, dtype=np.int64)
+        self._cloud_idx = np.array(self._cloud_idx, dtype=np.int64)
+        self._kind = np.array(kinds, dtype=np.int64)
+        self._prm = np.array(prms, dtype=float).reshape(-1, 3)
+        # the cover, grouped for the kernel
+        if cover is None:
+            cover = ball_chain(robot, self.ball_spacing)
+        joints, offsets, radii = check_cover(cover, robot)
+        self.cover_ = (joints, offsets, radii)
+        order, self._grp_ptr, self._grp_joint, self._grp_offset, self._grp_radius = \
+            group_balls(joints, offsets, radii, self.group_size)
+        self._order = order                     # kernel position -> cover index
+        self._joints = np.ascontiguousarray(joints[order])
+        self._offsets = np.ascontiguousarray(offsets[order])
+        self._radii = np.ascontiguousarray(radii[order])
+        self.ball_tolerance_ = cover_tolerance(robot, joints, offsets, radii)
+        self.cover_tolerance_ = float(self.ball_tolerance_.max())
+        # the fixed base, covered the same way (world = joint 0 frame)
+        base = [p for p in robot.primitives if p.joint == 0]
+        self._base = cover_primitives(base, self.ball_spacing) if base else None
+        self._lower = np.asarray(robot.lower, dtype=float)
+        self._upper = np.asarray(robot.upper, dtype=float)
+        self._pack()
+        self.set_poses(poses if poses is not None else [o.pose0 for o in self.obstacles])
+
+    @classmethod
+    def from_scene(cls, scene, robot=None, t: float = 0.0, margin: float = 0.0, **kw) -> "ExactBallChecker":
+        """The scene's obstacles at time ``t``; ``kw`` as for the constructor (``cover``, ``ball_spacing``...)."""
+        robot = robot if robot is not None else scene.build_robot()
+        return cls(robot, scene.obstacles, poses=scene.obstacle_poses(t), margin=margin, **kw)
+
+    def with_margin(self, margin: float) -> "ExactBallChecker":
+        """The same checker (cover, KD-trees, poses shared) reporting collision closer than ``margin``."""
+        if not (np.isfinite(margin) and margin >= 0):
+            raise InputError(f"margin: expected a finite distance >= 0 (m), got {margin}")
+        other = copy.copy(self)
+        other.margin = float(margin)
+        other.n_checks = 0
+        other._set_base()
+        return other
+
+    def _pack(self):
+        """The kernel's fixed arrays in two flat buffers (layout: :func:`fk_ball_check_packed`); the
+        obstacle poses are appended to the float one by :meth:`set_poses`."""
+        parents, revolute, axes, M_R, M_t, idx_q = self.robot._fk_arrays
+        nj, nb, ng, no = len(parents), self.n_balls, len(self._grp_joint), len(self._kind)
+        self._ib = np.concatenate([[nj, nb, ng, no, 0], parents, revolute.astype(np.int64), idx_q, self._joints,
+                                   self._grp_ptr, self._grp_joint, self._kind]).astype(np.int64)
+        self._fb_fixed = np.concatenate([self._lower, self._upper, axes.reshape(-1), M_R.reshape(-1), M_t.reshape(-1),
+                                         self._offsets.reshape(-1), self._radii, self._grp_offset.reshape(-1),
+                                         self._grp_radius, self._prm.reshape(-1)]).astype(np.float64)
+
+    @property
+    def n_balls(self) -> int:
+        return len(self._radii)
+
+    # ------------------------------------------------------------------ poses
+    def set_poses(self, poses) -> None:
+        """Place the obstacles: a list (or (O, 4, 4) array) of rigid 4x4 world poses, one per obstacle.
+        Cheap (no rebuild): the hook for following moving obstacles every cycle."""
+        T = check_poses(poses, self.n_obs)
+        self.poses = list(T)
+        P = T[self._prim_idx] if len(self._prim_idx) else np.zeros((0, 4, 4))
+        self._oR = np.ascontiguousarray(P[:, :3, :3])
+        self._ot = np.ascontiguousarray(P[:, :3, 3])
+        self._cloud_T = [(T[k, :3, :3], T[k, :3, 3]) for k in self._cloud_idx]
+        self._fb = np.concatenate([self._fb_fixed, self._oR.reshape(-1), self._ot.reshape(-1)])
+        self._set_base()
+
+    def _set_base(self):
+        self.base_collides_ = False
+        if self._base is not None and self.n_obs:
+            _, off, rad = self._base
+            self.base_collides_ = bool(self._world_hits(off[None], rad).any())
+
+    def base_collides(self) -> bool:
+        """Does the fixed base touch an obstacle (then every configuration collides)."""
+        return self.base_collides_
+
+    # ------------------------------------------------------------------ queries
+    def _check_Q(self, Q) -> np.ndarray:
+        if type(Q) is np.ndarray and Q.ndim == 2 and Q.dtype == np.float64 and Q.flags.c_contiguous \
+                and Q.shape[1] == self.robot.nq:
+            return Q                                # the adapters' (1, nq) arrays: no copy, no checks
+        Q = np.asarray(Q, dtype=float)
+        if Q.ndim == 1:
+            Q = Q[None, :]
+        if Q.ndim != 2 or Q.shape[1] != self.robot.nq:
+            Q = self.robot.check_q(Q, "Q")          # raises the error naming the shape
+        return np.ascontiguousarray(Q)
+
+    def _kernel(self, Q, mode):
+        n = len(Q)
+        hit = np.zeros(n, dtype=bool)
+        balls = np.zeros((n, self.n_balls) if mode == MODE_BALLS else (1, 1), dtype=bool)
+        dist = np.empty(n if mode == MODE_DISTANCE else 1)
+        if fk_ball_check_packed(Q, self._ib, self._fb, self.margin, mode, hit, balls, dist):
+            self.robot.check_q(Q, "Q")              # raises the error that names the row
+        return hit, balls, dist
+
+    def _cloud_ball_hits(self, Q, out):
+        """Per-ball cloud hits (kernel order) of the rows of ``Q``, OR-ed into ``out`` (N, B)."""
+        if len(Q) and self._clouds:
+            P = self.robot.points(Q, self._joints, self._offsets)
+            for cloud, (R, t) in zip(self._clouds, self._cloud_T):
+                cloud.hits(P, self._radii, R, t, self.margin, self.workers, out)
+        return out
+
+    def collides(self, Q) -> np.ndarray:
+        """Boolean (N,): some ball of the cover (or the base) within ``margin`` of an obstacle."""
+        Q = self._check_Q(Q)
+        self.n_checks += len(Q)
+        if self.base_collides_:
+            self.robot.check_q(Q, "Q")
+            return np.ones(len(Q), dtype=bool)
+        hit, _, _ = self._kernel(Q, MODE_ANY)
+        if self._clouds:
+            rest = np.flatnonzero(~hit)
+            hit[rest] = self._cloud_ball_hits(Q[rest], np.zeros((len(rest), self.n_balls), dtype=bool)).any(axis=1)
+        return hit
+
+    def ball_hits(self, Q) -> np.ndarray:
+        """Boolean (N, n_balls), in the cover's order: which ball collides (the base is not included;
+        see ``base_collides_``). ``collides(Q) == ball_hits(Q).any(1) | base_collides_``."""
+        Q = self._check_Q(Q)
+        self.n_checks += len(Q)
+        _, balls, _ = self._kernel(Q, MODE_BALLS)
+        self._cloud_ball_hits(Q, balls)
+        out = np.empty_like(balls)
+        out[:, self._order] = balls
+        return out
+
+    def labels(self, Q) -> np.ndarray:
+        """Labels (N,) int8: +1 in collision, -1 free."""
+        return np.where(self.collides(Q), 1, -1).astype(np.int8)
+
+    def collision_probability(self, Q) -> np.ndarray:
+        """The OMPL adapters' protocol: 1.0 where :meth:`collides`, else 0.0."""
+        return self.collides(Q).astype(float)
+
+    def min_distance(self, Q) -> np.ndarray:
+        """Signed distance (N,) of the cover to the obstacles: min over balls and obstacles of
+        ``d_O(c) - r`` (negative: penetration; no margin; ``-inf`` if the base collides). ``inf``
+        without obstacles."""
+        Q = self._check_Q(Q)
+        self.n_checks += len(Q)
+        _, _, dist = self._kernel(Q, MODE_DISTANCE)
+        if self._clouds and len(Q):
+            P = self.robot.points(Q, self._joints, self._offsets)
+            for cloud, (R, t) in zip(self._clouds, self._cloud_T):
+                dist = np.minimum(dist, (cloud.distances(P, R, t, self.workers) - self._radii).min(axis=1))
+        if self.base_collides_:
+            dist[:] = -np.inf
+        return dist
+
+    def clearance(self, Q) -> np.ndarray:
+        """``min_distance - margin``: > 0 exactly where the configuration is free here."""
+        return self.min_distance(Q) - self.margin
+
+    # ------------------------------------------------------------------ label-source interface
+    def _world_hits(self, P, radii):
+        out = np.zeros(P.shape[:2], dtype=bool)
+        if len(self._kind):
+            world_balls_check(np.ascontiguousarray(P), np.ascontiguousarray(radii), self._kind, self._prm, self._oR,
+                              self._ot, self.margin, out)
+        for cloud, (R, t) in zip(self._clouds, self._cloud_T):
+            cloud.hits(P, radii, R, t, self.margin, self.workers, out)
+        return out
+
+    def ball_collisions(self, P, radii) -> np.ndarray:
+        """Boolean (N, K): does the ball of radius ``radii[k]`` centred at ``P[i, k]`` (world, metres)
+        come within ``margin`` of an obstacle -- :meth:`GroundTruthChecker.ball_collisions`'s
+        question, answered exactly; a row counts as one labelled configuration."""
+        P = np.asarray(P, dtype=float)
+        radii = np.asarray(radii, dtype=float)
+        if P.ndim != 3 or P.shape[2] != 3:
+            raise InputError(f"P: expected ball centres of shape (N, K, 3), got {P.shape}")
+        if radii.shape != (P.shape[1],) or not np.all(radii > 0):
+            raise InputError(f"radii: expected {P.shape[1]} radii > 0, got shape {radii.shape}")
+        if not (np.all(np.isfinite(P)) and np.all(np.isfinite(radii))):
+            raise InputError("P: non-finite ball centre or radius")
+        self.n_checks += len(P)
+        return self._world_hits(P, radii)
+
