@@ -303,3 +303,29 @@ def test_plan_cli_with_the_exact_ball_model_solves_and_verifies(tmp_path):
     res = json.loads(out.read_text())
     assert res["solved"] and res["verified"]
     assert res["model"]["type"] == "ExactBallChecker"
+
+
+@pytest.mark.slow
+def test_workspace_training_on_exact_ball_labels_gives_the_coal_model(panda):
+    """Label source: the workspace model trained on exact ball labels is the one trained on coal's
+    (same labels, so the same support set and weights), without spending coal checks."""
+    import dataclasses
+
+    from fastron_ompl.active_learning import label_source, train_model
+
+    scene, robot, _ = panda
+    settings = dataclasses.replace(scene.model, n_initial=1500, rounds=1, allowance=500)
+    models, spent = {}, {}
+    for source in ("coal", "exact-balls"):
+        gt = GroundTruthChecker.from_scene(scene, robot)
+        models[source] = train_model(settings, robot, gt, np.random.default_rng(0), labels=source)
+        spent[source] = gt.n_checks
+        assert models[source].label_source_ == source
+    a, b = models["coal"], models["exact-balls"]
+    for g in a.models_:
+        np.testing.assert_array_equal(a.models_[g].alpha_, b.models_[g].alpha_)
+        np.testing.assert_array_equal(a.models_[g].support_features_, b.models_[g].support_features_)
+    assert spent["coal"] >= 2000 and spent["exact-balls"] == 0
+    assert label_source(settings, GroundTruthChecker.from_scene(scene, robot), robot)[0] == "exact-balls"
+    with pytest.raises(InputError, match="labels"):
+        label_source(settings, None, robot, "octree")
