@@ -83,42 +83,59 @@ def _row_ok(Q, s, lower, upper):
     return True
 
 
-def _centres(R, t, joints, offsets, C):
-    """C[k] = R[joints[k]] @ offsets[k] + t[joints[k]] for one configuration (R: (1, J, 3, 3))."""
-    for k in range(joints.shape[0]):
-        j = joints[k]
-        for a in range(3):
-            C[k, a] = (t[0, j, a] + R[0, j, a, 0] * offsets[k, 0] + R[0, j, a, 1] * offsets[k, 1]
-                       + R[0, j, a, 2] * offsets[k, 2])
+def _place(R, t, j, off, k, C, i):
+    """C[i] = R[0, j] @ off[k] + t[0, j]: a point fixed on joint ``j`` in the world (R: (1, J, 3, 3))."""
+    for a in range(3):
+        C[i, a] = t[0, j, a] + R[0, j, a, 0] * off[k, 0] + R[0, j, a, 1] * off[k, 1] + R[0, j, a, 2] * off[k, 2]
 
 
-def _scan(Cb, Cg, radii, grp_ptr, grp_radius, kind, prm, oR, ot, margin, mode, balls_row, best):
-    """One configuration's balls against the obstacles. MODE_ANY: True at the first hit. MODE_BALLS:
-    fills ``balls_row`` (every ball). MODE_DISTANCE: returns the min of ``d_O(c) - r`` in ``best[0]``."""
+def _scan(R, t, cov, kind, prm, oR, ot, margin, mode, balls_row, best, Cb, Cg, Cu, gdone):
+    """One configuration's balls against the obstacles, through two levels of bounding balls (link
+    chunks ``u`` -> groups ``g`` -> balls ``k``; a level is skipped for an obstacle when
+    ``d_O(centre) - radius > margin``, as ``d_O`` is 1-Lipschitz). MODE_ANY: True at the first hit;
+    MODE_BALLS: fills ``balls_row`` (every ball); MODE_DISTANCE: the min of ``d_O(c) - r`` in
+    ``best[0]`` (a level is skipped when it cannot beat it). Centres are placed when first needed
+    (``Cu``, ``Cg``, ``Cb``; ``gdone[g]`` marks groups placed, reset by the caller per configuration).
+    ``cov``: the packed cover (see :func:`_unpack_cover`)."""
+    joints, offsets, radii, grp_ptr, grp_joint, grp_offset, grp_radius, sup_ptr, sup_joint, sup_offset, \
+        sup_radius = cov
     hit = False
-    for g in range(grp_ptr.shape[0] - 1):
+    for u in range(sup_ptr.shape[0] - 1):
+        _place(R, t, sup_joint[u], sup_offset, u, Cu, 0)
         for o in range(kind.shape[0]):
-            dg = _sd(kind, prm, oR, ot, o, Cg[g, 0], Cg[g, 1], Cg[g, 2]) - grp_radius[g]
+            du = _sd(kind, prm, oR, ot, o, Cu[0, 0], Cu[0, 1], Cu[0, 2]) - sup_radius[u]
             if mode == MODE_DISTANCE:
-                if dg >= best[0]:
+                if du >= best[0]:
                     continue
-            elif dg > margin:
+            elif du > margin:
                 continue
-            for k in range(grp_ptr[g], grp_ptr[g + 1]):
-                d = _sd(kind, prm, oR, ot, o, Cb[k, 0], Cb[k, 1], Cb[k, 2]) - radii[k]
+            for g in range(sup_ptr[u], sup_ptr[u + 1]):
+                if not gdone[g]:
+                    _place(R, t, grp_joint[g], grp_offset, g, Cg, g)
+                    for k in range(grp_ptr[g], grp_ptr[g + 1]):
+                        _place(R, t, joints[k], offsets, k, Cb, k)
+                    gdone[g] = True
+                dg = _sd(kind, prm, oR, ot, o, Cg[g, 0], Cg[g, 1], Cg[g, 2]) - grp_radius[g]
                 if mode == MODE_DISTANCE:
-                    if d < best[0]:
-                        best[0] = d
-                elif d <= margin:
-                    hit = True
-                    if mode == MODE_ANY:
-                        return True
-                    balls_row[k] = True
+                    if dg >= best[0]:
+                        continue
+                elif dg > margin:
+                    continue
+                for k in range(grp_ptr[g], grp_ptr[g + 1]):
+                    d = _sd(kind, prm, oR, ot, o, Cb[k, 0], Cb[k, 1], Cb[k, 2]) - radii[k]
+                    if mode == MODE_DISTANCE:
+                        if d < best[0]:
+                            best[0] = d
+                    elif d <= margin:
+                        hit = True
+                        if mode == MODE_ANY:
+                            return True
+                        balls_row[k] = True
     return hit
 
 
-def fk_ball_check(Q, lower, upper, parents, revolute, axes, M_R, M_t, idx_q, joints, offsets, radii,
-                  grp_ptr, grp_joint, grp_offset, grp_radius, kind, prm, oR, ot, margin, mode, hit, balls, dist):
+def fk_ball_check(Q, lower, upper, parents, revolute, axes, M_R, M_t, idx_q, cov, kind, prm, oR, ot, margin, mode,
+                  hit, balls, dist):
     """Forward kinematics and (1) for a batch, fused. ``mode`` MODE_ANY fills ``hit`` (N,) with early
     exit; MODE_BALLS also ``balls`` (N, B); MODE_DISTANCE fills ``dist`` (N,) (min over balls and
     obstacles of ``d_O(c) - r``, no margin). Returns the number of rows that are non-finite or
@@ -126,10 +143,12 @@ def fk_ball_check(Q, lower, upper, parents, revolute, axes, M_R, M_t, idx_q, joi
     nj = parents.shape[0]
     R = np.empty((1, nj, 3, 3))
     t = np.empty((1, nj, 3))
-    Cb = np.empty((joints.shape[0], 3))
-    Cg = np.empty((grp_joint.shape[0], 3))
+    Cb = np.empty((cov[0].shape[0], 3))
+    Cg = np.empty((cov[4].shape[0], 3))
+    Cu = np.empty((1, 3))
+    gdone = np.zeros(cov[4].shape[0], dtype=np.bool_)
     best = np.empty(1)
-    dummy = np.zeros(joints.shape[0], dtype=np.bool_)
+    dummy = np.zeros(cov[0].shape[0], dtype=np.bool_)
     bad = 0
     for s in range(Q.shape[0]):
         if not _row_ok(Q, s, lower, upper):
@@ -139,44 +158,56 @@ def fk_ball_check(Q, lower, upper, parents, revolute, axes, M_R, M_t, idx_q, joi
                 dist[s] = np.nan
             continue
         kernels.joint_transforms(Q[s:s + 1], parents, revolute, axes, M_R, M_t, idx_q, R, t)
-        _centres(R, t, joints, offsets, Cb)
-        _centres(R, t, grp_joint, grp_offset, Cg)
+        gdone[:] = False
         best[0] = np.inf
         row = balls[s] if mode == MODE_BALLS else dummy
-        hit[s] = _scan(Cb, Cg, radii, grp_ptr, grp_radius, kind, prm, oR, ot, margin, mode, row, best)
+        hit[s] = _scan(R, t, cov, kind, prm, oR, ot, margin, mode, row, best, Cb, Cg, Cu, gdone)
         if mode == MODE_DISTANCE:
             dist[s] = best[0]
     return bad
+
+
+def _unpack_cover(ib, fb, i, f, nb, ng, nu):
+    """The cover's arrays from the packed buffers, from positions ``i`` (ints) and ``f`` (floats):
+    ``(joints, offsets, radii, grp_ptr, grp_joint, grp_offset, grp_radius, sup_ptr, sup_joint,
+    sup_offset, sup_radius)`` and the positions after them."""
+    joints = ib[i:i + nb]; i += nb
+    grp_ptr = ib[i:i + ng + 1]; i += ng + 1
+    grp_joint = ib[i:i + ng]; i += ng
+    sup_ptr = ib[i:i + nu + 1]; i += nu + 1
+    sup_joint = ib[i:i + nu]; i += nu
+    offsets = fb[f:f + 3 * nb].reshape((nb, 3)); f += 3 * nb
+    radii = fb[f:f + nb]; f += nb
+    grp_offset = fb[f:f + 3 * ng].reshape((ng, 3)); f += 3 * ng
+    grp_radius = fb[f:f + ng]; f += ng
+    sup_offset = fb[f:f + 3 * nu].reshape((nu, 3)); f += 3 * nu
+    sup_radius = fb[f:f + nu]; f += nu
+    return (joints, offsets, radii, grp_ptr, grp_joint, grp_offset, grp_radius, sup_ptr, sup_joint, sup_offset,
+            sup_radius), i, f
 
 
 def fk_ball_check_packed(Q, ib, fb, margin, mode, hit, balls, dist):
     """:func:`fk_ball_check` with its arrays packed into one int64 and one float64 buffer (see
     :meth:`ExactBallChecker._pack`): numba's per-argument dispatch cost (~0.25 us per array on this
     machine) was most of a one-state call with 23 arguments."""
-    nj, nb, ng, no, nq = ib[0], ib[1], ib[2], ib[3], Q.shape[1]
+    nj, nb, ng, nu, no, nq = ib[0], ib[1], ib[2], ib[3], ib[4], Q.shape[1]
     i = 5
     parents = ib[i:i + nj]; i += nj
     revolute = ib[i:i + nj]; i += nj
     idx_q = ib[i:i + nj]; i += nj
-    joints = ib[i:i + nb]; i += nb
-    grp_ptr = ib[i:i + ng + 1]; i += ng + 1
-    grp_joint = ib[i:i + ng]; i += ng
-    kind = ib[i:i + no]
     f = 0
     lower = fb[f:f + nq]; f += nq
     upper = fb[f:f + nq]; f += nq
     axes = fb[f:f + 3 * nj].reshape((nj, 3)); f += 3 * nj
     M_R = fb[f:f + 9 * nj].reshape((nj, 3, 3)); f += 9 * nj
     M_t = fb[f:f + 3 * nj].reshape((nj, 3)); f += 3 * nj
-    offsets = fb[f:f + 3 * nb].reshape((nb, 3)); f += 3 * nb
-    radii = fb[f:f + nb]; f += nb
-    grp_offset = fb[f:f + 3 * ng].reshape((ng, 3)); f += 3 * ng
-    grp_radius = fb[f:f + ng]; f += ng
+    cov, i, f = _unpack_cover(ib, fb, i, f, nb, ng, nu)
+    kind = ib[i:i + no]
     prm = fb[f:f + 3 * no].reshape((no, 3)); f += 3 * no
     oR = fb[f:f + 9 * no].reshape((no, 3, 3)); f += 9 * no
     ot = fb[f:f + 3 * no].reshape((no, 3))
-    return fk_ball_check(Q, lower, upper, parents, revolute, axes, M_R, M_t, idx_q, joints, offsets, radii,
-                         grp_ptr, grp_joint, grp_offset, grp_radius, kind, prm, oR, ot, margin, mode, hit, balls, dist)
+    return fk_ball_check(Q, lower, upper, parents, revolute, axes, M_R, M_t, idx_q, cov, kind, prm, oR, ot, margin,
+                         mode, hit, balls, dist)
 
 
 def world_balls_check(P, radii, kind, prm, oR, ot, margin, out):
@@ -204,21 +235,33 @@ def points_signed_distance(P, kind, prm, oR, ot, out):
     return out
 
 
-def fk_ball_mc(Q, lower, upper, parents, revolute, axes, M_R, M_t, idx_q, joints, offsets, radii, grp_ptr,
-               grp_joint, grp_offset, grp_radius, kind_s, prm_s, oR_s, ot_s, kind_m, prm_m, oR_m, ot_m, margin,
-               skip, counts):
+def fk_ball_mc(Q, ib, fb, kind_s, prm_s, oR_s, ot_s, kind_m, prm_m, oR_m, ot_m, margin, skip, counts):
     """Monte-Carlo counts: ``counts[s]`` = number of pose samples ``k`` (``oR_m[k]``, ``ot_m[k]``: the
     moving obstacles' poses in sample ``k``) under which configuration ``s`` collides. Forward
-    kinematics once per configuration; the static obstacles are checked once (a hit counts every
-    sample). Rows with ``skip[s]`` are left alone. Returns the number of bad rows (as above)."""
-    nj = parents.shape[0]
+    kinematics once per configuration (and each ball placed once), the static obstacles checked
+    once (a hit counts every sample). ``ib``, ``fb``: the checker's packed buffers (robot and cover).
+    Rows with ``skip[s]`` are left alone. Returns the number of bad rows (as above)."""
+    nj, nb, ng, nu, nq = ib[0], ib[1], ib[2], ib[3], Q.shape[1]
+    i = 5
+    parents = ib[i:i + nj]; i += nj
+    revolute = ib[i:i + nj]; i += nj
+    idx_q = ib[i:i + nj]; i += nj
+    f = 0
+    lower = fb[f:f + nq]; f += nq
+    upper = fb[f:f + nq]; f += nq
+    axes = fb[f:f + 3 * nj].reshape((nj, 3)); f += 3 * nj
+    M_R = fb[f:f + 9 * nj].reshape((nj, 3, 3)); f += 9 * nj
+    M_t = fb[f:f + 3 * nj].reshape((nj, 3)); f += 3 * nj
+    cov, i, f = _unpack_cover(ib, fb, i, f, nb, ng, nu)
     n_samples = oR_m.shape[0]
     R = np.empty((1, nj, 3, 3))
     t = np.empty((1, nj, 3))
-    Cb = np.empty((joints.shape[0], 3))
-    Cg = np.empty((grp_joint.shape[0], 3))
+    Cb = np.empty((nb, 3))
+    Cg = np.empty((ng, 3))
+    Cu = np.empty((1, 3))
+    gdone = np.zeros(ng, dtype=np.bool_)
     best = np.empty(1)
-    dummy = np.zeros(joints.shape[0], dtype=np.bool_)
+    dummy = np.zeros(nb, dtype=np.bool_)
     bad = 0
     for s in range(Q.shape[0]):
         if skip[s]:
@@ -227,15 +270,13 @@ def fk_ball_mc(Q, lower, upper, parents, revolute, axes, M_R, M_t, idx_q, joints
             bad += 1
             continue
         kernels.joint_transforms(Q[s:s + 1], parents, revolute, axes, M_R, M_t, idx_q, R, t)
-        _centres(R, t, joints, offsets, Cb)
-        _centres(R, t, grp_joint, grp_offset, Cg)
-        if _scan(Cb, Cg, radii, grp_ptr, grp_radius, kind_s, prm_s, oR_s, ot_s, margin, MODE_ANY, dummy, best):
+        gdone[:] = False
+        if _scan(R, t, cov, kind_s, prm_s, oR_s, ot_s, margin, MODE_ANY, dummy, best, Cb, Cg, Cu, gdone):
             counts[s] = n_samples
             continue
         c = 0
         for k in range(n_samples):
-            if _scan(Cb, Cg, radii, grp_ptr, grp_radius, kind_m, prm_m, oR_m[k], ot_m[k], margin, MODE_ANY,
-                     dummy, best):
+            if _scan(R, t, cov, kind_m, prm_m, oR_m[k], ot_m[k], margin, MODE_ANY, dummy, best, Cb, Cg, Cu, gdone):
                 c += 1
         counts[s] = c
     return bad
@@ -244,7 +285,8 @@ def fk_ball_mc(Q, lower, upper, parents, revolute, axes, M_R, M_t, idx_q, joints
 if _nb is not None:
     _sd = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_sd)
     _row_ok = _nb.njit(fastmath=False, cache=True, nogil=True)(_row_ok)
-    _centres = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_centres)
+    _place = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_place)
+    _unpack_cover = _nb.njit(cache=True, nogil=True)(_unpack_cover)
     _scan = _nb.njit(fastmath=True, cache=True, nogil=True)(_scan)
     fk_ball_check = _nb.njit(fastmath=True, cache=True, nogil=True)(fk_ball_check)
     fk_ball_check_packed = _nb.njit(fastmath=True, cache=True, nogil=True)(fk_ball_check_packed)
@@ -281,6 +323,8 @@ def check_poses(poses, n: int, name: str = "poses") -> np.ndarray:
         T = np.asarray(poses, dtype=float)
     except (TypeError, ValueError):
         raise InputError(f"{name}: expected {n} 4x4 poses") from None
+    if n == 0 and T.size == 0:
+        T = T.reshape(0, 4, 4)
     if T.shape != (n, 4, 4):
         raise InputError(f"{name}: expected {n} 4x4 poses (one per obstacle), got shape {T.shape}")
     bad = ~np.all(np.isfinite(T), axis=(1, 2))
@@ -315,28 +359,47 @@ def check_cover(cover, robot):
     return joints, offsets, radii
 
 
-def group_balls(joints, offsets, radii, group_size: int):
-    """Groups of at most ``group_size`` neighbouring balls of one joint (sorted along the joint's
-    principal axis of its ball centres): ``(order, ptr, joint, centre, radius)`` with ``order`` the
-    ball permutation, the bounding ball of group ``g`` at ``centre[g]`` with radius ``radius[g]``
-    (it contains every ball of the group)."""
-    order, ptr, gj, gc, gr = [], [0], [], [], []
+def _bounding(offsets, radii, idx):
+    """A ball containing the balls ``idx``: centre at the middle of their centres' box."""
+    c = 0.5 * (offsets[idx].min(axis=0) + offsets[idx].max(axis=0))
+    return c, float(np.max(np.linalg.norm(offsets[idx] - c, axis=1) + radii[idx])) + 1e-12
+
+
+def group_balls(joints, offsets, radii, group_size: int, groups_per_chunk: int = 4):
+    """Two levels of bounding balls over the cover, per joint: groups of at most ``group_size``
+    neighbouring balls (sorted along the principal axis of the joint's ball centres), and chunks of
+    at most ``groups_per_chunk`` neighbouring groups. Returns ``order`` (ball permutation: kernel
+    position -> cover index), then ``(ptr, joint, centre, radius)`` of the groups (``ptr`` into the
+    permuted balls) and of the chunks (``ptr`` into the groups)."""
+    order, gptr, gj, gc, gr = [], [0], [], [], []
+    uptr, uj, uc, ur = [0], [], [], []
     for j in np.unique(joints):
         idx = np.flatnonzero(joints == j)
         X = offsets[idx]
         if len(idx) > 1:
             _, _, Vt = np.linalg.svd(X - X.mean(axis=0), full_matrices=False)
             idx = idx[np.argsort((X - X.mean(axis=0)) @ Vt[0], kind="stable")]
-        n_groups = int(np.ceil(len(idx) / group_size))
-        for chunk in np.array_split(idx, n_groups):
-            c = 0.5 * (offsets[chunk].min(axis=0) + offsets[chunk].max(axis=0))
-            order.extend(chunk.tolist())
-            ptr.append(len(order))
-            gj.append(j)
-            gc.append(c)
-            gr.append(float(np.max(np.linalg.norm(offsets[chunk] - c, axis=1) + radii[chunk])) + 1e-12)
-    return (np.array(order, dtype=np.int64), np.array(ptr, dtype=np.int64), np.array(gj, dtype=np.int64),
-            np.array(gc, dtype=float).reshape(-1, 3), np.array(gr, dtype=float))
+        groups = np.array_split(idx, int(np.ceil(len(idx) / group_size)))
+        for chunk in np.array_split(np.arange(len(groups)), int(np.ceil(len(groups) / groups_per_chunk))):
+            members = np.concatenate([groups[g] for g in chunk])
+            for g in chunk:
+                c, r = _bounding(offsets, radii, groups[g])
+                order.extend(groups[g].tolist())
+                gptr.append(len(order))
+                gj.append(j)
+                gc.append(c)
+                gr.append(r)
+            c, r = _bounding(offsets, radii, members)
+            uptr.append(len(gj))
+            uj.append(j)
+            uc.append(c)
+            ur.append(r)
+
+    def arrays(ptr, jj, cc, rr):
+        return (np.array(ptr, dtype=np.int64), np.array(jj, dtype=np.int64), np.array(cc, dtype=float).reshape(-1, 3),
+                np.array(rr, dtype=float))
+
+    return np.array(order, dtype=np.int64), arrays(gptr, gj, gc, gr), arrays(uptr, uj, uc, ur)
 
 
 def fibonacci_sphere(n: int) -> np.ndarray:
@@ -473,8 +536,7 @@ class ExactBallChecker:
             cover = ball_chain(robot, self.ball_spacing)
         joints, offsets, radii = check_cover(cover, robot)
         self.cover_ = (joints, offsets, radii)
-        order, self._grp_ptr, self._grp_joint, self._grp_offset, self._grp_radius = \
-            group_balls(joints, offsets, radii, self.group_size)
+        order, self._groups, self._chunks = group_balls(joints, offsets, radii, self.group_size)
         self._order = order                     # kernel position -> cover index
         self._joints = np.ascontiguousarray(joints[order])
         self._offsets = np.ascontiguousarray(offsets[order])
@@ -509,12 +571,13 @@ class ExactBallChecker:
         """The kernel's fixed arrays in two flat buffers (layout: :func:`fk_ball_check_packed`); the
         obstacle poses are appended to the float one by :meth:`set_poses`."""
         parents, revolute, axes, M_R, M_t, idx_q = self.robot._fk_arrays
-        nj, nb, ng, no = len(parents), self.n_balls, len(self._grp_joint), len(self._kind)
-        self._ib = np.concatenate([[nj, nb, ng, no, 0], parents, revolute.astype(np.int64), idx_q, self._joints,
-                                   self._grp_ptr, self._grp_joint, self._kind]).astype(np.int64)
+        (gptr, gj, gc, gr), (uptr, uj, uc, ur) = self._groups, self._chunks
+        nj, nb, ng, nu, no = len(parents), self.n_balls, len(gj), len(uj), len(self._kind)
+        self._ib = np.concatenate([[nj, nb, ng, nu, no], parents, revolute.astype(np.int64), idx_q, self._joints,
+                                   gptr, gj, uptr, uj, self._kind]).astype(np.int64)
         self._fb_fixed = np.concatenate([self._lower, self._upper, axes.reshape(-1), M_R.reshape(-1), M_t.reshape(-1),
-                                         self._offsets.reshape(-1), self._radii, self._grp_offset.reshape(-1),
-                                         self._grp_radius, self._prm.reshape(-1)]).astype(np.float64)
+                                         self._offsets.reshape(-1), self._radii, gc.reshape(-1), gr, uc.reshape(-1),
+                                         ur, self._prm.reshape(-1)]).astype(np.float64)
 
     @property
     def n_balls(self) -> int:

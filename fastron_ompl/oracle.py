@@ -136,9 +136,8 @@ class MonteCarloOracle:
             skip = _cloud_hits(self._clouds, Pc, ck._radii, ck).any(axis=1)
             counts[skip] = S - self._n_base
         if self._n_base < S:
-            if fk_ball_mc(Q, ck._lower, ck._upper, *ck.robot._fk_arrays, ck._joints, ck._offsets, ck._radii,
-                          ck._grp_ptr, ck._grp_joint, ck._grp_offset, ck._grp_radius, *self._static, self._kind_m,
-                          self._prm_m, self._oR_m, self._ot_m, ck.margin, skip, counts):
+            if fk_ball_mc(Q, ck._ib, ck._fb_fixed, *self._static, self._kind_m, self._prm_m, self._oR_m, self._ot_m,
+                          ck.margin, skip, counts):
                 ck.robot.check_q(Q, "Q")      # raises the error naming the row
         else:
             ck.robot.check_q(Q, "Q")
