@@ -1,24 +1,36 @@
-"""Fastron model benchmark (issue 2): accuracy, hybrid exact mode, query speed vs coal and fcl.
+"""Fastron model benchmark (issues 2, 17): accuracy, hybrid exact mode, query speed vs the exact ball
+checker, coal and fcl; the Monte-Carlo oracle's cost.
 
-    .venv/bin/python bench/bench_model.py [--scenes planar_2dof planar_4dof panda_shelf] [--test 20000]
+    .venv/bin/python bench/bench_model.py [--scenes planar_2dof planar_4dof panda_shelf] [--test 20000] [--quick]
 
-Trains each scene's model with its own settings (seeded), scores it on held-out uniform random
+Trains each scene's model with its own settings (seeded), scores it and the exact ball checker
+(``fastron_ompl.exact_balls``, the arm's ``ball_spacing`` cover) on held-out uniform random
 configurations against the coal checker, calibrates the hybrid band on a separate held-out set,
-and times batched model queries against coal and python-fcl on the same configurations in the
-same run. Prints markdown tables.
+and times batched and one-state-per-call queries of the model, the exact ball checker, coal and
+python-fcl on the same configurations in the same run; then the Monte-Carlo oracle (1000 pose
+samples) with every obstacle, or only the last one, uncertain (2 cm position std-dev). Prints
+markdown tables and writes everything to ``--out`` (default bench/results/model.json).
+``--quick``: 5000 test and calibration configurations, the scene's training budget quartered, no
+cost-growth tables (a reduced run; the JSON says so).
 """
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
+import os
 import platform
 import time
+from pathlib import Path
 
 import numpy as np
 
 from fastron_ompl.active_learning import train_model
 from fastron_ompl.collision import GroundTruthChecker
+from fastron_ompl.exact_balls import ExactBallChecker
 from fastron_ompl.fastron import Fastron
 from fastron_ompl.hybrid import HybridChecker
+from fastron_ompl.oracle import MonteCarloOracle
 from fastron_ompl.scene import load_scene, scenes_dir
 
 
@@ -34,13 +46,23 @@ def per_config_us(fn, Q, repeat=3):
 TARGETS = (0.999, 0.9995, 0.9998)
 
 
-def bench_scene(name, n_test, seed, n_calibration):
+def scores(p, yt):
+    """accuracy, collision recall, specificity of labels ``p`` against ``yt`` (+1 / -1)."""
+    coll = yt == 1
+    return float(np.mean(p == yt)), float(np.mean(p[coll] == 1)), float(np.mean(p[~coll] == -1))
+
+
+def bench_scene(name, n_test, seed, n_calibration, quick=False):
     scene = load_scene(scenes_dir() / f"{name}.yaml")
     robot = scene.build_robot()
     coal = GroundTruthChecker.from_scene(scene, robot, backend="coal")
     fcl = GroundTruthChecker.from_scene(scene, robot, backend="fcl")
+    settings = scene.model
+    if quick:
+        settings = dataclasses.replace(settings, n_initial=max(1000, settings.n_initial // 4),
+                                       allowance=max(100, settings.allowance // 4))
     t = time.perf_counter()
-    model = train_model(scene.model, robot, coal, np.random.default_rng(seed))
+    model = train_model(settings, robot, coal, np.random.default_rng(seed))
     train_s = time.perf_counter() - t
     Qt = robot.sample_uniform(n_test, np.random.default_rng(seed + 1))
     yt = coal.labels(Qt)
@@ -48,7 +70,15 @@ def bench_scene(name, n_test, seed, n_calibration):
     coll = yt == 1
     row = dict(scene=name, dof=robot.nq, colliding=coll.mean(), accuracy=np.mean(p == yt),
                recall=np.mean(p[coll] == 1), specificity=np.mean(p[~coll] == -1), support=model.n_support_,
-               train_s=train_s, labels=model.n_labels_)
+               train_s=train_s, labels=model.n_labels_, label_source=getattr(model, "label_source_", "coal"),
+               n_initial=settings.n_initial, allowance=settings.allowance, rounds=settings.rounds)
+    # the exact check of the arm's ball cover, on the same test configurations
+    exact = ExactBallChecker.from_scene(scene, robot, ball_spacing=settings.ball_spacing)
+    exact.collides(Qt[:2])                          # compiled (cached) before timing
+    pe = exact.labels(Qt)
+    row.update(exact_balls=exact.n_balls, exact_tolerance_m=exact.cover_tolerance_,
+               exact_missed=int(np.sum(coll & (pe == -1))))
+    row["exact_accuracy"], row["exact_recall"], row["exact_specificity"] = scores(pe, yt)
     # hybrid exact mode: band from a separate held-out set
     Qc = robot.sample_uniform(n_calibration, np.random.default_rng(seed + 2))
     yc = coal.labels(Qc)
@@ -60,12 +90,22 @@ def bench_scene(name, n_test, seed, n_calibration):
     # speed, same configurations, same run
     Qs = Qt[:5000]
     row["model_us"] = per_config_us(model.collides, Qs)
+    row["exact_us"] = per_config_us(exact.collides, Qs)
     row["model_single_us"] = per_config_us(lambda Z: [model.collides(z[None]) for z in Z], Qs[:500])
+    row["exact_single_us"] = per_config_us(lambda Z: [exact.collides(z[None]) for z in Z], Qs[:500])
     row["coal_single_us"] = per_config_us(lambda Z: [coal.collides(z[None]) for z in Z], Qs[:500])
     for target, h in hybrids.items():
         row[f"hybrid_us_{target}"] = per_config_us(h.collides, Qs)
     row["coal_us"] = per_config_us(coal.collides, Qs, repeat=2)
     row["fcl_us"] = per_config_us(fcl.collides, Qs[:1000], repeat=1)
+    # Monte-Carlo oracle: 1000 pose samples (2 cm position std-dev), every obstacle or only the last uncertain
+    n_obs = len(scene.obstacles)
+    cov = 0.02 ** 2 * np.eye(3)
+    for key, covs in (("all", [cov] * n_obs), ("one", [None] * (n_obs - 1) + [cov])):
+        oracle = MonteCarloOracle(exact, n_samples=1000, rng=np.random.default_rng(seed + 3))
+        oracle.set_pose_distributions(scene.obstacle_poses(0.0), covs)
+        oracle.collision_probability(Qs[:2])
+        row[f"oracle_{key}_us"] = per_config_us(oracle.collision_probability, Qs[:200 if quick else 500], repeat=1)
     if hasattr(model, "radii_"):
         row["support_by_part"] = ("ball radius", {f"{r * 1e3:.1f} mm": model.models_[g].n_support_
                                                   for g, r in enumerate(model.radii_)})
@@ -115,20 +155,34 @@ def main():
     ap.add_argument("--test", type=int, default=20000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--calibration", type=int, default=20000, help="held-out configurations for the hybrid band")
+    ap.add_argument("--quick", action="store_true",
+                    help="reduced run: 5000 test / calibration configurations, training budget / 4, no cost growth")
+    ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "model.json"))
     args = ap.parse_args()
+    if args.quick:
+        args.test, args.calibration = min(args.test, 5000), min(args.calibration, 5000)
+    load0 = os.getloadavg()
+    t_start = time.perf_counter()
     print(f"# bench_model  {time.strftime('%Y-%m-%d')}  {platform.processor() or platform.machine()}, "
-          f"python {platform.python_version()}")
-    rows = [bench_scene(s, args.test, args.seed, args.calibration) for s in args.scenes]
+          f"python {platform.python_version()}, load average {load0[0]:.2f}")
+    rows = [bench_scene(s, args.test, args.seed, args.calibration, quick=args.quick) for s in args.scenes]
     print("\n| scene | DOF | colliding | accuracy | recall | specificity | support pts | labels | train s |")
     print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['scene']} | {r['dof']} | {r['colliding']:.3f} | {r['accuracy']:.4f} | {r['recall']:.4f} | "
               f"{r['specificity']:.4f} | {r['support']} | {r['labels']} | {r['train_s']:.1f} |")
-    print("\n| scene | model µs/q | coal µs/q | fcl µs/q | coal/model | fcl/model |")
-    print("|---|---|---|---|---|---|")
+    print("\nExact ball checker (the arm's ball cover, exact tests) against coal, same test configurations:")
+    print("\n| scene | balls | cover tolerance mm | accuracy | recall | specificity | missed collisions |")
+    print("|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['scene']} | {r['model_us']:.2f} | {r['coal_us']:.2f} | {r['fcl_us']:.1f} | "
-              f"{r['coal_us'] / r['model_us']:.1f}x | {r['fcl_us'] / r['model_us']:.1f}x |")
+        print(f"| {r['scene']} | {r['exact_balls']} | {r['exact_tolerance_m'] * 1e3:.1f} | {r['exact_accuracy']:.4f} | "
+              f"{r['exact_recall']:.4f} | {r['exact_specificity']:.4f} | {r['exact_missed']} |")
+    print("\n| scene | model µs/q | exact balls µs/q | coal µs/q | fcl µs/q | exact/model | coal/model | fcl/model |")
+    print("|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['scene']} | {r['model_us']:.2f} | {r['exact_us']:.2f} | {r['coal_us']:.2f} | {r['fcl_us']:.1f} | "
+              f"{r['exact_us'] / r['model_us']:.2f}x | {r['coal_us'] / r['model_us']:.1f}x | "
+              f"{r['fcl_us'] / r['model_us']:.1f}x |")
     print(f"\nHybrid exact mode, band calibrated on {args.calibration} other held-out configurations per target:")
     print("\n| scene | band target | agreement | routed to coal | hybrid µs/q | coal/hybrid |")
     print("|---|---|---|---|---|---|")
@@ -140,21 +194,51 @@ def main():
     for r in rows:
         if "support_by_part" in r:
             print(f"\n{r['scene']}: support points by {r['support_by_part'][0]}: {r['support_by_part'][1]}")
-    print("\n| scene | model µs, one state per call | coal µs, one state per call | ratio |")
+    print("\n| scene | model µs, one state per call | exact balls µs, one per call | coal µs, one per call | "
+          "coal/model | coal/exact |")
+    print("|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['scene']} | {r['model_single_us']:.1f} | {r['exact_single_us']:.1f} | {r['coal_single_us']:.1f} | "
+              f"{r['coal_single_us'] / r['model_single_us']:.2f}x | {r['coal_single_us'] / r['exact_single_us']:.2f}x |")
+    print("\nMonte-Carlo oracle (exact balls, 1000 pose samples, 2 cm position std-dev):")
+    print("\n| scene | every obstacle uncertain µs/q | only the last one µs/q | exact balls µs/q (one pose) |")
     print("|---|---|---|---|")
     for r in rows:
-        print(f"| {r['scene']} | {r['model_single_us']:.1f} | {r['coal_single_us']:.1f} | "
-              f"{r['coal_single_us'] / r['model_single_us']:.2f}x |")
-    print("\nWorkspace model (panda_shelf), cost against the number of balls:")
-    print("\n| ball_spacing m | balls | model µs/q | coal µs/q | coal/model |")
-    print("|---|---|---|---|---|")
-    for spacing, nb, mu, cu in workspace_cost_growth():
-        print(f"| {spacing} | {nb} | {mu:.2f} | {cu:.2f} | {cu / mu:.1f}x |")
-    print("\nDense kernel (per-link and single models), cost against support points and feature dimension:")
-    print("\n| feature dim | support pts | ns per query |")
-    print("|---|---|---|")
-    for d, m, ns in cost_growth():
-        print(f"| {d} | {m} | {ns:.0f} |")
+        print(f"| {r['scene']} | {r['oracle_all_us']:.0f} | {r['oracle_one_us']:.0f} | {r['exact_us']:.2f} |")
+    out = {"command": "bench/bench_model.py " + " ".join(f"--{k} {v}" for k, v in vars(args).items()),
+           "args": vars(args), "date": time.strftime("%Y-%m-%d %H:%M"), "machine": platform.machine(),
+           "cpus": os.cpu_count(), "load_average_start": load0, "load_average_end": os.getloadavg(),
+           "reduced_run": bool(args.quick), "rows": rows}
+    if not args.quick:
+        print("\nWorkspace model (panda_shelf), cost against the number of balls:")
+        print("\n| ball_spacing m | balls | model µs/q | coal µs/q | coal/model |")
+        print("|---|---|---|---|---|")
+        growth = workspace_cost_growth()
+        for spacing, nb, mu, cu in growth:
+            print(f"| {spacing} | {nb} | {mu:.2f} | {cu:.2f} | {cu / mu:.1f}x |")
+        print("\nDense kernel (per-link and single models), cost against support points and feature dimension:")
+        print("\n| feature dim | support pts | ns per query |")
+        print("|---|---|---|")
+        dense = cost_growth()
+        for d, m, ns in dense:
+            print(f"| {d} | {m} | {ns:.0f} |")
+        out.update(workspace_cost_growth=growth, dense_cost_growth=dense)
+    out["wall_s"] = time.perf_counter() - t_start
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(out, indent=1, default=_jsonable))
+    print(f"\nwrote {args.out} ({out['wall_s']:.0f} s)")
+
+
+def _jsonable(v):
+    if isinstance(v, (np.integer, np.bool_)):
+        return v.item()
+    if isinstance(v, np.floating):
+        return float(v)
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, tuple):
+        return list(v)
+    raise TypeError(type(v).__name__)
 
 
 if __name__ == "__main__":
