@@ -457,12 +457,15 @@ class _Cloud:
         self.lo, self.hi = pts.min(axis=0), pts.max(axis=0)
         self.n_points = len(pts)
 
-    def hits(self, P, radii, R, t, margin, workers, out):
-        """out[i, k] |= ball (P[i, k], radii[k]) within ``radius + margin`` of a point; P world (N, K, 3)."""
+    def hits(self, P, radii, R, t, margin, workers, out, candidates=None):
+        """out[i, k] |= ball (P[i, k], radii[k]) within ``radius + margin`` of a point; P world (N, K, 3).
+        Only ``candidates`` (N, K) bool are looked at, if given."""
         L = (P - t) @ R                                      # R^T (p - t), the cloud's frame
         reach = radii[None, :] + self.radius + margin        # (1, K)
         gap = np.linalg.norm(np.maximum(np.maximum(self.lo - L, L - self.hi), 0.0), axis=2)
         near = ~out & (gap <= reach)
+        if candidates is not None:
+            near &= candidates
         if near.any():
             rows, cols = np.nonzero(near)
             d, _ = self.tree.query(L[rows, cols], k=1, distance_upper_bound=float(reach.max()) * (1 + 1e-9) + 1e-12,
@@ -628,11 +631,17 @@ class ExactBallChecker:
         return hit, balls, dist
 
     def _cloud_ball_hits(self, Q, out):
-        """Per-ball cloud hits (kernel order) of the rows of ``Q``, OR-ed into ``out`` (N, B)."""
+        """Per-ball cloud hits (kernel order) of the rows of ``Q``, OR-ed into ``out`` (N, B). The
+        groups' bounding balls are asked first: a ball is looked up only when its group's ball
+        touches the cloud (a cloud spread over the scene leaves the box cut nothing to skip)."""
         if len(Q) and self._clouds:
+            gptr, gj, gc, gr = self._groups
             P = self.robot.points(Q, self._joints, self._offsets)
+            G = self.robot.points(Q, gj, gc)
+            group_of = np.repeat(np.arange(len(gj)), np.diff(gptr))
             for cloud, (R, t) in zip(self._clouds, self._cloud_T):
-                cloud.hits(P, self._radii, R, t, self.margin, self.workers, out)
+                near = cloud.hits(G, gr, R, t, self.margin, self.workers, np.zeros(G.shape[:2], dtype=bool))
+                cloud.hits(P, self._radii, R, t, self.margin, self.workers, out, candidates=near[:, group_of])
         return out
 
     def collides(self, Q) -> np.ndarray:
