@@ -10,8 +10,13 @@ works). A ball of centre ``c`` and radius ``r`` is in collision with an obstacle
 min(max_i(|l_i| - h_i), 0)`` with ``l = R^T (c - t)`` the centre in the box frame; sphere ``|l| - r_o``;
 cylinder (axis z, radius ``r_o``, half length ``h``) with ``a = |l_xy| - r_o``, ``b = |l_z| - h``:
 ``|max((a, b), 0)| + min(max(a, b), 0)``; capsule ``|l - clamp(l_z, -h, h) e_z| - r_o``. For a point
-cloud (points ``x_i`` of radius ``rho``) ``d_O(c) = min_i |c - x_i| - rho``, answered by a KD-tree
-built once per cloud in the cloud's own frame. Equation (1) is exact for the balls; the cover
+cloud (points ``x_i`` of radius ``rho``) ``d_O(c) = min_i |c - x_i| - rho``. Each cloud is indexed
+once, in its own frame: a scipy ``cKDTree``, and from it a distance field (the nearest-point
+distance at grid points 2 cm apart) and buckets of points (3 cm cells). In the compiled call the
+field's 1-Lipschitz bounds ``D(x_g) -+ |x - x_g|`` decide most balls and cut whole groups; a ball
+within the bounds' band scans the buckets it reaches, exactly (20 000 points: ~5 us per Panda
+configuration instead of ~110-165 us for batched ``cKDTree.query`` of every ball; the tree still
+answers :meth:`ExactBallChecker.min_distance`). Equation (1) is exact for the balls; the cover
 contains the arm, so the check is conservative: it can call a configuration colliding when the
 real arm is up to ``cover_tolerance_`` (metres) from an obstacle, never the other way round.
 
@@ -134,12 +139,15 @@ def _scan(R, t, cov, kind, prm, oR, ot, margin, mode, balls_row, best, Cb, Cg, C
     return hit
 
 
-def fk_ball_check(Q, lower, upper, parents, revolute, axes, M_R, M_t, idx_q, cov, kind, prm, oR, ot, margin, mode,
-                  hit, balls, dist):
-    """Forward kinematics and (1) for a batch, fused. ``mode`` MODE_ANY fills ``hit`` (N,) with early
-    exit; MODE_BALLS also ``balls`` (N, B); MODE_DISTANCE fills ``dist`` (N,) (min over balls and
-    obstacles of ``d_O(c) - r``, no margin). Returns the number of rows that are non-finite or
-    outside the limits (left False / NaN; the caller raises)."""
+def fk_ball_check(Q, lower, upper, parents, revolute, axes, M_R, M_t, idx_q, cov, kind, prm, oR, ot, clouds, cR, ct,
+                  margin, mode, hit, balls, dist):
+    """Forward kinematics and (1) for a batch, fused: the primitives, then the point clouds
+    (``clouds`` = (meta_i, meta_f, D, start, points), poses ``cR``, ``ct``) with the centres already
+    placed. ``mode`` MODE_ANY fills ``hit`` (N,) with early exit; MODE_BALLS also ``balls`` (N, B);
+    MODE_DISTANCE fills ``dist`` (N,) (min over balls and primitives of ``d_O(c) - r``, no margin;
+    clouds left out). Returns the number of rows that are non-finite or outside the limits (left
+    False / NaN; the caller raises)."""
+    mi, mf, D, start, pts = clouds
     nj = parents.shape[0]
     R = np.empty((1, nj, 3, 3))
     t = np.empty((1, nj, 3))
@@ -161,7 +169,10 @@ def fk_ball_check(Q, lower, upper, parents, revolute, axes, M_R, M_t, idx_q, cov
         gdone[:] = False
         best[0] = np.inf
         row = balls[s] if mode == MODE_BALLS else dummy
-        hit[s] = _scan(R, t, cov, kind, prm, oR, ot, margin, mode, row, best, Cb, Cg, Cu, gdone)
+        h = _scan(R, t, cov, kind, prm, oR, ot, margin, mode, row, best, Cb, Cg, Cu, gdone)
+        if mi.shape[0] and mode != MODE_DISTANCE and not (h and mode == MODE_ANY):
+            h = _scan_clouds(R, t, cov, mi, mf, D, start, pts, cR, ct, margin, mode, row, Cb, Cg, Cu, gdone) or h
+        hit[s] = h
         if mode == MODE_DISTANCE:
             dist[s] = best[0]
     return bad
@@ -186,10 +197,24 @@ def _unpack_cover(ib, fb, i, f, nb, ng, nu):
             sup_radius), i, f
 
 
-def fk_ball_check_packed(Q, ib, fb, margin, mode, hit, balls, dist):
+def _unpack_clouds(ci, cf):
+    """``(meta_i, meta_f, D, start, points)`` from the packed cloud buffers (:func:`pack_clouds`)."""
+    nc, ns = ci[0], ci[1]
+    mi = ci[2:2 + 8 * nc].reshape((nc, 8))
+    start = ci[2 + 8 * nc:2 + 8 * nc + ns]
+    nd = ci[2 + 8 * nc + ns]
+    mf = cf[:15 * nc].reshape((nc, 15))
+    D = cf[15 * nc:15 * nc + nd]
+    npts = (cf.shape[0] - 15 * nc - nd) // 3
+    pts = cf[15 * nc + nd:].reshape((npts, 3))
+    return mi, mf, D, start, pts
+
+
+def fk_ball_check_packed(Q, ib, fb, ci, cf, margin, mode, hit, balls, dist):
     """:func:`fk_ball_check` with its arrays packed into one int64 and one float64 buffer (see
-    :meth:`ExactBallChecker._pack`): numba's per-argument dispatch cost (~0.25 us per array on this
-    machine) was most of a one-state call with 23 arguments."""
+    :meth:`ExactBallChecker._pack`; the clouds' in ``ci``, ``cf``, their poses after the primitives'
+    in ``fb``): numba's per-argument dispatch cost (~0.25 us per array on this machine) was most of a
+    one-state call with 23 arguments."""
     nj, nb, ng, nu, no, nq = ib[0], ib[1], ib[2], ib[3], ib[4], Q.shape[1]
     i = 5
     parents = ib[i:i + nj]; i += nj
@@ -205,9 +230,13 @@ def fk_ball_check_packed(Q, ib, fb, margin, mode, hit, balls, dist):
     kind = ib[i:i + no]
     prm = fb[f:f + 3 * no].reshape((no, 3)); f += 3 * no
     oR = fb[f:f + 9 * no].reshape((no, 3, 3)); f += 9 * no
-    ot = fb[f:f + 3 * no].reshape((no, 3))
-    return fk_ball_check(Q, lower, upper, parents, revolute, axes, M_R, M_t, idx_q, cov, kind, prm, oR, ot, margin,
-                         mode, hit, balls, dist)
+    ot = fb[f:f + 3 * no].reshape((no, 3)); f += 3 * no
+    clouds = _unpack_clouds(ci, cf)
+    nc = ci[0]
+    cR = fb[f:f + 9 * nc].reshape((nc, 3, 3)); f += 9 * nc
+    ct = fb[f:f + 3 * nc].reshape((nc, 3))
+    return fk_ball_check(Q, lower, upper, parents, revolute, axes, M_R, M_t, idx_q, cov, kind, prm, oR, ot, clouds,
+                         cR, ct, margin, mode, hit, balls, dist)
 
 
 def world_balls_check(P, radii, kind, prm, oR, ot, margin, out):
@@ -282,17 +311,168 @@ def fk_ball_mc(Q, ib, fb, kind_s, prm_s, oR_s, ot_s, kind_m, prm_m, oR_m, ot_m, 
     return bad
 
 
+# Point clouds, compiled. Cloud c (its own frame): a distance field D on grid points lo + i h (the
+# exact distance from each grid point to the nearest cloud point, from the KD-tree at build time)
+# and the points bucketed in cells of side hb (CSR: start[cell] .. start[cell + 1]). With ``x_g`` the
+# grid point nearest to ``x`` and ``delta = |x - x_g|``, the nearest-point distance obeys
+# ``D(x_g) - delta <= d(x) <= D(x_g) + delta`` (1-Lipschitz), and ``d(x) >= |x - box|`` (the
+# points' box): the bounds decide most balls; the rest scan the buckets their ball reaches.
+# meta_i[c] = (nx, ny, nz, bx, by, bz, D offset, start offset);
+# meta_f[c] = (lo x y z, h, lob x y z, hb, point radius, box lo x y z, box hi x y z).
+
+def _cloud_bounds(c, mi, mf, D, lx, ly, lz):
+    """(lower, upper) bounds of the distance from the cloud-frame point (lx, ly, lz) to cloud ``c``'s
+    nearest point (not minus the point radius)."""
+    h = mf[c, 3]
+    ix = min(max(int(np.floor((lx - mf[c, 0]) / h + 0.5)), 0), mi[c, 0] - 1)
+    iy = min(max(int(np.floor((ly - mf[c, 1]) / h + 0.5)), 0), mi[c, 1] - 1)
+    iz = min(max(int(np.floor((lz - mf[c, 2]) / h + 0.5)), 0), mi[c, 2] - 1)
+    gx, gy, gz = lx - (mf[c, 0] + ix * h), ly - (mf[c, 1] + iy * h), lz - (mf[c, 2] + iz * h)
+    delta = np.sqrt(gx * gx + gy * gy + gz * gz)
+    d = D[mi[c, 6] + (ix * mi[c, 1] + iy) * mi[c, 2] + iz]
+    ox = max(max(mf[c, 9] - lx, lx - mf[c, 12]), 0.0)
+    oy = max(max(mf[c, 10] - ly, ly - mf[c, 13]), 0.0)
+    oz = max(max(mf[c, 11] - lz, lz - mf[c, 14]), 0.0)
+    return max(d - delta, np.sqrt(ox * ox + oy * oy + oz * oz)), d + delta
+
+
+def _cloud_near(c, mi, mf, start, pts, lx, ly, lz, rho):
+    """Is a point of cloud ``c`` within ``rho`` of (lx, ly, lz) (cloud frame): every bucket the ball reaches."""
+    hb = mf[c, 7]
+    x0 = max(int(np.floor((lx - rho - mf[c, 4]) / hb)), 0)
+    x1 = min(int(np.floor((lx + rho - mf[c, 4]) / hb)), mi[c, 3] - 1)
+    y0 = max(int(np.floor((ly - rho - mf[c, 5]) / hb)), 0)
+    y1 = min(int(np.floor((ly + rho - mf[c, 5]) / hb)), mi[c, 4] - 1)
+    z0 = max(int(np.floor((lz - rho - mf[c, 6]) / hb)), 0)
+    z1 = min(int(np.floor((lz + rho - mf[c, 6]) / hb)), mi[c, 5] - 1)
+    r2 = rho * rho
+    base = mi[c, 7]
+    for ix in range(x0, x1 + 1):
+        for iy in range(y0, y1 + 1):
+            cell = base + (ix * mi[c, 4] + iy) * mi[c, 5]
+            for p in range(start[cell + z0], start[cell + z1 + 1]):   # buckets z0..z1 are contiguous
+                dx, dy, dz = pts[p, 0] - lx, pts[p, 1] - ly, pts[p, 2] - lz
+                if dx * dx + dy * dy + dz * dz <= r2:
+                    return True
+    return False
+
+
+def _cloud_local(cR, ct, c, x, y, z):
+    dx, dy, dz = x - ct[c, 0], y - ct[c, 1], z - ct[c, 2]
+    return (cR[c, 0, 0] * dx + cR[c, 1, 0] * dy + cR[c, 2, 0] * dz,
+            cR[c, 0, 1] * dx + cR[c, 1, 1] * dy + cR[c, 2, 1] * dz,
+            cR[c, 0, 2] * dx + cR[c, 1, 2] * dy + cR[c, 2, 2] * dz)
+
+
+def _cloud_ball(c, mi, mf, D, start, pts, lx, ly, lz, rho):
+    """Exact: a point of cloud ``c`` within ``rho`` of (lx, ly, lz); the bounds first, then the buckets."""
+    lb, ub = _cloud_bounds(c, mi, mf, D, lx, ly, lz)
+    if lb > rho:
+        return False
+    if ub <= rho:
+        return True
+    return _cloud_near(c, mi, mf, start, pts, lx, ly, lz, rho)
+
+
+def _scan_clouds(R, t, cov, mi, mf, D, start, pts, cR, ct, margin, mode, balls_row, Cb, Cg, Cu, gdone):
+    """:func:`_scan` for the clouds (MODE_ANY / MODE_BALLS): the levels are cut with the lower bound."""
+    joints, offsets, radii, grp_ptr, grp_joint, grp_offset, grp_radius, sup_ptr, sup_joint, sup_offset, \
+        sup_radius = cov
+    hit = False
+    for u in range(sup_ptr.shape[0] - 1):
+        _place(R, t, sup_joint[u], sup_offset, u, Cu, 0)
+        for c in range(mi.shape[0]):
+            extra = mf[c, 8] + margin
+            lx, ly, lz = _cloud_local(cR, ct, c, Cu[0, 0], Cu[0, 1], Cu[0, 2])
+            if _cloud_bounds(c, mi, mf, D, lx, ly, lz)[0] > sup_radius[u] + extra:
+                continue
+            for g in range(sup_ptr[u], sup_ptr[u + 1]):
+                if not gdone[g]:
+                    _place(R, t, grp_joint[g], grp_offset, g, Cg, g)
+                    for k in range(grp_ptr[g], grp_ptr[g + 1]):
+                        _place(R, t, joints[k], offsets, k, Cb, k)
+                    gdone[g] = True
+                lx, ly, lz = _cloud_local(cR, ct, c, Cg[g, 0], Cg[g, 1], Cg[g, 2])
+                if _cloud_bounds(c, mi, mf, D, lx, ly, lz)[0] > grp_radius[g] + extra:
+                    continue
+                for k in range(grp_ptr[g], grp_ptr[g + 1]):
+                    if mode == MODE_BALLS and balls_row[k]:
+                        continue
+                    lx, ly, lz = _cloud_local(cR, ct, c, Cb[k, 0], Cb[k, 1], Cb[k, 2])
+                    if _cloud_ball(c, mi, mf, D, start, pts, lx, ly, lz, radii[k] + extra):
+                        hit = True
+                        if mode == MODE_ANY:
+                            return True
+                        balls_row[k] = True
+    return hit
+
+
+def fk_cloud_check(Q, rows, ib, fb, ci, cf, cR, ct, margin, mode, hit, balls):
+    """The clouds alone (poses ``cR``, ``ct``) over the configurations ``Q[rows]`` (validated
+    already): MODE_ANY sets ``hit[row]``, MODE_BALLS ORs into ``balls[row]`` (kernel order).
+    ``ib``, ``fb``: robot and cover; ``ci``, ``cf``: the packed clouds."""
+    mi, mf, D, start, pts = _unpack_clouds(ci, cf)
+    nj, nb, ng, nu, nq = ib[0], ib[1], ib[2], ib[3], Q.shape[1]
+    i = 5
+    parents = ib[i:i + nj]; i += nj
+    revolute = ib[i:i + nj]; i += nj
+    idx_q = ib[i:i + nj]; i += nj
+    f = 2 * nq
+    axes = fb[f:f + 3 * nj].reshape((nj, 3)); f += 3 * nj
+    M_R = fb[f:f + 9 * nj].reshape((nj, 3, 3)); f += 9 * nj
+    M_t = fb[f:f + 3 * nj].reshape((nj, 3)); f += 3 * nj
+    cov, i, f = _unpack_cover(ib, fb, i, f, nb, ng, nu)
+    R = np.empty((1, nj, 3, 3))
+    t = np.empty((1, nj, 3))
+    Cb = np.empty((nb, 3))
+    Cg = np.empty((ng, 3))
+    Cu = np.empty((1, 3))
+    gdone = np.zeros(ng, dtype=np.bool_)
+    dummy = np.zeros(nb, dtype=np.bool_)
+    for r in range(rows.shape[0]):
+        s = rows[r]
+        kernels.joint_transforms(Q[s:s + 1], parents, revolute, axes, M_R, M_t, idx_q, R, t)
+        gdone[:] = False
+        row = balls[s] if mode == MODE_BALLS else dummy
+        if _scan_clouds(R, t, cov, mi, mf, D, start, pts, cR, ct, margin, mode, row, Cb, Cg, Cu, gdone):
+            hit[s] = True
+    return hit
+
+
+def world_cloud_check(P, radii, ci, cf, cR, ct, margin, out):
+    """out[i, k] |= a cloud point within ``radii[k] + point radius + margin`` of the world point ``P[i, k]``."""
+    mi, mf, D, start, pts = _unpack_clouds(ci, cf)
+    for i in range(P.shape[0]):
+        for k in range(P.shape[1]):
+            if out[i, k]:
+                continue
+            for c in range(mi.shape[0]):
+                lx, ly, lz = _cloud_local(cR, ct, c, P[i, k, 0], P[i, k, 1], P[i, k, 2])
+                if _cloud_ball(c, mi, mf, D, start, pts, lx, ly, lz, radii[k] + mf[c, 8] + margin):
+                    out[i, k] = True
+                    break
+    return out
+
+
 if _nb is not None:
     _sd = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_sd)
     _row_ok = _nb.njit(fastmath=False, cache=True, nogil=True)(_row_ok)
     _place = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_place)
     _unpack_cover = _nb.njit(cache=True, nogil=True)(_unpack_cover)
+    _unpack_clouds = _nb.njit(cache=True, nogil=True)(_unpack_clouds)
     _scan = _nb.njit(fastmath=True, cache=True, nogil=True)(_scan)
     fk_ball_check = _nb.njit(fastmath=True, cache=True, nogil=True)(fk_ball_check)
     fk_ball_check_packed = _nb.njit(fastmath=True, cache=True, nogil=True)(fk_ball_check_packed)
     world_balls_check = _nb.njit(fastmath=True, cache=True, nogil=True)(world_balls_check)
     points_signed_distance = _nb.njit(fastmath=True, cache=True, nogil=True)(points_signed_distance)
     fk_ball_mc = _nb.njit(fastmath=True, cache=True, nogil=True)(fk_ball_mc)
+    _cloud_bounds = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_cloud_bounds)
+    _cloud_near = _nb.njit(fastmath=True, cache=True, nogil=True)(_cloud_near)
+    _cloud_local = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_cloud_local)
+    _cloud_ball = _nb.njit(fastmath=True, cache=True, nogil=True)(_cloud_ball)
+    _scan_clouds = _nb.njit(fastmath=True, cache=True, nogil=True)(_scan_clouds)
+    fk_cloud_check = _nb.njit(fastmath=True, cache=True, nogil=True)(fk_cloud_check)
+    world_cloud_check = _nb.njit(fastmath=True, cache=True, nogil=True)(world_cloud_check)
 
 
 # ---------------------------------------------------------------------- helpers
@@ -435,9 +615,11 @@ def cover_tolerance(robot, joints, offsets, radii, n_points: int = 2000) -> np.n
 
 
 class _Cloud:
-    """A point-cloud obstacle: KD-tree over its points in its own frame, their bounding box, radius."""
+    """A point-cloud obstacle in its own frame: KD-tree, distance field and buckets (see the compiled
+    cloud kernels above), built once. ``field_spacing`` h (m): the bounds decide a ball unless it
+    is within ``|x - x_g| <= h sqrt(3) / 2`` of touching; ``bucket_spacing`` (m): cells of the scan."""
 
-    def __init__(self, dims, where):
+    def __init__(self, dims, where, field_spacing: float = 0.02, bucket_spacing: float = 0.03, workers: int = 1):
         from scipy.spatial import cKDTree
 
         if not isinstance(dims, dict) or "points" not in dims or "radius" not in dims:
@@ -456,28 +638,48 @@ class _Cloud:
         self.tree = cKDTree(pts)
         self.lo, self.hi = pts.min(axis=0), pts.max(axis=0)
         self.n_points = len(pts)
-
-    def hits(self, P, radii, R, t, margin, workers, out, candidates=None):
-        """out[i, k] |= ball (P[i, k], radii[k]) within ``radius + margin`` of a point; P world (N, K, 3).
-        Only ``candidates`` (N, K) bool are looked at, if given."""
-        L = (P - t) @ R                                      # R^T (p - t), the cloud's frame
-        reach = radii[None, :] + self.radius + margin        # (1, K)
-        gap = np.linalg.norm(np.maximum(np.maximum(self.lo - L, L - self.hi), 0.0), axis=2)
-        near = ~out & (gap <= reach)
-        if candidates is not None:
-            near &= candidates
-        if near.any():
-            rows, cols = np.nonzero(near)
-            d, _ = self.tree.query(L[rows, cols], k=1, distance_upper_bound=float(reach.max()) * (1 + 1e-9) + 1e-12,
-                                   workers=workers)
-            out[rows[d <= reach[0, cols]], cols[d <= reach[0, cols]]] = True
-        return out
+        h, hb = float(field_spacing), float(bucket_spacing)
+        # the distance field: grid points from 2 h below the box to 2 h above it
+        f_lo = self.lo - 2 * h
+        self.field_shape = np.ceil((self.hi + 2 * h - f_lo) / h).astype(np.int64) + 1
+        axes = [f_lo[a] + h * np.arange(self.field_shape[a]) for a in range(3)]
+        G = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+        self.field = self.tree.query(G, k=1, workers=workers)[0]
+        # buckets over the box, points sorted by bucket (C order)
+        self.bucket_shape = np.floor((self.hi - self.lo) / hb).astype(np.int64) + 1
+        cell = np.minimum(np.floor((pts - self.lo) / hb).astype(np.int64), self.bucket_shape - 1)
+        flat = (cell[:, 0] * self.bucket_shape[1] + cell[:, 1]) * self.bucket_shape[2] + cell[:, 2]
+        order = np.argsort(flat, kind="stable")
+        self.points = np.ascontiguousarray(pts[order])
+        self.start = np.searchsorted(flat[order], np.arange(int(np.prod(self.bucket_shape)) + 1)).astype(np.int64)
+        self.meta_f = np.concatenate([f_lo, [h], self.lo, [hb, self.radius], self.lo, self.hi])
 
     def distances(self, P, R, t, workers):
         """Distance (N, K) from the world points P to the nearest point of the cloud, minus its radius."""
         L = (P - t) @ R
         d, _ = self.tree.query(L.reshape(-1, 3), k=1, workers=workers)
         return d.reshape(P.shape[:2]) - self.radius
+
+
+def pack_clouds(clouds):
+    """The clouds' arrays for the compiled kernels in two buffers: ints ``(n clouds, n starts,
+    meta_i (C, 8), start, n field values)``, floats ``(meta_f (C, 15), D, points)``."""
+    mi, mf, D, start, pts = [], [], [], [], []
+    d_off = s_off = p_off = 0
+    for c in clouds:
+        mi.append(np.concatenate([c.field_shape, c.bucket_shape, [d_off, s_off]]))
+        mf.append(c.meta_f)
+        D.append(c.field)
+        start.append(c.start[:-1] + p_off)
+        pts.append(c.points)
+        d_off += len(c.field)
+        s_off += len(c.start) - 1
+        p_off += len(c.points)
+    start.append(np.array([p_off]))
+    start = np.concatenate(start).astype(np.int64)
+    ci = np.concatenate([[len(clouds), len(start)], np.array(mi, dtype=np.int64).reshape(-1), start, [d_off]])
+    cf = np.concatenate([np.array(mf, dtype=float).reshape(-1)] + D + [p.reshape(-1) for p in pts])
+    return ci.astype(np.int64), cf.astype(np.float64)
 
 
 # ---------------------------------------------------------------------- the checker
@@ -490,7 +692,7 @@ class ExactBallChecker:
     local z; points: ``points`` (K, 3) in the obstacle frame and ``radius`` per point) and ``pose0``
     (used when ``poses`` is None); ``margin`` (m) -- collision when closer than this (eq. 1);
     ``cover`` -- ``(joints, offsets, radii)``, default ``ball_chain(robot, ball_spacing)``;
-    ``group_size`` -- balls per culling group; ``workers`` -- threads of the KD-tree queries.
+    ``group_size`` -- balls per culling group; ``workers`` -- threads of the KD-tree (cloud set-up, distances).
 
     Attributes: ``cover_`` (joints, offsets, radii as given), ``n_balls``, ``cover_tolerance_`` (m: how far
     the cover reaches beyond the arm's primitives at most, :func:`cover_tolerance`; a configuration
@@ -525,13 +727,14 @@ class ExactBallChecker:
             shape = getattr(o, "shape", None)
             if shape == "points":
                 self._cloud_idx.append(k)
-                self._clouds.append(_Cloud(getattr(o, "dims", None), where))
+                self._clouds.append(_Cloud(getattr(o, "dims", None), where, workers=self.workers))
             else:
                 prms.append(primitive_params(shape, getattr(o, "dims", {}), where))
                 kinds.append(PRIMITIVE_SHAPES[shape])
                 self._prim_idx.append(k)
         self._prim_idx = np.array(self._prim_idx, dtype=np.int64)
         self._cloud_idx = np.array(self._cloud_idx, dtype=np.int64)
+        self._cl = pack_clouds(self._clouds)
         self._kind = np.array(kinds, dtype=np.int64)
         self._prm = np.array(prms, dtype=float).reshape(-1, 3)
         # the cover, grouped for the kernel
@@ -596,7 +799,11 @@ class ExactBallChecker:
         self._oR = np.ascontiguousarray(P[:, :3, :3])
         self._ot = np.ascontiguousarray(P[:, :3, 3])
         self._cloud_T = [(T[k, :3, :3], T[k, :3, 3]) for k in self._cloud_idx]
-        self._fb = np.concatenate([self._fb_fixed, self._oR.reshape(-1), self._ot.reshape(-1)])
+        C = T[self._cloud_idx] if len(self._cloud_idx) else np.zeros((0, 4, 4))
+        self._cR, self._ct = np.ascontiguousarray(C[:, :3, :3]), np.ascontiguousarray(C[:, :3, 3])
+        self._fb = np.concatenate([self._fb_fixed, self._oR.reshape(-1), self._ot.reshape(-1), self._cR.reshape(-1),
+                                   self._ct.reshape(-1)])
+
         self._set_base()
 
     def _set_base(self):
@@ -626,23 +833,18 @@ class ExactBallChecker:
         hit = np.zeros(n, dtype=bool)
         balls = np.zeros((n, self.n_balls) if mode == MODE_BALLS else (1, 1), dtype=bool)
         dist = np.empty(n if mode == MODE_DISTANCE else 1)
-        if fk_ball_check_packed(Q, self._ib, self._fb, self.margin, mode, hit, balls, dist):
+        if fk_ball_check_packed(Q, self._ib, self._fb, *self._cl, self.margin, mode, hit, balls, dist):
             self.robot.check_q(Q, "Q")              # raises the error that names the row
         return hit, balls, dist
 
-    def _cloud_ball_hits(self, Q, out):
-        """Per-ball cloud hits (kernel order) of the rows of ``Q``, OR-ed into ``out`` (N, B). The
-        groups' bounding balls are asked first: a ball is looked up only when its group's ball
-        touches the cloud (a cloud spread over the scene leaves the box cut nothing to skip)."""
-        if len(Q) and self._clouds:
-            gptr, gj, gc, gr = self._groups
-            P = self.robot.points(Q, self._joints, self._offsets)
-            G = self.robot.points(Q, gj, gc)
-            group_of = np.repeat(np.arange(len(gj)), np.diff(gptr))
-            for cloud, (R, t) in zip(self._clouds, self._cloud_T):
-                near = cloud.hits(G, gr, R, t, self.margin, self.workers, np.zeros(G.shape[:2], dtype=bool))
-                cloud.hits(P, self._radii, R, t, self.margin, self.workers, out, candidates=near[:, group_of])
-        return out
+    def _cloud_pass(self, Q, rows, mode, hit, balls, cR=None, ct=None):
+        """The compiled clouds' pass (:func:`fk_cloud_check`) over ``Q[rows]`` (validated rows), at the
+        checker's cloud poses unless ``cR``, ``ct`` are given."""
+        if len(rows) and self._clouds:
+            fk_cloud_check(Q, np.asarray(rows, dtype=np.int64), self._ib, self._fb, *self._cl,
+                           self._cR if cR is None else cR, self._ct if ct is None else ct, self.margin, mode, hit,
+                           balls)
+        return hit
 
     def collides(self, Q) -> np.ndarray:
         """Boolean (N,): some ball of the cover (or the base) within ``margin`` of an obstacle."""
@@ -652,9 +854,6 @@ class ExactBallChecker:
             self.robot.check_q(Q, "Q")
             return np.ones(len(Q), dtype=bool)
         hit, _, _ = self._kernel(Q, MODE_ANY)
-        if self._clouds:
-            rest = np.flatnonzero(~hit)
-            hit[rest] = self._cloud_ball_hits(Q[rest], np.zeros((len(rest), self.n_balls), dtype=bool)).any(axis=1)
         return hit
 
     def ball_hits(self, Q) -> np.ndarray:
@@ -663,7 +862,6 @@ class ExactBallChecker:
         Q = self._check_Q(Q)
         self.n_checks += len(Q)
         _, balls, _ = self._kernel(Q, MODE_BALLS)
-        self._cloud_ball_hits(Q, balls)
         out = np.empty_like(balls)
         out[:, self._order] = balls
         return out
@@ -701,8 +899,9 @@ class ExactBallChecker:
         if len(self._kind):
             world_balls_check(np.ascontiguousarray(P), np.ascontiguousarray(radii), self._kind, self._prm, self._oR,
                               self._ot, self.margin, out)
-        for cloud, (R, t) in zip(self._clouds, self._cloud_T):
-            cloud.hits(P, radii, R, t, self.margin, self.workers, out)
+        if self._clouds:
+            world_cloud_check(np.ascontiguousarray(P), np.ascontiguousarray(radii), *self._cl, self._cR, self._ct,
+                              self.margin, out)
         return out
 
     def ball_collisions(self, P, radii) -> np.ndarray:

@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import InputError
-from .exact_balls import check_poses, fk_ball_mc, world_balls_check
+from .exact_balls import MODE_ANY, check_poses, fk_ball_mc, world_balls_check, world_cloud_check
 
 
 class MonteCarloOracle:
@@ -98,13 +98,14 @@ class MonteCarloOracle:
                         np.ascontiguousarray(P0[stat, :3, 3]))
         Pm = P[:, prim[mov]]
         self._kind_m, self._prm_m = ck._kind[mov], ck._prm[mov]
-        self._clouds = [(c, P[0, k, :3, :3], P[0, k, :3, 3]) for c, k in zip(ck._clouds, ck._cloud_idx)]
+        C = P[0, ck._cloud_idx] if len(ck._cloud_idx) else np.zeros((0, 4, 4))
+        self._cloud_pose = (np.ascontiguousarray(C[:, :3, :3]), np.ascontiguousarray(C[:, :3, 3]))
         # the fixed base does not depend on q: a sample where it collides counts for every configuration
         base_hit = np.zeros(len(P), dtype=bool)
         if ck._base is not None and O:
             _, off, rad = ck._base
             Pb = np.ascontiguousarray(off[None])
-            if _base_hits(Pb, rad, *self._static, ck.margin) or _cloud_hits(self._clouds, Pb, rad, ck).any():
+            if _base_hits(Pb, rad, *self._static, ck.margin) or self._cloud_world_hits(Pb, rad).any():
                 base_hit[:] = True
             else:
                 for k in range(len(P)):
@@ -115,6 +116,13 @@ class MonteCarloOracle:
         self._oR_m = np.ascontiguousarray(Pm[free, :, :3, :3])
         self._ot_m = np.ascontiguousarray(Pm[free, :, :3, 3])
         return self
+
+    def _cloud_world_hits(self, P, radii):
+        ck = self.checker
+        out = np.zeros(P.shape[:2], dtype=bool)
+        if ck._clouds:
+            world_cloud_check(P, np.ascontiguousarray(radii), *ck._cl, *self._cloud_pose, ck.margin, out)
+        return out
 
     @property
     def n_pose_samples(self) -> int:
@@ -130,10 +138,9 @@ class MonteCarloOracle:
         self.n_checks += n * S
         counts = np.zeros(n, dtype=np.int64)
         skip = np.zeros(n, dtype=bool)
-        if self._clouds:   # fixed clouds: a configuration that touches one collides in every sample
+        if ck._clouds:     # fixed clouds: a configuration that touches one collides in every sample
             ck.robot.check_q(Q, "Q")
-            Pc = ck.robot.points(Q, ck._joints, ck._offsets)
-            skip = _cloud_hits(self._clouds, Pc, ck._radii, ck).any(axis=1)
+            ck._cloud_pass(Q, np.arange(n), MODE_ANY, skip, np.zeros((1, 1), dtype=bool), *self._cloud_pose)
             counts[skip] = S - self._n_base
         if self._n_base < S:
             if fk_ball_mc(Q, ck._ib, ck._fb_fixed, *self._static, self._kind_m, self._prm_m, self._oR_m, self._ot_m,
@@ -160,11 +167,6 @@ def _base_hits(P, radii, kind, prm, oR, ot, margin) -> bool:
     return bool(world_balls_check(P, radii, kind, prm, oR, ot, margin, out).any())
 
 
-def _cloud_hits(clouds, P, radii, ck):
-    out = np.zeros(P.shape[:2], dtype=bool)
-    for cloud, R, t in clouds:
-        cloud.hits(P, radii, R, t, ck.margin, ck.workers, out)
-    return out
 
 
 def _exp_so3(w) -> np.ndarray:

@@ -202,16 +202,23 @@ def test_point_cloud_obstacles_match_brute_force(panda, rng):
     T = random_pose(rng, centre=(0.45, 0.0, 0.45), spread=0.05)
     cloud = obstacle("points", {"points": pts, "radius": 0.005}, T, "cloud")
     box = obstacle("box", {"size": [0.1, 0.1, 0.1]}, random_pose(rng, centre=(0.0, 0.5, 0.4), spread=0.05), "box")
+    pts2 = rng.normal(0.0, 0.08, size=(800, 3))        # a second cloud: another set of offsets when packed
+    T2 = random_pose(rng, centre=(-0.3, -0.3, 0.6), spread=0.05)
+    cloud2 = obstacle("points", {"points": pts2, "radius": 0.0}, T2, "cloud2")
     world = pts @ T[:3, :3].T + T[:3, 3]
+    world2 = pts2 @ T2[:3, :3].T + T2[:3, 3]
     joints, offsets, radii = ball_chain(robot, 0.02)
     Q = robot.sample_uniform(300, rng)
     P = robot.points(Q, joints, offsets)
-    d_cloud = np.array([np.linalg.norm(P[i][:, None] - world[None], axis=2).min(axis=1) for i in range(len(P))]) \
-        - 0.005 - radii
+
+    def nearest(W):
+        return np.array([np.linalg.norm(P[i][:, None] - W[None], axis=2).min(axis=1) for i in range(len(P))])
+
+    d_cloud = np.minimum(nearest(world) - 0.005, nearest(world2)) - radii
     d_box = reference_distance("box", box.dims, box.pose0, P.reshape(-1, 3)).reshape(P.shape[:2]) - radii
     d = np.minimum(d_cloud, d_box)
     for margin in (0.0, 0.03):
-        ex = ExactBallChecker(robot, [cloud, box], margin=margin)
+        ex = ExactBallChecker(robot, [cloud, box, cloud2], margin=margin)
         clear = np.abs(d - margin) > 1e-9
         B = ex.ball_hits(Q)
         assert np.array_equal(B[clear], (d <= margin)[clear])
