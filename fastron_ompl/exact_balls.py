@@ -692,7 +692,9 @@ class ExactBallChecker:
     local z; points: ``points`` (K, 3) in the obstacle frame and ``radius`` per point) and ``pose0``
     (used when ``poses`` is None); ``margin`` (m) -- collision when closer than this (eq. 1);
     ``cover`` -- ``(joints, offsets, radii)``, default ``ball_chain(robot, ball_spacing)``;
-    ``group_size`` -- balls per culling group; ``workers`` -- threads of the KD-tree (cloud set-up, distances).
+    ``group_size`` -- balls per culling group; ``workers`` -- threads of the KD-tree (cloud set-up, distances);
+    ``cloud_spacing`` -- (distance field, bucket) spacings of the clouds' index (m): the field costs
+    one KD query per grid point to build (a 20 000-point table-top cloud: 455 000 points, 2-6 s here).
 
     Attributes: ``cover_`` (joints, offsets, radii as given), ``n_balls``, ``cover_tolerance_`` (m: how far
     the cover reaches beyond the arm's primitives at most, :func:`cover_tolerance`; a configuration
@@ -706,7 +708,7 @@ class ExactBallChecker:
     """
 
     def __init__(self, robot, obstacles, poses=None, margin: float = 0.0, cover=None, ball_spacing: float = 0.02,
-                 group_size: int = 8, workers: int = 1):
+                 group_size: int = 8, workers: int = 1, cloud_spacing=(0.02, 0.03)):
         if not (np.isfinite(margin) and margin >= 0):
             raise InputError(f"margin: expected a finite distance >= 0 (m), got {margin}")
         if isinstance(group_size, bool) or int(group_size) < 1:
@@ -717,6 +719,12 @@ class ExactBallChecker:
         self.ball_spacing = float(ball_spacing)
         self.group_size = int(group_size)
         self.workers = int(workers)
+        try:
+            self.cloud_spacing = tuple(float(v) for v in cloud_spacing)
+        except (TypeError, ValueError):
+            raise InputError(f"cloud_spacing: expected (field, bucket) spacings in metres, got {cloud_spacing!r}") from None
+        if len(self.cloud_spacing) != 2 or not all(np.isfinite(v) and v > 0 for v in self.cloud_spacing):
+            raise InputError(f"cloud_spacing: expected (field, bucket) spacings > 0 in metres, got {cloud_spacing!r}")
         self.n_checks = 0
         self.n_obs = len(self.obstacles)
         self.prim_joint = np.array([p.joint for p in robot.primitives])
@@ -727,7 +735,7 @@ class ExactBallChecker:
             shape = getattr(o, "shape", None)
             if shape == "points":
                 self._cloud_idx.append(k)
-                self._clouds.append(_Cloud(getattr(o, "dims", None), where, workers=self.workers))
+                self._clouds.append(_Cloud(getattr(o, "dims", None), where, *self.cloud_spacing, workers=self.workers))
             else:
                 prms.append(primitive_params(shape, getattr(o, "dims", {}), where))
                 kinds.append(PRIMITIVE_SHAPES[shape])
