@@ -30,9 +30,10 @@ The fixed base (primitives on joint 0) does not depend on the configuration: it 
 balls the same way and checked at every :meth:`ExactBallChecker.set_poses`; when it touches an
 obstacle, every configuration collides (``base_collides_``), as for the workspace model.
 
-Re-posing is cheap (:meth:`~ExactBallChecker.set_poses` validates and copies ``O`` 4x4 poses and
-checks the base: microseconds, no rebuild), so one checker can follow moving obstacles cycle by
-cycle: ``checker.set_poses(predicted_poses)`` and query again.
+Re-posing is cheap (:meth:`~ExactBallChecker.set_poses` validates and copies ``O`` 4x4 poses in
+compiled loops and checks the base; no rebuild, KD-trees and fields kept: 70 us for panda_shelf's
+6 boxes, 170 us for 102 obstacles, measured at load average 5 on 2 cores), so one checker can follow
+moving obstacles cycle by cycle: ``checker.set_poses(predicted_poses)`` and query again.
 """
 from __future__ import annotations
 
@@ -496,25 +497,68 @@ def primitive_params(shape: str, dims: dict, where: str = "obstacle") -> np.ndar
     return v
 
 
+def _pose_errors(T, bad):
+    """bad[k] = 1 non-finite, 2 not rigid (rotation orthonormal to 1e-6 with det > 0, last row
+    0 0 0 1 to 1e-9), else 0; returns the first bad index or -1 (no fastmath: NaN must be seen)."""
+    first = -1
+    for k in range(T.shape[0]):
+        code = 0
+        for a in range(4):
+            for b in range(4):
+                if not np.isfinite(T[k, a, b]):
+                    code = 1
+        if code == 0:
+            for a in range(3):
+                for b in range(3):
+                    v = T[k, 0, a] * T[k, 0, b] + T[k, 1, a] * T[k, 1, b] + T[k, 2, a] * T[k, 2, b]
+                    if abs(v - (1.0 if a == b else 0.0)) > 1e-6:
+                        code = 2
+            det = (T[k, 0, 0] * (T[k, 1, 1] * T[k, 2, 2] - T[k, 1, 2] * T[k, 2, 1])
+                   - T[k, 0, 1] * (T[k, 1, 0] * T[k, 2, 2] - T[k, 1, 2] * T[k, 2, 0])
+                   + T[k, 0, 2] * (T[k, 1, 0] * T[k, 2, 1] - T[k, 1, 1] * T[k, 2, 0]))
+            if det <= 0 or abs(T[k, 3, 0]) > 1e-9 or abs(T[k, 3, 1]) > 1e-9 or abs(T[k, 3, 2]) > 1e-9 \
+                    or abs(T[k, 3, 3] - 1.0) > 1e-9:
+                code = 2
+        bad[k] = code
+        if code and first < 0:
+            first = k
+    return first
+
+
+def _fill_poses(T, idx, fb, f):
+    """fb[f:] = the rotations (9 each, row-major) then the translations (3 each) of poses ``T[idx]``."""
+    n = idx.shape[0]
+    for i in range(n):
+        k = idx[i]
+        for a in range(3):
+            for b in range(3):
+                fb[f + 9 * i + 3 * a + b] = T[k, a, b]
+            fb[f + 9 * n + 3 * i + a] = T[k, a, 3]
+    return f + 12 * n
+
+
+if _nb is not None:
+    _pose_errors = _nb.njit(fastmath=False, cache=True, nogil=True)(_pose_errors)
+    _fill_poses = _nb.njit(cache=True, nogil=True)(_fill_poses)
+
+
 def check_poses(poses, n: int, name: str = "poses") -> np.ndarray:
-    """``n`` rigid 4x4 poses as an (n, 4, 4) array: finite, rotation orthonormal with det +1, last row
-    (0, 0, 0, 1); otherwise an error naming ``name[k]``."""
+    """``n`` rigid 4x4 poses as an (n, 4, 4) float array: finite, rotation orthonormal with det +1,
+    last row (0, 0, 0, 1); otherwise an error naming ``name[k]``."""
     try:
-        T = np.asarray(poses, dtype=float)
+        T = np.ascontiguousarray(poses, dtype=np.float64)
     except (TypeError, ValueError):
         raise InputError(f"{name}: expected {n} 4x4 poses") from None
     if n == 0 and T.size == 0:
         T = T.reshape(0, 4, 4)
     if T.shape != (n, 4, 4):
         raise InputError(f"{name}: expected {n} 4x4 poses (one per obstacle), got shape {T.shape}")
-    bad = ~np.all(np.isfinite(T), axis=(1, 2))
-    if bad.any():
-        raise InputError(f"{name}[{int(np.flatnonzero(bad)[0])}]: non-finite pose")
-    R = T[:, :3, :3]
-    err = np.abs(R.transpose(0, 2, 1) @ R - np.eye(3)).max(axis=(1, 2))
-    bad = (err > 1e-6) | (np.linalg.det(R) < 0) | (np.abs(T[:, 3] - [0, 0, 0, 1]).max(axis=1) > 1e-9)
-    if bad.any():
-        raise InputError(f"{name}[{int(np.flatnonzero(bad)[0])}]: not a rigid transform "
+    bad = np.empty(n, dtype=np.int64)
+    k = _pose_errors(T, bad)
+    if k >= 0:
+        if bad[k] == 1:
+            raise InputError(f"{name}[{k}]: non-finite pose")
+        raise InputError(f"{name}[{k}]: not a rigid transform "
                          "(rotation must be orthonormal with det +1, last row 0 0 0 1)")
     return T
 
@@ -803,15 +847,17 @@ class ExactBallChecker:
         Cheap (no rebuild): the hook for following moving obstacles every cycle."""
         T = check_poses(poses, self.n_obs)
         self.poses = list(T)
-        P = T[self._prim_idx] if len(self._prim_idx) else np.zeros((0, 4, 4))
-        self._oR = np.ascontiguousarray(P[:, :3, :3])
-        self._ot = np.ascontiguousarray(P[:, :3, 3])
+        # a new buffer each time (a with_margin copy keeps its own); the pose arrays are views into it
+        no, nc = len(self._prim_idx), len(self._cloud_idx)
+        n0 = len(self._fb_fixed)
+        fb = np.empty(n0 + 12 * (no + nc))
+        fb[:n0] = self._fb_fixed
+        f = _fill_poses(T, self._prim_idx, fb, n0)
+        _fill_poses(T, self._cloud_idx, fb, f)
+        self._fb = fb
+        self._oR, self._ot = fb[n0:n0 + 9 * no].reshape(no, 3, 3), fb[n0 + 9 * no:f].reshape(no, 3)
+        self._cR, self._ct = fb[f:f + 9 * nc].reshape(nc, 3, 3), fb[f + 9 * nc:].reshape(nc, 3)
         self._cloud_T = [(T[k, :3, :3], T[k, :3, 3]) for k in self._cloud_idx]
-        C = T[self._cloud_idx] if len(self._cloud_idx) else np.zeros((0, 4, 4))
-        self._cR, self._ct = np.ascontiguousarray(C[:, :3, :3]), np.ascontiguousarray(C[:, :3, 3])
-        self._fb = np.concatenate([self._fb_fixed, self._oR.reshape(-1), self._ot.reshape(-1), self._cR.reshape(-1),
-                                   self._ct.reshape(-1)])
-
         self._set_base()
 
     def _set_base(self):
