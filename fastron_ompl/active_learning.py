@@ -77,6 +77,9 @@ def label_source(settings, checker, robot, source=None):
         raise InputError(f"labels: expected one of {LABEL_SOURCES}, got {source!r}")
     if source == "auto":
         source = "exact-balls" if settings.features == "workspace" else "coal"
+    if source == "exact-balls" and settings.per_link and settings.features != "workspace":
+        raise InputError("labels: a per-link model trains on primitive-obstacle pair labels, which only coal / fcl "
+                         "give; use labels 'coal' (or the workspace model)")
     if source == "exact-balls" and not isinstance(checker, ExactBallChecker):
         return source, ExactBallChecker(robot, checker.obstacles, poses=checker.poses, margin=settings.label_margin,
                                         ball_spacing=settings.ball_spacing)

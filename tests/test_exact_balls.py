@@ -336,3 +336,5 @@ def test_workspace_training_on_exact_ball_labels_gives_the_coal_model(panda):
     assert label_source(settings, GroundTruthChecker.from_scene(scene, robot), robot)[0] == "exact-balls"
     with pytest.raises(InputError, match="labels"):
         label_source(settings, None, robot, "octree")
+    with pytest.raises(InputError, match="labels: a per-link"):
+        label_source(dataclasses.replace(settings, features="fk", per_link=True), None, robot, "exact-balls")
