@@ -10,8 +10,7 @@ from fastron_ompl.distance_field import Instance, TrackedDistanceModel, shape_sd
 from fastron_ompl.errors import InputError
 from fastron_ompl.motion import Motion
 from fastron_ompl.scene import Obstacle, load_scene, scenes_dir
-from fastron_ompl.transforms import make_pose, yaw_of
-from fastron_ompl.world import pose_from_mean
+from fastron_ompl.transforms import make_pose
 
 SHAPES = [("box", {"size": np.array([0.3, 0.1, 0.2])}), ("sphere", {"radius": 0.12}),
           ("cylinder", {"radius": 0.08, "length": 0.3}), ("capsule", {"radius": 0.05, "length": 0.25})]
@@ -88,28 +87,6 @@ def test_the_shift_is_exact_for_a_translating_and_rotating_box(moving):
     assert a.mean() > 0.05 and np.mean(a == b) >= 0.99
 
 
-def _mc_reference(field, robot, scene, poses, cov, Q, n, rng):
-    """P(collision) by sampling obstacle poses and checking every ball exactly (numpy, no tables)."""
-    C = robot.points(Q, field.ball_joints, field.ball_offsets)            # (N, B, 3)
-    L = np.linalg.cholesky(cov)
-    hits = np.zeros(len(Q))
-    static = [(o, o.pose0) for o in scene.obstacles if not o.moving]
-    base = np.zeros(C.shape[:2], dtype=bool)
-    for o, T in static:
-        base |= shape_sdf(o.shape, o.dims, (C.reshape(-1, 3) - T[:3, 3]) @ T[:3, :3]).reshape(C.shape[:2]) \
-            <= field.ball_radii
-    for _ in range(n):
-        hit = base.copy()
-        for k in field.moving:
-            o = scene.obstacles[k]
-            m = np.r_[poses[k][:3, 3], yaw_of(poses[k])] + L @ rng.standard_normal(4)
-            T = pose_from_mean(m, poses[k])
-            X = (C.reshape(-1, 3) - T[:3, 3]) @ T[:3, :3]
-            hit |= shape_sdf(o.shape, o.dims, X).reshape(C.shape[:2]) <= field.ball_radii
-        hits += hit.any(axis=1)
-    return hits / n
-
-
 def _ece(p, y, bins=10):
     idx = np.minimum((p * bins).astype(int), bins - 1)
     return sum(np.sum(idx == b) / len(p) * abs(p[idx == b].mean() - y[idx == b].mean())
@@ -117,15 +94,26 @@ def _ece(p, y, bins=10):
 
 
 @pytest.mark.slow
-def test_probabilities_under_pose_covariance_match_monte_carlo(moving):
+def test_probabilities_under_pose_covariance_match_the_monte_carlo_oracle(moving):
+    """Closed-form probabilities (eqs. i-iii) against the Monte-Carlo oracle: obstacle poses sampled
+    from the same covariance, every ball checked exactly (ExactBallChecker, no tables)."""
+    from fastron_ompl.exact_balls import ExactBallChecker
+    from fastron_ompl.oracle import MonteCarloOracle
+
     scene, robot, field = moving
     rng = np.random.default_rng(3)
     poses = scene.obstacle_poses(2.0)
-    cov = np.diag([0.02 ** 2, 0.015 ** 2, 0.01 ** 2, 0.08 ** 2])
+    cov = np.diag([0.02 ** 2, 0.015 ** 2, 0.01 ** 2, 0.08 ** 2])       # x, y, z, yaw
     cov[0, 1] = cov[1, 0] = 0.5 * 0.02 * 0.015
-    Q = robot.sample_uniform(1500, rng)
+    six = np.zeros((6, 6))                                           # position, rotation vector
+    six[:3, :3], six[5, 5] = cov[:3, :3], cov[3, 3]
+    Q = robot.sample_uniform(1000, rng)
     p = field.at([Instance(k, poses[k], cov) for k in field.moving]).collision_probability(Q)
-    mc = _mc_reference(field, robot, scene, poses, cov, Q, 300, rng)
+    oracle = MonteCarloOracle(ExactBallChecker(robot, scene.obstacles, poses=poses,
+                                               cover=(field.ball_joints, field.ball_offsets, field.ball_radii)),
+                              n_samples=600, rng=rng)
+    mc = oracle.set_pose_distributions(poses, [six if k in field.moving else None
+                                               for k in range(len(poses))]).collision_probability(Q)
     near = ((mc > 0) & (mc < 1)) | ((p > 1e-3) & (p < 1 - 1e-3))
     assert near.sum() >= 100                              # the test is about the uncertain ones
     assert _ece(p, mc) <= 0.03 and _ece(p[near], mc[near]) <= 0.03
