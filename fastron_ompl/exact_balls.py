@@ -825,6 +825,14 @@ class ExactBallChecker:
         other._set_base()
         return other
 
+    def posed(self, poses) -> "ExactBallChecker":
+        """The same checker (cover, KD-trees shared) at other obstacle poses: cheap, one per
+        predicted instant of the replanning loop's horizon."""
+        other = copy.copy(self)
+        other.n_checks = 0
+        other.set_poses(poses)
+        return other
+
     def _pack(self):
         """The kernel's fixed arrays in two flat buffers (layout: :func:`fk_ball_check_packed`); the
         obstacle poses are appended to the float one by :meth:`set_poses`."""

@@ -50,7 +50,7 @@ log = logging.getLogger("fastron_ompl.replanning")
 
 VARIANTS = ("ik", "gaussian", "frozen", "workspace", "exact")
 FIELD_VARIANTS = ("workspace", "exact")   # tracked distance fields (no C-space model, no labels per cycle)
-MODEL_KINDS = ("auto", "probabilistic", "fastron")
+MODEL_KINDS = ("auto", "probabilistic", "fastron", "exact-balls")
 SPACETIME = ("max", "timed")
 ESCAPES = ("evade", "plan")
 SIMPLIFY_SHARE = 0.1          # of a cycle period for OMPL's path simplification (it runs to its limit)
@@ -183,7 +183,8 @@ class LoopSettings:
     ignored: true collision knowledge at the tracked poses, the best a 0/1 model can do with these
     trackers); ``model``:
     'probabilistic' (weight posterior, real probabilities; single Fastron only), 'fastron' (0/1),
-    'auto' (probabilistic when possible); ``horizon`` (s) and ``horizon_steps``: predicted models
+    'auto' (probabilistic when possible), or 'exact-balls' with the field variants (the exact ball
+    checker of :mod:`fastron_ompl.exact_balls` at the tracked means, 0/1); ``horizon`` (s) and ``horizon_steps``: predicted models
     (probabilistic only); ``spacetime``: 'max' | 'timed' path checks; ``stale_after`` (s; None:
     never stale; default 3 cycles); ``replan_period`` (s; 0: only when unsafe); ``planner``,
     ``plan_time`` (s of planning per cycle, shared by its attempts; None: half the period); ``speed``: fraction of the joint velocity limits; ``queue_size``:
@@ -371,6 +372,9 @@ class ReplanningLoop:
         self.train_seconds = time.perf_counter() - t_start
         self.model = model
         kind = self.s.model
+        if kind == "exact-balls":
+            raise InputError("model: 'exact-balls' is a checker at the tracked poses; use it with variant "
+                             "'workspace' or 'exact', not with the C-space Fastron's variants")
         is_single = not isinstance(model, self._per_link_cls)
         if kind == "auto":
             kind = "probabilistic" if is_single else "fastron"
@@ -394,10 +398,19 @@ class ReplanningLoop:
         from fastron_ompl.distance_field import TrackedDistanceModel
 
         t_start = time.perf_counter()
+        margin = self.scene.model.label_margin
         self.field = self._initial_model if self._initial_model is not None else \
-            TrackedDistanceModel(self.robot, self.scene.obstacles, margin=self.scene.model.label_margin)
-        self.train_seconds = time.perf_counter() - t_start
+            TrackedDistanceModel(self.robot, self.scene.obstacles, margin=margin)
         self.model, self.kind = self.field, "field"
+        if self.s.model == "exact-balls":
+            from fastron_ompl.exact_balls import ExactBallChecker
+
+            # the exact ball check of the same cover at the tracked means (0/1), one per instant
+            self._exact = ExactBallChecker(self.robot, self.scene.obstacles, margin=margin,
+                                           cover=(self.field.ball_joints, self.field.ball_offsets,
+                                                  self.field.ball_radii))
+            self.kind = "exact-balls"
+        self.train_seconds = time.perf_counter() - t_start
         sec = dict.fromkeys(STAGES, 0.0)
         self._publish_field(t0, sec)
         self.tick_replan(RobotState(t0, q0, q0[None, :]), reason="no plan", sec=sec)
@@ -417,11 +430,14 @@ class ReplanningLoop:
         step = (self.period + self.s.horizon) / n
         times = t + step * np.arange(n + 1)
         states = self.world.states(t, times, step=step)
-        uncertain = self.s.variant == "workspace"
-        instances = [Instance(k, st.poses[k], st.covs[k] if uncertain else None,
-                              -np.inf if j == 0 else tau - step / 2, np.inf if j == n else tau + step / 2)
-                     for j, (tau, st) in enumerate(zip(times, states)) for k in self.field.moving]
-        posed = self.field.at(instances, t)
+        if self.kind == "exact-balls":
+            posed = HorizonModel(times, [self._exact.posed(st.poses) for st in states])
+        else:
+            uncertain = self.s.variant == "workspace"
+            instances = [Instance(k, st.poses[k], st.covs[k] if uncertain else None,
+                                  -np.inf if j == 0 else tau - step / 2, np.inf if j == n else tau + step / 2)
+                         for j, (tau, st) in enumerate(zip(times, states)) for k in self.field.moving]
+            posed = self.field.at(instances, t)
         t2 = time.perf_counter()
         sec["horizon"] += t2 - t1
         snap = self.handle.publish(posed, t + self.period)

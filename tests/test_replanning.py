@@ -352,3 +352,29 @@ def test_path_times_respect_velocity_limits(crossing):
     P = np.array([[0.0, 0.0], [1.0, -0.5], [1.0, 1.5]])
     t = path_times(robot, P, speed=0.5)
     assert np.allclose(t, [0.0, 1.0, 3.0])                           # v_max = 2 rad/s, half speed: 1 rad/s
+
+
+def test_field_variants_publish_tracked_models_and_exact_balls_at_the_tracked_means():
+    """The field variants need no training or labels: each cycle publishes the trackers' horizon;
+    with model 'exact-balls' every instant is the exact ball checker at the tracked mean poses."""
+    from fastron_ompl.exact_balls import ExactBallChecker
+    from planners.spacetime import HorizonModel
+
+    scene = load_scene(scenes_dir() / "planar_2dof_crossing.yaml")
+    robot = scene.build_robot()
+    loop = ReplanningLoop(scene, robot, LoopSettings(variant="exact", model="exact-balls"), seed=0).initialise(1.0)
+    assert loop.kind == "exact-balls" and loop.plan() is not None
+    rec = loop.tick(1.1, RobotState(1.1, np.array(scene.start), np.array([scene.start, scene.goal])))
+    assert rec.ok and rec.version == 1
+    hz = loop.handle.snapshot().model
+    assert isinstance(hz, HorizonModel) and len(hz.models) == loop.s.horizon_steps + 1
+    states = loop.world.states(1.1, hz.times, step=hz.times[1] - hz.times[0])
+    Q = robot.sample_uniform(500, np.random.default_rng(0))
+    for m, st in zip(hz.models, states):
+        ref = ExactBallChecker(robot, scene.obstacles, poses=st.poses, margin=scene.model.label_margin,
+                               cover=(loop.field.ball_joints, loop.field.ball_offsets, loop.field.ball_radii))
+        assert np.array_equal(m.collision_probability(Q), ref.collision_probability(Q))
+    ws = ReplanningLoop(scene, robot, LoopSettings(variant="workspace"), seed=0).initialise(1.0)
+    assert ws.kind == "field" and ws.updater is None
+    with pytest.raises(InputError, match="exact-balls"):
+        ReplanningLoop(scene, robot, LoopSettings(variant="ik", model="exact-balls"), seed=0).initialise(1.0)
