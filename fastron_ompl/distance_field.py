@@ -41,6 +41,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.special import ndtri
 
 from . import kernels
 from .collision import half_extents
@@ -220,7 +221,7 @@ def _box_lower_bound(c, half, T, x, y, z):
 
 def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offsets, radii,
                       link_ptr, link_c, link_r, inst_int, inst_f, vals, ptr, lo, shape, h, c, half, off, margin, n_groups,
-                      timed, times, stop_above, out):
+                      timed, times, stop_above, z_skip, out):
     """``out[s]`` = P(configuration ``Q[s]`` collides), eqs. (i)-(iii) of the module notes, with FK
     fused in. Balls are grouped by link (``link_ptr``; they share ``joints``), each group inside the
     sphere ``link_c`` (link frame), ``link_r``: an instance far from a link's sphere skips its balls.
@@ -239,6 +240,20 @@ def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offse
     m = np.empty(n_groups)
     n_inst = inst_int.shape[0]
     active = np.empty(n_inst, np.int64)
+    # rejection radii for this call: a ball-instance pair skipped by any test below has z < -z_skip
+    rej_a, rej_k = np.zeros(n_inst), np.zeros(n_inst)
+    rej_R, rej_f = np.empty(n_inst), np.ones(n_inst)
+    for i in range(n_inst):
+        rho = inst_f[i, 32]
+        rej_R[i] = rho
+        if inst_int[i, 2] == 0:
+            rej_a[i] = z_skip * inst_f[i, 27]
+            rej_k[i] = z_skip * inst_f[i, 34]
+            if rej_k[i] < 0.9:
+                rej_R[i] = (rho + rej_a[i] + rej_k[i] * inst_f[i, 35]) / (1.0 - rej_k[i])
+                rej_f[i] = 1.0 / (1.0 - rej_k[i])
+            else:                             # a yaw this uncertain: every ball may matter
+                rej_R[i] = 1e9
     for s in range(Q.shape[0]):
         joint_transforms(Q[s:s + 1], parents, revolute, axes, M_R, M_t, idx_q, R, t)
         for g in range(n_groups):
@@ -258,7 +273,7 @@ def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offse
                 if m[inst_int[i, 0]] >= 1.0:
                     continue
                 ex, ey, ez = lx - inst_f[i, 29], ly - inst_f[i, 30], lz - inst_f[i, 31]
-                rb = inst_f[i, 28] + (link_r[L] + margin) * inst_f[i, 33]
+                rb = rej_R[i] + (link_r[L] + margin) * rej_f[i]
                 if ex * ex + ey * ey + ez * ez > rb * rb:
                     continue
                 # the link's sphere against the table's box, in the table's frame
@@ -271,7 +286,7 @@ def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offse
                 if lb > 0.0:
                     lb += off[T]
                 lever = math.sqrt(x * x + y * y + z * z) + link_r[L]
-                if lb - link_r[L] - margin > inst_f[i, 27] + inst_f[i, 34] * lever:
+                if lb - link_r[L] - margin > rej_a[i] + rej_k[i] * lever:
                     continue
                 active[n_act] = i
                 n_act += 1
@@ -290,7 +305,7 @@ def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offse
                         continue
                     # bounding sphere of the table's box (world frame) grown by the rejection radius
                     ex, ey, ez = px - inst_f[i, 29], py - inst_f[i, 30], pz - inst_f[i, 31]
-                    rb = inst_f[i, 28] + reach * inst_f[i, 33]
+                    rb = rej_R[i] + reach * rej_f[i]
                     if ex * ex + ey * ey + ez * ez > rb * rb:
                         continue
                     T = inst_int[i, 1]
@@ -309,13 +324,14 @@ def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offse
                             m[g] = 1.0
                             hit = True
                         continue
-                    # rejection against the largest spread the instance can give (inst_f[i, 27]:
-                    # SKIP_SIGMAS x the root of the covariance's trace and the floor; plus the yaw lever arm)
-                    if lb - reach > inst_f[i, 27] + SKIP_SIGMAS * math.sqrt(inst_f[i, 24] * (x * x + y * y + z * z)):
+                    # rejection against the largest spread the instance can give: sigma <= sp + sy |x|
+                    # (position: root of the covariance's trace and the floor; yaw: its lever arm)
+                    lever = math.sqrt(x * x + y * y + z * z)
+                    if lb - reach > rej_a[i] + rej_k[i] * lever:
                         continue
                     d = _sdf_at(vals, ptr, lo, shape, h, c, half, off, T, x, y, z, grad, True)
-                    if reach - d < -(inst_f[i, 27] + inst_f[i, 34] * math.sqrt(x * x + y * y + z * z)):
-                        continue                     # beyond SKIP_SIGMAS of the largest spread
+                    if reach - d < -(rej_a[i] + rej_k[i] * lever):
+                        continue                     # beyond z_skip sigma of the largest spread
                     gn = math.sqrt(grad[0] * grad[0] + grad[1] * grad[1] + grad[2] * grad[2])
                     var = SIGMA_FLOOR * SIGMA_FLOOR
                     if gn > 1e-9:
@@ -327,7 +343,7 @@ def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offse
                         rot = gx * (ay * z - az * y) + gy * (az * x - ax * z) + gz * (ax * y - ay * x)
                         var += inst_f[i, 24] * rot * rot
                     zz = (reach - d) / math.sqrt(var)
-                    if zz < -SKIP_SIGMAS:
+                    if zz < -z_skip:
                         continue
                     p = 0.5 * math.erfc(-zz * 0.7071067811865476)                       # (i)
                     if p > m[g]:
@@ -462,7 +478,7 @@ class TrackedDistanceModel:
             rows.append((group[ins.obstacle], self.table_of[ins.obstacle], T, C, float(ins.t0), float(ins.t1)))
         n = len(rows)
         I = np.zeros((n, 3), np.int64)
-        F = np.zeros((n, 35))
+        F = np.zeros((n, 36))
         for i, (g, tb, T, C, t0, t1) in enumerate(rows):
             Rt = T[:3, :3].T                          # world -> obstacle frame
             I[i] = (g, tb, 1 if C is None else 0)
@@ -474,22 +490,15 @@ class TrackedDistanceModel:
                 F[i, 24] = max(float(C[3, 3]), 0.0)
                 trace = float(np.trace(S))
             F[i, 25], F[i, 26] = t0, t1
-            F[i, 27] = SKIP_SIGMAS * np.sqrt(max(trace, 0.0) + SIGMA_FLOOR ** 2)
-            # rejection: a ball of reach r (radius + margin) further than F[28] + r F[33] from the
-            # box centre is more than SKIP_SIGMAS sigma from the obstacle. With k = SKIP_SIGMAS
-            # sigma_yaw, a ball at distance b from the box centre has a yaw lever arm <= b + |c|,
-            # so it matters only if b - rho <= r + F[27] + k (b + |c|).
+            # spreads for the kernel's rejection tests: sigma <= sp + sy |x| for a ball at x (the
+            # root of the position covariance's trace and the floor, the yaw's standard deviation
+            # times its lever arm), a ball at distance b from the box centre has lever arm <= b + |c|
             tab = self.tables[tb]
-            rho = float(np.linalg.norm(tab.half)) + tab.offset
-            k = SKIP_SIGMAS * np.sqrt(F[i, 24])
-            F[i, 34] = k
-            if k < 0.9:
-                F[i, 28] = (rho + F[i, 27] + k * float(np.linalg.norm(T[:3, :3] @ tab.centre))) / (1 - k)
-                F[i, 33] = 1.0 / (1 - k)
-            else:                                     # a yaw this uncertain: every ball may matter
-                F[i, 28], F[i, 33] = 1e9, 1.0
+            F[i, 27] = np.sqrt(max(trace, 0.0) + SIGMA_FLOOR ** 2)
+            F[i, 34] = np.sqrt(F[i, 24])
             F[i, 29:32] = T[:3, :3] @ tab.centre + T[:3, 3]
-            F[i, 32] = rho
+            F[i, 32] = float(np.linalg.norm(tab.half)) + tab.offset
+            F[i, 35] = float(np.linalg.norm(T[:3, :3] @ tab.centre))
         return PosedDistanceModel(self, I, F, 1 + len(self.moving), float(t))
 
     def exact_at(self, poses, t: float = 0.0) -> "PosedDistanceModel":
@@ -522,11 +531,12 @@ class PosedDistanceModel:
             return None
         return PosedDistanceModel(self.base, self._int[first], self._f[first], self._n_groups, self.t)
 
-    def _run(self, Q, times, stop_above) -> np.ndarray:
-        Q = np.ascontiguousarray(self.robot.check_q(Q, "Q", check_limits=False), dtype=np.float64)
+    def _run(self, Q, times, stop_above, z_skip=SKIP_SIGMAS, checked=False) -> np.ndarray:
+        if not checked:
+            Q = np.ascontiguousarray(self.robot.check_q(Q, "Q", check_limits=False), dtype=np.float64)
         out = np.empty(len(Q))
         field_probability(Q, *self._args, times is not None, _NO_TIMES if times is None else times,
-                          float(stop_above), out)
+                          float(stop_above), float(z_skip), out)
         return out
 
     def collision_probability(self, Q) -> np.ndarray:
@@ -542,9 +552,27 @@ class PosedDistanceModel:
         return self._run(Q, times, np.inf)
 
     def exceeds(self, Q, p_max: float) -> np.ndarray:
-        """Boolean (N,): P(collision) above ``p_max`` (a row stops as soon as it is): the OMPL
-        adapters' validity decision."""
-        return self._run(Q, None, float(p_max)) > p_max
+        """Boolean (N,): P(collision) above ``p_max``: the OMPL adapters' validity decision.
+
+        Decided in two passes. The first skips every ball-instance pair whose probability is below
+        ``p_drop = p_max / (2 K)`` (``K`` moving obstacles; ``z`` below ``Phi^-1(p_drop)``, a much
+        smaller shell of balls than the full answer's 4.5 sigma) and stops a row once it is above
+        ``p_max``. Its answer ``P'`` is a lower bound, and ``1 - (1 - P') (1 - p_drop)^K`` an upper
+        one (each obstacle's skipped balls are below ``p_drop``); rows between the two around
+        ``p_max`` get the full answer."""
+        Q = np.ascontiguousarray(self.robot.check_q(Q, "Q", check_limits=False), dtype=np.float64)
+        p_max = float(p_max)
+        K = max(1, self._n_groups - 1)
+        p_drop = p_max / (2 * K)
+        if p_drop <= 0:
+            return self._run(Q, None, p_max, checked=True) > p_max
+        z = min(SKIP_SIGMAS, -float(ndtri(p_drop)))
+        lower = self._run(Q, None, p_max, z, checked=True)
+        out = lower > p_max
+        unsure = ~out & (1.0 - (1.0 - lower) * (1.0 - p_drop) ** K > p_max)
+        if unsure.any():
+            out[unsure] = self._run(Q[unsure], None, p_max, checked=True) > p_max
+        return out
 
     def collides(self, Q) -> np.ndarray:
         return self.exceeds(Q, 0.5)
