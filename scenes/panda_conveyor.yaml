@@ -9,7 +9,7 @@ seed: 0
 robot:
   name: panda
 obstacles:
-  - {name: table,       shape: box, size: [1.6, 1.6, 0.05],  position: [0.3, 0.0, -0.125]}
+  - {name: table,       shape: box, size: [1.1, 1.6, 0.05],  position: [0.75, 0.0, -0.125]}   # beside the robot's pedestal
   - {name: belt,        shape: box, size: [0.25, 1.6, 0.04], position: [0.62, 0.0, 0.10]}
   - {name: shelf_left,  shape: box, size: [0.4, 0.04, 1.1],  position: [1.05, 0.4, 0.45]}
   - {name: shelf_right, shape: box, size: [0.4, 0.04, 1.1],  position: [1.05, -0.4, 0.45]}

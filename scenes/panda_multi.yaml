@@ -13,7 +13,7 @@ seed: 0
 robot:
   name: panda
 obstacles:
-  - {name: table, shape: box, size: [1.6, 1.6, 0.05], position: [0.3, 0.0, -0.125]}
+  - {name: table, shape: box, size: [1.1, 1.6, 0.05], position: [0.75, 0.0, -0.125]}   # beside the robot's pedestal
   - name: cart
     shape: box
     size: [0.3, 0.22, 0.45]
