@@ -417,7 +417,10 @@ class GroundTruthChecker:
                 # ball vs the cloud's balls: centres closer than the sum of the radii (+ margin), the
                 # test coal's sphere-sphere solver makes, for all balls at once through the KD-tree
                 cloud = self._clouds[o]
-                hit |= cloud.nearest(local) <= r + cloud.radius + self.margin
+                for rb in np.unique(radii):                  # one bounded query per ball radius: the tighter
+                    reach = float(rb) + cloud.radius + self.margin   # the bound, the cheaper the query
+                    todo = np.flatnonzero(~hit & (r == rb))
+                    hit[todo] = cloud.nearest(local[todo], bound=reach + 1e-9) <= reach
                 continue
             # broad phase against the obstacle's bounding box, then the backend on what is left
             gap = np.linalg.norm(np.maximum(np.abs(local) - self._obs_half[o], 0.0), axis=1)
