@@ -55,7 +55,9 @@ SPACETIME = ("max", "timed")
 ESCAPES = ("evade", "plan")
 SIMPLIFY_SHARE = 0.1          # of a cycle period for OMPL's path simplification (it runs to its limit)
 MIN_ATTEMPT = 0.005           # s: a planning attempt with less of the cycle's budget left is not started
-EVADE_MAX_STATES = 2048       # states judged per evasion (one batched call); planar arms need <= 1024
+EVADE_MAX_STATES = 2048       # states per evasion move set at the full count; planar arms need <= 1024
+EVADE_COARSE_STATES = 8       # states per move when ranking every candidate
+EVADE_REFINE = 4              # best-ranked candidates judged at the full count
 STAGES = ("observe", "shift", "sample", "label", "update", "posterior", "horizon", "publish", "check", "replan")
 
 
@@ -625,13 +627,20 @@ class ReplanningLoop:
         C = self.rng.uniform(lo, hi, (int(s.evade_candidates), len(q)))
         n = max(2, int(np.ceil(np.max(np.linalg.norm(C - q, axis=1)) / self.step_len)))
         n = min(n, max(2, EVADE_MAX_STATES // len(C)))      # bounded cost (the shipped scenes need <= 1600)
+        # coarse to fine: rank every move on a few states, judge the best few at the full count
+        risk, p_end = self._move_risks(model, q, C, min(n, EVADE_COARSE_STATES), t, v)
+        best = C[np.lexsort((p_end, risk))[:EVADE_REFINE]]
+        risk, p_end = self._move_risks(model, q, best, n, t, v)
+        k = int(np.lexsort((p_end, risk))[0])          # lowest risk along the move, then at its end
+        return np.vstack([q, best[k]]) if risk[k] <= p_here and p_end[k] < p_here else None
+
+    def _move_risks(self, model, q, C, n, t, v):
+        """Largest and final P(collision) of straight moves ``q -> C[k]`` judged on ``n`` states each."""
         frac = np.arange(1, n + 1) / n
         D = q[None, None, :] + frac[None, :, None] * (C - q)[:, None, :]                 # (K, n, nq)
         dur = np.max(np.abs(C - q) / v, axis=1)                                             # s per move
         p = self._judge(model, D.reshape(-1, len(q)), (t + frac[None, :] * dur[:, None]).reshape(-1)).reshape(len(C), n)
-        risk, p_end = p.max(axis=1), p[:, -1]
-        k = int(np.lexsort((p_end, risk))[0])          # lowest risk along the move, then at its end
-        return np.vstack([q, C[k]]) if risk[k] <= p_here and p_end[k] < p_here else None
+        return p.max(axis=1), p[:, -1]
 
     def _adopt(self, path, t, reason):
         """Publish a new plan the robot is to follow (counted as a replan)."""
