@@ -11,9 +11,9 @@ min(max_i(|l_i| - h_i), 0)`` with ``l = R^T (c - t)`` the centre in the box fram
 cylinder (axis z, radius ``r_o``, half length ``h``) with ``a = |l_xy| - r_o``, ``b = |l_z| - h``:
 ``|max((a, b), 0)| + min(max(a, b), 0)``; capsule ``|l - clamp(l_z, -h, h) e_z| - r_o``. For a point
 cloud (points ``x_i`` of radius ``rho``) ``d_O(c) = min_i |c - x_i| - rho``. Each cloud is indexed
-once, in its own frame: a scipy ``cKDTree``, and from it a distance field (the nearest-point
-distance at grid points 2 cm apart) and buckets of points (3 cm cells). In the compiled call the
-field's 1-Lipschitz bounds ``D(x_g) -+ |x - x_g|`` decide most balls and cut whole groups; a ball
+once, in its own frame: a scipy ``cKDTree`` (for distances), a distance field (the Euclidean
+distance transform of the points snapped to a 1.5 cm grid) and buckets of points (3 cm cells). In
+the compiled call the field's 1-Lipschitz bounds decide most balls and cut whole groups; a ball
 within the bounds' band scans the buckets it reaches, exactly (20 000 points: ~5 us per Panda
 configuration instead of ~110-165 us for batched ``cKDTree.query`` of every ball; the tree still
 answers :meth:`ExactBallChecker.min_distance`). Equation (1) is exact for the balls; the cover
@@ -204,10 +204,10 @@ def _unpack_clouds(ci, cf):
     mi = ci[2:2 + 8 * nc].reshape((nc, 8))
     start = ci[2 + 8 * nc:2 + 8 * nc + ns]
     nd = ci[2 + 8 * nc + ns]
-    mf = cf[:15 * nc].reshape((nc, 15))
-    D = cf[15 * nc:15 * nc + nd]
-    npts = (cf.shape[0] - 15 * nc - nd) // 3
-    pts = cf[15 * nc + nd:].reshape((npts, 3))
+    mf = cf[:16 * nc].reshape((nc, 16))
+    D = cf[16 * nc:16 * nc + nd]
+    npts = (cf.shape[0] - 16 * nc - nd) // 3
+    pts = cf[16 * nc + nd:].reshape((npts, 3))
     return mi, mf, D, start, pts
 
 
@@ -312,14 +312,16 @@ def fk_ball_mc(Q, ib, fb, kind_s, prm_s, oR_s, ot_s, kind_m, prm_m, oR_m, ot_m, 
     return bad
 
 
-# Point clouds, compiled. Cloud c (its own frame): a distance field D on grid points lo + i h (the
-# exact distance from each grid point to the nearest cloud point, from the KD-tree at build time)
-# and the points bucketed in cells of side hb (CSR: start[cell] .. start[cell + 1]). With ``x_g`` the
-# grid point nearest to ``x`` and ``delta = |x - x_g|``, the nearest-point distance obeys
-# ``D(x_g) - delta <= d(x) <= D(x_g) + delta`` (1-Lipschitz), and ``d(x) >= |x - box|`` (the
-# points' box): the bounds decide most balls; the rest scan the buckets their ball reaches.
+# Point clouds, compiled. Cloud c (its own frame): a distance field D on grid points lo + i h -- the
+# Euclidean distance transform of the grid points that hold a cloud point (each point snapped to its
+# nearest grid point, at most ``eps`` <= h sqrt(3) / 2 away), so the distance from a grid point to the
+# nearest cloud point lies within ``D -+ eps`` -- and the points bucketed in cells of side hb (CSR:
+# start[cell] .. start[cell + 1]). With ``x_g`` the grid point nearest to ``x`` and ``delta = |x - x_g|``,
+# the nearest-point distance obeys ``D(x_g) - eps - delta <= d(x) <= D(x_g) + eps + delta`` (1-Lipschitz),
+# and ``d(x) >= |x - box|`` (the points' box): the bounds decide most balls; the rest scan the buckets
+# their ball reaches, exactly.
 # meta_i[c] = (nx, ny, nz, bx, by, bz, D offset, start offset);
-# meta_f[c] = (lo x y z, h, lob x y z, hb, point radius, box lo x y z, box hi x y z).
+# meta_f[c] = (lo x y z, h, lob x y z, hb, point radius, box lo x y z, box hi x y z, eps).
 
 def _cloud_bounds(c, mi, mf, D, lx, ly, lz):
     """(lower, upper) bounds of the distance from the cloud-frame point (lx, ly, lz) to cloud ``c``'s
@@ -331,6 +333,7 @@ def _cloud_bounds(c, mi, mf, D, lx, ly, lz):
     gx, gy, gz = lx - (mf[c, 0] + ix * h), ly - (mf[c, 1] + iy * h), lz - (mf[c, 2] + iz * h)
     delta = np.sqrt(gx * gx + gy * gy + gz * gz)
     d = D[mi[c, 6] + (ix * mi[c, 1] + iy) * mi[c, 2] + iz]
+    delta += mf[c, 15]
     ox = max(max(mf[c, 9] - lx, lx - mf[c, 12]), 0.0)
     oy = max(max(mf[c, 10] - ly, ly - mf[c, 13]), 0.0)
     oz = max(max(mf[c, 11] - lz, lz - mf[c, 14]), 0.0)
@@ -659,11 +662,12 @@ def cover_tolerance(robot, joints, offsets, radii, n_points: int = 2000) -> np.n
 
 
 class _Cloud:
-    """A point-cloud obstacle in its own frame: KD-tree, distance field and buckets (see the compiled
-    cloud kernels above), built once. ``field_spacing`` h (m): the bounds decide a ball unless it
-    is within ``|x - x_g| <= h sqrt(3) / 2`` of touching; ``bucket_spacing`` (m): cells of the scan."""
+    """A point-cloud obstacle in its own frame: KD-tree (distances), distance field and buckets (see
+    the compiled cloud kernels above), built once. ``field_spacing`` h (m): the bounds decide a ball
+    unless it is within ``h sqrt(3)`` of touching; ``bucket_spacing`` (m): cells of the scan."""
 
-    def __init__(self, dims, where, field_spacing: float = 0.02, bucket_spacing: float = 0.03, workers: int = 1):
+    def __init__(self, dims, where, field_spacing: float = 0.015, bucket_spacing: float = 0.03, workers: int = 1):
+        from scipy.ndimage import distance_transform_edt
         from scipy.spatial import cKDTree
 
         if not isinstance(dims, dict) or "points" not in dims or "radius" not in dims:
@@ -683,12 +687,16 @@ class _Cloud:
         self.lo, self.hi = pts.min(axis=0), pts.max(axis=0)
         self.n_points = len(pts)
         h, hb = float(field_spacing), float(bucket_spacing)
-        # the distance field: grid points from 2 h below the box to 2 h above it
+        # the distance field: grid points from 2 h below the box to 2 h above it; the EDT of the snapped
+        # points (0.4 s for 44 000 points over 1.2 x 1.6 x 1.1 m at 1.5 cm; a KD query per grid point
+        # took 28 s)
         f_lo = self.lo - 2 * h
         self.field_shape = np.ceil((self.hi + 2 * h - f_lo) / h).astype(np.int64) + 1
-        axes = [f_lo[a] + h * np.arange(self.field_shape[a]) for a in range(3)]
-        G = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-        self.field = self.tree.query(G, k=1, workers=workers)[0]
+        snap = np.rint((pts - f_lo) / h).astype(np.int64)
+        self.eps = float(np.linalg.norm(pts - (f_lo + h * snap), axis=1).max())
+        empty = np.ones(tuple(self.field_shape), dtype=bool)
+        empty[snap[:, 0], snap[:, 1], snap[:, 2]] = False
+        self.field = np.ascontiguousarray(distance_transform_edt(empty, sampling=h), dtype=np.float64).reshape(-1)
         # buckets over the box, points sorted by bucket (C order)
         self.bucket_shape = np.floor((self.hi - self.lo) / hb).astype(np.int64) + 1
         cell = np.minimum(np.floor((pts - self.lo) / hb).astype(np.int64), self.bucket_shape - 1)
@@ -696,7 +704,7 @@ class _Cloud:
         order = np.argsort(flat, kind="stable")
         self.points = np.ascontiguousarray(pts[order])
         self.start = np.searchsorted(flat[order], np.arange(int(np.prod(self.bucket_shape)) + 1)).astype(np.int64)
-        self.meta_f = np.concatenate([f_lo, [h], self.lo, [hb, self.radius], self.lo, self.hi])
+        self.meta_f = np.concatenate([f_lo, [h], self.lo, [hb, self.radius], self.lo, self.hi, [self.eps]])
 
     def distances(self, P, R, t, workers):
         """Distance (N, K) from the world points P to the nearest point of the cloud, minus its radius."""
@@ -707,7 +715,7 @@ class _Cloud:
 
 def pack_clouds(clouds):
     """The clouds' arrays for the compiled kernels in two buffers: ints ``(n clouds, n starts,
-    meta_i (C, 8), start, n field values)``, floats ``(meta_f (C, 15), D, points)``."""
+    meta_i (C, 8), start, n field values)``, floats ``(meta_f (C, 16), D, points)``."""
     mi, mf, D, start, pts = [], [], [], [], []
     d_off = s_off = p_off = 0
     for c in clouds:
@@ -737,8 +745,7 @@ class ExactBallChecker:
     (used when ``poses`` is None); ``margin`` (m) -- collision when closer than this (eq. 1);
     ``cover`` -- ``(joints, offsets, radii)``, default ``ball_chain(robot, ball_spacing)``;
     ``group_size`` -- balls per culling group; ``workers`` -- threads of the KD-tree (cloud set-up, distances);
-    ``cloud_spacing`` -- (distance field, bucket) spacings of the clouds' index (m): the field costs
-    one KD query per grid point to build (a 20 000-point table-top cloud: 455 000 points, 2-6 s here).
+    ``cloud_spacing`` -- (distance field, bucket) spacings of the clouds' index (m).
 
     Attributes: ``cover_`` (joints, offsets, radii as given), ``n_balls``, ``cover_tolerance_`` (m: how far
     the cover reaches beyond the arm's primitives at most, :func:`cover_tolerance`; a configuration
@@ -752,7 +759,7 @@ class ExactBallChecker:
     """
 
     def __init__(self, robot, obstacles, poses=None, margin: float = 0.0, cover=None, ball_spacing: float = 0.02,
-                 group_size: int = 8, workers: int = 1, cloud_spacing=(0.02, 0.03)):
+                 group_size: int = 8, workers: int = 1, cloud_spacing=(0.015, 0.03)):
         if not (np.isfinite(margin) and margin >= 0):
             raise InputError(f"margin: expected a finite distance >= 0 (m), got {margin}")
         if isinstance(group_size, bool) or int(group_size) < 1:
