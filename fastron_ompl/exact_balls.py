@@ -43,7 +43,7 @@ import numpy as np
 
 from . import kernels
 from .errors import InputError
-from .workspace import ball_chain, cover_primitives
+from .workspace import ball_chain, cover_primitives, reach_box
 
 try:
     import numba as _nb
@@ -95,20 +95,77 @@ def _place(R, t, j, off, k, C, i):
         C[i, a] = t[0, j, a] + R[0, j, a, 0] * off[k, 0] + R[0, j, a, 1] * off[k, 1] + R[0, j, a, 2] * off[k, 2]
 
 
-def _scan(R, t, cov, kind, prm, oR, ot, margin, mode, balls_row, best, Cb, Cg, Cu, gdone):
+def _grid_cell(gi, gf, x, y, z):
+    """``(first, last)``: the slice of the obstacle grid's id list for the cell holding (x, y, z).
+    Grid ``gi`` = (nx, ny, nz, start (cells + 1), ids), ``gf`` = (lo x y z, cell)."""
+    nx, ny, nz = gi[0], gi[1], gi[2]
+    cs = gf[3]
+    ix = min(max(int(np.floor((x - gf[0]) / cs)), 0), nx - 1)
+    iy = min(max(int(np.floor((y - gf[1]) / cs)), 0), ny - 1)
+    iz = min(max(int(np.floor((z - gf[2]) / cs)), 0), nz - 1)
+    c = 3 + (ix * ny + iy) * nz + iz
+    return gi[c], gi[c + 1]
+
+
+def build_obstacle_grid(ot, br, grow, lo, cs, nx, ny, nz):
+    """The obstacle grid (see :func:`_grid_cell`): obstacle ``o`` (centre ``ot[o]``, bounding radius
+    ``br[o]``) is listed in every cell that meets its bounding box grown by ``grow`` (the largest chunk
+    radius plus the margin), so the cell of a chunk's centre lists every obstacle that can reach the
+    chunk: one look-up per chunk, no duplicates."""
+    ncell = nx * ny * nz
+    start = np.zeros(ncell + 1, dtype=np.int64)
+    for pass_ in range(2):
+        if pass_ == 1:
+            for c in range(ncell):
+                start[c + 1] += start[c]
+            ids = np.empty(start[ncell], dtype=np.int64)
+            fill = start[:ncell].copy()
+        for o in range(ot.shape[0]):
+            r = br[o] + grow
+            x0 = max(int(np.floor((ot[o, 0] - r - lo[0]) / cs)), 0)
+            x1 = min(int(np.floor((ot[o, 0] + r - lo[0]) / cs)), nx - 1)
+            y0 = max(int(np.floor((ot[o, 1] - r - lo[1]) / cs)), 0)
+            y1 = min(int(np.floor((ot[o, 1] + r - lo[1]) / cs)), ny - 1)
+            z0 = max(int(np.floor((ot[o, 2] - r - lo[2]) / cs)), 0)
+            z1 = min(int(np.floor((ot[o, 2] + r - lo[2]) / cs)), nz - 1)
+            for ix in range(x0, x1 + 1):
+                for iy in range(y0, y1 + 1):
+                    for iz in range(z0, z1 + 1):
+                        c = (ix * ny + iy) * nz + iz
+                        if pass_ == 0:
+                            start[c + 1] += 1
+                        else:
+                            ids[fill[c]] = o
+                            fill[c] += 1
+    out = np.empty(3 + ncell + 1 + ids.shape[0], dtype=np.int64)
+    out[0], out[1], out[2] = nx, ny, nz
+    out[3:3 + ncell + 1] = start
+    out[3 + ncell + 1:] = ids
+    return out
+
+
+def _scan(R, t, cov, kind, prm, oR, ot, margin, mode, balls_row, best, Cb, Cg, Cu, gdone, grid):
     """One configuration's balls against the obstacles, through two levels of bounding balls (link
     chunks ``u`` -> groups ``g`` -> balls ``k``; a level is skipped for an obstacle when
     ``d_O(centre) - radius > margin``, as ``d_O`` is 1-Lipschitz). MODE_ANY: True at the first hit;
     MODE_BALLS: fills ``balls_row`` (every ball); MODE_DISTANCE: the min of ``d_O(c) - r`` in
     ``best[0]`` (a level is skipped when it cannot beat it). Centres are placed when first needed
     (``Cu``, ``Cg``, ``Cb``; ``gdone[g]`` marks groups placed, reset by the caller per configuration).
-    ``cov``: the packed cover (see :func:`_unpack_cover`)."""
+    ``cov``: the packed cover (see :func:`_unpack_cover`). ``grid`` = (gi, gf): the obstacle grid
+    (``gi[0] == 0``: none), which lists the obstacles that can reach a chunk (not in MODE_DISTANCE)."""
     joints, offsets, radii, grp_ptr, grp_joint, grp_offset, grp_radius, sup_ptr, sup_joint, sup_offset, \
         sup_radius = cov
+    gi, gf = grid
+    use_grid = gi[0] > 0 and mode != MODE_DISTANCE
+    ids0 = 3 + gi[0] * gi[1] * gi[2] + 1
     hit = False
     for u in range(sup_ptr.shape[0] - 1):
         _place(R, t, sup_joint[u], sup_offset, u, Cu, 0)
-        for o in range(kind.shape[0]):
+        j0, j1 = 0, kind.shape[0]
+        if use_grid:
+            j0, j1 = _grid_cell(gi, gf, Cu[0, 0], Cu[0, 1], Cu[0, 2])
+        for j in range(j0, j1):
+            o = gi[ids0 + j] if use_grid else j
             du = _sd(kind, prm, oR, ot, o, Cu[0, 0], Cu[0, 1], Cu[0, 2]) - sup_radius[u]
             if mode == MODE_DISTANCE:
                 if du >= best[0]:
@@ -141,7 +198,7 @@ def _scan(R, t, cov, kind, prm, oR, ot, margin, mode, balls_row, best, Cb, Cg, C
 
 
 def fk_ball_check(Q, lower, upper, parents, revolute, axes, M_R, M_t, idx_q, cov, kind, prm, oR, ot, clouds, cR, ct,
-                  margin, mode, hit, balls, dist):
+                  gi, gf, margin, mode, hit, balls, dist):
     """Forward kinematics and (1) for a batch, fused: the primitives, then the point clouds
     (``clouds`` = (meta_i, meta_f, D, start, points), poses ``cR``, ``ct``) with the centres already
     placed. ``mode`` MODE_ANY fills ``hit`` (N,) with early exit; MODE_BALLS also ``balls`` (N, B);
@@ -149,6 +206,7 @@ def fk_ball_check(Q, lower, upper, parents, revolute, axes, M_R, M_t, idx_q, cov
     clouds left out). Returns the number of rows that are non-finite or outside the limits (left
     False / NaN; the caller raises)."""
     mi, mf, D, start, pts = clouds
+    grid = (gi, gf)
     nj = parents.shape[0]
     R = np.empty((1, nj, 3, 3))
     t = np.empty((1, nj, 3))
@@ -170,7 +228,7 @@ def fk_ball_check(Q, lower, upper, parents, revolute, axes, M_R, M_t, idx_q, cov
         gdone[:] = False
         best[0] = np.inf
         row = balls[s] if mode == MODE_BALLS else dummy
-        h = _scan(R, t, cov, kind, prm, oR, ot, margin, mode, row, best, Cb, Cg, Cu, gdone)
+        h = _scan(R, t, cov, kind, prm, oR, ot, margin, mode, row, best, Cb, Cg, Cu, gdone, grid)
         if mi.shape[0] and mode != MODE_DISTANCE and not (h and mode == MODE_ANY):
             h = _scan_clouds(R, t, cov, mi, mf, D, start, pts, cR, ct, margin, mode, row, Cb, Cg, Cu, gdone) or h
         hit[s] = h
@@ -211,10 +269,10 @@ def _unpack_clouds(ci, cf):
     return mi, mf, D, start, pts
 
 
-def fk_ball_check_packed(Q, ib, fb, ci, cf, margin, mode, hit, balls, dist):
+def fk_ball_check_packed(Q, ib, fb, ci, cf, gi, margin, mode, hit, balls, dist):
     """:func:`fk_ball_check` with its arrays packed into one int64 and one float64 buffer (see
     :meth:`ExactBallChecker._pack`; the clouds' in ``ci``, ``cf``, their poses after the primitives'
-    in ``fb``): numba's per-argument dispatch cost (~0.25 us per array on this machine) was most of a
+    in ``fb``, then the obstacle grid's (lo, cell); its lists in ``gi``): numba's per-argument dispatch cost (~0.25 us per array on this machine) was most of a
     one-state call with 23 arguments."""
     nj, nb, ng, nu, no, nq = ib[0], ib[1], ib[2], ib[3], ib[4], Q.shape[1]
     i = 5
@@ -235,9 +293,10 @@ def fk_ball_check_packed(Q, ib, fb, ci, cf, margin, mode, hit, balls, dist):
     clouds = _unpack_clouds(ci, cf)
     nc = ci[0]
     cR = fb[f:f + 9 * nc].reshape((nc, 3, 3)); f += 9 * nc
-    ct = fb[f:f + 3 * nc].reshape((nc, 3))
+    ct = fb[f:f + 3 * nc].reshape((nc, 3)); f += 3 * nc
+    gf = fb[f:f + 4]
     return fk_ball_check(Q, lower, upper, parents, revolute, axes, M_R, M_t, idx_q, cov, kind, prm, oR, ot, clouds,
-                         cR, ct, margin, mode, hit, balls, dist)
+                         cR, ct, gi, gf, margin, mode, hit, balls, dist)
 
 
 def world_balls_check(P, radii, kind, prm, oR, ot, margin, out):
@@ -292,6 +351,7 @@ def fk_ball_mc(Q, ib, fb, kind_s, prm_s, oR_s, ot_s, kind_m, prm_m, oR_m, ot_m, 
     gdone = np.zeros(ng, dtype=np.bool_)
     best = np.empty(1)
     dummy = np.zeros(nb, dtype=np.bool_)
+    no_grid = (np.zeros(3, dtype=np.int64), np.zeros(4))
     bad = 0
     for s in range(Q.shape[0]):
         if skip[s]:
@@ -301,12 +361,13 @@ def fk_ball_mc(Q, ib, fb, kind_s, prm_s, oR_s, ot_s, kind_m, prm_m, oR_m, ot_m, 
             continue
         kernels.joint_transforms(Q[s:s + 1], parents, revolute, axes, M_R, M_t, idx_q, R, t)
         gdone[:] = False
-        if _scan(R, t, cov, kind_s, prm_s, oR_s, ot_s, margin, MODE_ANY, dummy, best, Cb, Cg, Cu, gdone):
+        if _scan(R, t, cov, kind_s, prm_s, oR_s, ot_s, margin, MODE_ANY, dummy, best, Cb, Cg, Cu, gdone, no_grid):
             counts[s] = n_samples
             continue
         c = 0
         for k in range(n_samples):
-            if _scan(R, t, cov, kind_m, prm_m, oR_m[k], ot_m[k], margin, MODE_ANY, dummy, best, Cb, Cg, Cu, gdone):
+            if _scan(R, t, cov, kind_m, prm_m, oR_m[k], ot_m[k], margin, MODE_ANY, dummy, best, Cb, Cg, Cu, gdone,
+                     no_grid):
                 c += 1
         counts[s] = c
     return bad
@@ -470,6 +531,8 @@ if _nb is not None:
     world_balls_check = _nb.njit(fastmath=True, cache=True, nogil=True)(world_balls_check)
     points_signed_distance = _nb.njit(fastmath=True, cache=True, nogil=True)(points_signed_distance)
     fk_ball_mc = _nb.njit(fastmath=True, cache=True, nogil=True)(fk_ball_mc)
+    _grid_cell = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_grid_cell)
+    build_obstacle_grid = _nb.njit(fastmath=True, cache=True, nogil=True)(build_obstacle_grid)
     _cloud_bounds = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_cloud_bounds)
     _cloud_near = _nb.njit(fastmath=True, cache=True, nogil=True)(_cloud_near)
     _cloud_local = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_cloud_local)
@@ -745,7 +808,10 @@ class ExactBallChecker:
     (used when ``poses`` is None); ``margin`` (m) -- collision when closer than this (eq. 1);
     ``cover`` -- ``(joints, offsets, radii)``, default ``ball_chain(robot, ball_spacing)``;
     ``group_size`` -- balls per culling group; ``workers`` -- threads of the KD-tree (cloud set-up, distances);
-    ``cloud_spacing`` -- (distance field, bucket) spacings of the clouds' index (m).
+    ``cloud_spacing`` -- (distance field, bucket) spacings of the clouds' index (m); ``grid_cell`` (m),
+    ``grid_min_obstacles`` -- with at least that many primitives, a uniform grid over the arm's reach
+    (rebuilt by :meth:`set_poses`) lists the obstacles near each link chunk, so a chunk is not
+    measured against every obstacle of a cluttered scene.
 
     Attributes: ``cover_`` (joints, offsets, radii as given), ``n_balls``, ``cover_tolerance_`` (m: how far
     the cover reaches beyond the arm's primitives at most, :func:`cover_tolerance`; a configuration
@@ -759,7 +825,8 @@ class ExactBallChecker:
     """
 
     def __init__(self, robot, obstacles, poses=None, margin: float = 0.0, cover=None, ball_spacing: float = 0.02,
-                 group_size: int = 8, workers: int = 1, cloud_spacing=(0.015, 0.03)):
+                 group_size: int = 8, workers: int = 1, cloud_spacing=(0.015, 0.03), grid_cell: float = 0.1,
+                 grid_min_obstacles: int = 16):
         if not (np.isfinite(margin) and margin >= 0):
             raise InputError(f"margin: expected a finite distance >= 0 (m), got {margin}")
         if isinstance(group_size, bool) or int(group_size) < 1:
@@ -776,6 +843,9 @@ class ExactBallChecker:
             raise InputError(f"cloud_spacing: expected (field, bucket) spacings in metres, got {cloud_spacing!r}") from None
         if len(self.cloud_spacing) != 2 or not all(np.isfinite(v) and v > 0 for v in self.cloud_spacing):
             raise InputError(f"cloud_spacing: expected (field, bucket) spacings > 0 in metres, got {cloud_spacing!r}")
+        if not (np.isfinite(grid_cell) and grid_cell > 0):
+            raise InputError(f"grid_cell: expected a cell size > 0 in metres, got {grid_cell!r}")
+        self.grid_cell, self.grid_min_obstacles = float(grid_cell), int(grid_min_obstacles)
         self.n_checks = 0
         self.n_obs = len(self.obstacles)
         self.prim_joint = np.array([p.joint for p in robot.primitives])
@@ -796,6 +866,10 @@ class ExactBallChecker:
         self._cl = pack_clouds(self._clouds)
         self._kind = np.array(kinds, dtype=np.int64)
         self._prm = np.array(prms, dtype=float).reshape(-1, 3)
+        # bounding radii about the obstacle origins (box: half diagonal; cylinder: hypot; capsule: h + r)
+        p0, p1 = self._prm[:, 0], self._prm[:, 1]
+        self._obs_br = np.select([self._kind == 0, self._kind == 1, self._kind == 2],
+                                 [np.linalg.norm(self._prm, axis=1), p0, np.hypot(p0, p1)], p0 + p1) + 1e-9
         # the cover, grouped for the kernel
         if cover is None:
             cover = ball_chain(robot, self.ball_spacing)
@@ -814,6 +888,11 @@ class ExactBallChecker:
         self._lower = np.asarray(robot.lower, dtype=float)
         self._upper = np.asarray(robot.upper, dtype=float)
         self._pack()
+        # the box every chunk centre stays in: the obstacle grid's extent
+        _, uj, uc, _ = self._chunks
+        boxes = [reach_box(robot, int(j), c) for j, c in zip(uj, uc)]
+        self._reach_lo = np.min([b[0] for b in boxes], axis=0)
+        self._reach_hi = np.max([b[1] for b in boxes], axis=0)
         self.set_poses(poses if poses is not None else [o.pose0 for o in self.obstacles])
 
     @classmethod
@@ -829,7 +908,7 @@ class ExactBallChecker:
         other = copy.copy(self)
         other.margin = float(margin)
         other.n_checks = 0
-        other._set_base()
+        other.set_poses(self.poses)          # the obstacle grid and the base depend on the margin
         return other
 
     def _pack(self):
@@ -857,15 +936,29 @@ class ExactBallChecker:
         # a new buffer each time (a with_margin copy keeps its own); the pose arrays are views into it
         no, nc = len(self._prim_idx), len(self._cloud_idx)
         n0 = len(self._fb_fixed)
-        fb = np.empty(n0 + 12 * (no + nc))
+        fb = np.empty(n0 + 12 * (no + nc) + 4)
         fb[:n0] = self._fb_fixed
         f = _fill_poses(T, self._prim_idx, fb, n0)
-        _fill_poses(T, self._cloud_idx, fb, f)
+        f2 = _fill_poses(T, self._cloud_idx, fb, f)
         self._fb = fb
         self._oR, self._ot = fb[n0:n0 + 9 * no].reshape(no, 3, 3), fb[n0 + 9 * no:f].reshape(no, 3)
-        self._cR, self._ct = fb[f:f + 9 * nc].reshape(nc, 3, 3), fb[f + 9 * nc:].reshape(nc, 3)
+        self._cR, self._ct = fb[f:f + 9 * nc].reshape(nc, 3, 3), fb[f + 9 * nc:f2].reshape(nc, 3)
+        self._build_grid(fb[f2:])
         self._cloud_T = [(T[k, :3, :3], T[k, :3, 3]) for k in self._cloud_idx]
         self._set_base()
+
+    def _build_grid(self, gf):
+        """The obstacle grid over the chunk centres' reach box (when there are at least
+        ``grid_min_obstacles`` primitives): ``gf`` = (lo, cell) is written, the lists go to ``_gi``."""
+        gf[:] = 0.0
+        self._gi = np.zeros(3, dtype=np.int64)
+        if len(self._kind) < self.grid_min_obstacles:
+            return
+        lo, hi = self._reach_lo, self._reach_hi
+        shape = np.maximum(np.ceil((hi - lo) / self.grid_cell).astype(np.int64), 1)
+        gf[:3], gf[3] = lo, self.grid_cell
+        self._gi = build_obstacle_grid(self._ot, self._obs_br, float(self._chunks[3].max()) + self.margin,
+                                       np.ascontiguousarray(lo), self.grid_cell, *map(int, shape))
 
     def _set_base(self):
         self.base_collides_ = False
@@ -894,7 +987,7 @@ class ExactBallChecker:
         hit = np.zeros(n, dtype=bool)
         balls = np.zeros((n, self.n_balls) if mode == MODE_BALLS else (1, 1), dtype=bool)
         dist = np.empty(n if mode == MODE_DISTANCE else 1)
-        if fk_ball_check_packed(Q, self._ib, self._fb, *self._cl, self.margin, mode, hit, balls, dist):
+        if fk_ball_check_packed(Q, self._ib, self._fb, *self._cl, self._gi, self.margin, mode, hit, balls, dist):
             self.robot.check_q(Q, "Q")              # raises the error that names the row
         return hit, balls, dist
 

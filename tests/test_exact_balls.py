@@ -338,3 +338,32 @@ def test_workspace_training_on_exact_ball_labels_gives_the_coal_model(panda):
         label_source(settings, None, robot, "octree")
     with pytest.raises(InputError, match="labels: a per-link"):
         label_source(dataclasses.replace(settings, features="fk", per_link=True), None, robot, "exact-balls")
+
+
+def test_obstacle_grid_changes_nothing_but_the_work(panda, rng):
+    """Cluttered scenes: the obstacle grid (listing the obstacles near each link chunk) gives the same
+    answers as measuring every chunk against every obstacle, with and without a margin and after re-posing."""
+    _, robot, _ = panda
+    def place():      # in front of the arm, clear of its base
+        T = random_pose(rng)
+        T[:3, 3] = rng.uniform([0.35, -0.7, 0.1], [0.9, 0.7, 1.0])
+        return T
+
+    obs = []
+    for k in range(60):
+        shape = SHAPES[k % 4]
+        dims = {k2: 0.25 * np.asarray(v) for k2, v in random_dims(shape, rng).items()}
+        obs.append(obstacle(shape, dims, place(), f"o{k}"))
+    Q = robot.sample_uniform(1500, rng)
+    for margin in (0.0, 0.02):
+        grid = ExactBallChecker(robot, obs, margin=margin, grid_min_obstacles=1)
+        flat = ExactBallChecker(robot, obs, margin=margin, grid_min_obstacles=10 ** 9)
+        assert grid._gi[0] > 0 and flat._gi[0] == 0
+        assert np.array_equal(grid.collides(Q), flat.collides(Q))
+        assert np.array_equal(grid.ball_hits(Q), flat.ball_hits(Q))
+        assert np.array_equal(grid.with_margin(0.05).collides(Q), flat.with_margin(0.05).collides(Q))
+    assert not flat.base_collides_ and 0.2 < flat.collides(Q).mean() < 0.9
+    poses = [place() for _ in obs]
+    grid.set_poses(poses)
+    flat.set_poses(poses)
+    assert np.array_equal(grid.collides(Q), flat.collides(Q))
