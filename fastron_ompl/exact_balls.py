@@ -23,8 +23,12 @@ real arm is up to ``cover_tolerance_`` (metres) from an obstacle, never the othe
 A configuration collides when any ball does (or the fixed base does, below). One compiled call
 (numba, nogil) does forward kinematics and (1) for a batch, with two cuts per row: balls are
 grouped (at most ``group_size`` neighbouring balls of one link, bounding radius ``R_g`` about
-``c_g``), a group is skipped for an obstacle when ``d_O(c_g) > R_g + margin`` (``d_O`` is
-1-Lipschitz, so no ball of the group can hit), and a row stops at its first colliding ball.
+``c_g``; groups in chunks of at most 4, bounded the same way), a chunk or group is skipped for an
+obstacle when ``d_O(c_g) > R_g + margin`` (``d_O`` is 1-Lipschitz, so no ball of it can hit), and a
+row stops at its first colliding ball. With many obstacles (>= ``grid_min_obstacles``), a uniform
+grid over the arm's reach, rebuilt at each :meth:`~ExactBallChecker.set_poses`, lists per cell the
+obstacles that can reach a chunk centred there, so a chunk meets only those (panda_clutter, 126
+obstacles: ~5x fewer microseconds than against all of them).
 
 The fixed base (primitives on joint 0) does not depend on the configuration: it is covered with
 balls the same way and checked at every :meth:`ExactBallChecker.set_poses`; when it touches an
