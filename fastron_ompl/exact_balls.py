@@ -708,8 +708,10 @@ def fibonacci_sphere(n: int) -> np.ndarray:
 def cover_tolerance(robot, joints, offsets, radii, n_points: int = 2000) -> np.ndarray:
     """Per ball, how far it reaches beyond the robot's primitives on its joint: the max over
     ``n_points`` points of its surface of the distance to the union of those primitives (0 when the
-    ball lies inside them). The sampled max is below the true sup by at most about ``r`` times the
-    lattice's covering angle (~``3.6 / sqrt(n_points)``: 1.6 mm for a 9 cm ball at 2000 points)."""
+    ball lies inside them). A sampled max: the distance is 1-Lipschitz and the 2000-point lattice's
+    covering chord is 0.058 (unit sphere), so it is below the true sup by at most 0.058 r (5 mm for
+    a 9 cm ball) in the worst case; in practice the max sits at a smooth point and the error is
+    second order: on the Panda and the planar arms 2000 and 50 000 points agree to 0.03 mm."""
     U = fibonacci_sphere(n_points)
     out = np.zeros(len(radii))
     for j in np.unique(joints):
