@@ -11,9 +11,9 @@ min(max_i(|l_i| - h_i), 0)`` with ``l = R^T (c - t)`` the centre in the box fram
 cylinder (axis z, radius ``r_o``, half length ``h``) with ``a = |l_xy| - r_o``, ``b = |l_z| - h``:
 ``|max((a, b), 0)| + min(max(a, b), 0)``; capsule ``|l - clamp(l_z, -h, h) e_z| - r_o``. For a point
 cloud (points ``x_i`` of radius ``rho``) ``d_O(c) = min_i |c - x_i| - rho``. Each cloud is indexed
-once, in its own frame: a scipy ``cKDTree``, and from it a distance field (the nearest-point
-distance at grid points 2 cm apart) and buckets of points (3 cm cells). In the compiled call the
-field's 1-Lipschitz bounds ``D(x_g) -+ |x - x_g|`` decide most balls and cut whole groups; a ball
+once, in its own frame: a scipy ``cKDTree`` (for distances), a distance field (the Euclidean
+distance transform of the points snapped to a 1.5 cm grid) and buckets of points (3 cm cells). In
+the compiled call the field's 1-Lipschitz bounds decide most balls and cut whole groups; a ball
 within the bounds' band scans the buckets it reaches, exactly (20 000 points: ~5 us per Panda
 configuration instead of ~110-165 us for batched ``cKDTree.query`` of every ball; the tree still
 answers :meth:`ExactBallChecker.min_distance`). Equation (1) is exact for the balls; the cover
@@ -23,8 +23,12 @@ real arm is up to ``cover_tolerance_`` (metres) from an obstacle, never the othe
 A configuration collides when any ball does (or the fixed base does, below). One compiled call
 (numba, nogil) does forward kinematics and (1) for a batch, with two cuts per row: balls are
 grouped (at most ``group_size`` neighbouring balls of one link, bounding radius ``R_g`` about
-``c_g``), a group is skipped for an obstacle when ``d_O(c_g) > R_g + margin`` (``d_O`` is
-1-Lipschitz, so no ball of the group can hit), and a row stops at its first colliding ball.
+``c_g``; groups in chunks of at most 4, bounded the same way), a chunk or group is skipped for an
+obstacle when ``d_O(c_g) > R_g + margin`` (``d_O`` is 1-Lipschitz, so no ball of it can hit), and a
+row stops at its first colliding ball. With many obstacles (>= ``grid_min_obstacles``), a uniform
+grid over the arm's reach, rebuilt at each :meth:`~ExactBallChecker.set_poses`, lists per cell the
+obstacles that can reach a chunk centred there, so a chunk meets only those (panda_clutter, 126
+obstacles: ~5x fewer microseconds than against all of them).
 
 The fixed base (primitives on joint 0) does not depend on the configuration: it is covered with
 balls the same way and checked at every :meth:`ExactBallChecker.set_poses`; when it touches an
@@ -43,7 +47,7 @@ import numpy as np
 
 from . import kernels
 from .errors import InputError
-from .workspace import ball_chain, cover_primitives
+from .workspace import ball_chain, cover_primitives, reach_box
 
 try:
     import numba as _nb
@@ -95,20 +99,77 @@ def _place(R, t, j, off, k, C, i):
         C[i, a] = t[0, j, a] + R[0, j, a, 0] * off[k, 0] + R[0, j, a, 1] * off[k, 1] + R[0, j, a, 2] * off[k, 2]
 
 
-def _scan(R, t, cov, kind, prm, oR, ot, margin, mode, balls_row, best, Cb, Cg, Cu, gdone):
+def _grid_cell(gi, gf, x, y, z):
+    """``(first, last)``: the slice of the obstacle grid's id list for the cell holding (x, y, z).
+    Grid ``gi`` = (nx, ny, nz, start (cells + 1), ids), ``gf`` = (lo x y z, cell)."""
+    nx, ny, nz = gi[0], gi[1], gi[2]
+    cs = gf[3]
+    ix = min(max(int(np.floor((x - gf[0]) / cs)), 0), nx - 1)
+    iy = min(max(int(np.floor((y - gf[1]) / cs)), 0), ny - 1)
+    iz = min(max(int(np.floor((z - gf[2]) / cs)), 0), nz - 1)
+    c = 3 + (ix * ny + iy) * nz + iz
+    return gi[c], gi[c + 1]
+
+
+def build_obstacle_grid(ot, br, grow, lo, cs, nx, ny, nz):
+    """The obstacle grid (see :func:`_grid_cell`): obstacle ``o`` (centre ``ot[o]``, bounding radius
+    ``br[o]``) is listed in every cell that meets its bounding box grown by ``grow`` (the largest chunk
+    radius plus the margin), so the cell of a chunk's centre lists every obstacle that can reach the
+    chunk: one look-up per chunk, no duplicates."""
+    ncell = nx * ny * nz
+    start = np.zeros(ncell + 1, dtype=np.int64)
+    for pass_ in range(2):
+        if pass_ == 1:
+            for c in range(ncell):
+                start[c + 1] += start[c]
+            ids = np.empty(start[ncell], dtype=np.int64)
+            fill = start[:ncell].copy()
+        for o in range(ot.shape[0]):
+            r = br[o] + grow
+            x0 = max(int(np.floor((ot[o, 0] - r - lo[0]) / cs)), 0)
+            x1 = min(int(np.floor((ot[o, 0] + r - lo[0]) / cs)), nx - 1)
+            y0 = max(int(np.floor((ot[o, 1] - r - lo[1]) / cs)), 0)
+            y1 = min(int(np.floor((ot[o, 1] + r - lo[1]) / cs)), ny - 1)
+            z0 = max(int(np.floor((ot[o, 2] - r - lo[2]) / cs)), 0)
+            z1 = min(int(np.floor((ot[o, 2] + r - lo[2]) / cs)), nz - 1)
+            for ix in range(x0, x1 + 1):
+                for iy in range(y0, y1 + 1):
+                    for iz in range(z0, z1 + 1):
+                        c = (ix * ny + iy) * nz + iz
+                        if pass_ == 0:
+                            start[c + 1] += 1
+                        else:
+                            ids[fill[c]] = o
+                            fill[c] += 1
+    out = np.empty(3 + ncell + 1 + ids.shape[0], dtype=np.int64)
+    out[0], out[1], out[2] = nx, ny, nz
+    out[3:3 + ncell + 1] = start
+    out[3 + ncell + 1:] = ids
+    return out
+
+
+def _scan(R, t, cov, kind, prm, oR, ot, margin, mode, balls_row, best, Cb, Cg, Cu, gdone, grid):
     """One configuration's balls against the obstacles, through two levels of bounding balls (link
     chunks ``u`` -> groups ``g`` -> balls ``k``; a level is skipped for an obstacle when
     ``d_O(centre) - radius > margin``, as ``d_O`` is 1-Lipschitz). MODE_ANY: True at the first hit;
     MODE_BALLS: fills ``balls_row`` (every ball); MODE_DISTANCE: the min of ``d_O(c) - r`` in
     ``best[0]`` (a level is skipped when it cannot beat it). Centres are placed when first needed
     (``Cu``, ``Cg``, ``Cb``; ``gdone[g]`` marks groups placed, reset by the caller per configuration).
-    ``cov``: the packed cover (see :func:`_unpack_cover`)."""
+    ``cov``: the packed cover (see :func:`_unpack_cover`). ``grid`` = (gi, gf): the obstacle grid
+    (``gi[0] == 0``: none), which lists the obstacles that can reach a chunk (not in MODE_DISTANCE)."""
     joints, offsets, radii, grp_ptr, grp_joint, grp_offset, grp_radius, sup_ptr, sup_joint, sup_offset, \
         sup_radius = cov
+    gi, gf = grid
+    use_grid = gi[0] > 0 and mode != MODE_DISTANCE
+    ids0 = 3 + gi[0] * gi[1] * gi[2] + 1
     hit = False
     for u in range(sup_ptr.shape[0] - 1):
         _place(R, t, sup_joint[u], sup_offset, u, Cu, 0)
-        for o in range(kind.shape[0]):
+        j0, j1 = 0, kind.shape[0]
+        if use_grid:
+            j0, j1 = _grid_cell(gi, gf, Cu[0, 0], Cu[0, 1], Cu[0, 2])
+        for j in range(j0, j1):
+            o = gi[ids0 + j] if use_grid else j
             du = _sd(kind, prm, oR, ot, o, Cu[0, 0], Cu[0, 1], Cu[0, 2]) - sup_radius[u]
             if mode == MODE_DISTANCE:
                 if du >= best[0]:
@@ -141,7 +202,7 @@ def _scan(R, t, cov, kind, prm, oR, ot, margin, mode, balls_row, best, Cb, Cg, C
 
 
 def fk_ball_check(Q, lower, upper, parents, revolute, axes, M_R, M_t, idx_q, cov, kind, prm, oR, ot, clouds, cR, ct,
-                  margin, mode, hit, balls, dist):
+                  gi, gf, margin, mode, hit, balls, dist):
     """Forward kinematics and (1) for a batch, fused: the primitives, then the point clouds
     (``clouds`` = (meta_i, meta_f, D, start, points), poses ``cR``, ``ct``) with the centres already
     placed. ``mode`` MODE_ANY fills ``hit`` (N,) with early exit; MODE_BALLS also ``balls`` (N, B);
@@ -149,6 +210,7 @@ def fk_ball_check(Q, lower, upper, parents, revolute, axes, M_R, M_t, idx_q, cov
     clouds left out). Returns the number of rows that are non-finite or outside the limits (left
     False / NaN; the caller raises)."""
     mi, mf, D, start, pts = clouds
+    grid = (gi, gf)
     nj = parents.shape[0]
     R = np.empty((1, nj, 3, 3))
     t = np.empty((1, nj, 3))
@@ -170,7 +232,7 @@ def fk_ball_check(Q, lower, upper, parents, revolute, axes, M_R, M_t, idx_q, cov
         gdone[:] = False
         best[0] = np.inf
         row = balls[s] if mode == MODE_BALLS else dummy
-        h = _scan(R, t, cov, kind, prm, oR, ot, margin, mode, row, best, Cb, Cg, Cu, gdone)
+        h = _scan(R, t, cov, kind, prm, oR, ot, margin, mode, row, best, Cb, Cg, Cu, gdone, grid)
         if mi.shape[0] and mode != MODE_DISTANCE and not (h and mode == MODE_ANY):
             h = _scan_clouds(R, t, cov, mi, mf, D, start, pts, cR, ct, margin, mode, row, Cb, Cg, Cu, gdone) or h
         hit[s] = h
@@ -204,17 +266,17 @@ def _unpack_clouds(ci, cf):
     mi = ci[2:2 + 8 * nc].reshape((nc, 8))
     start = ci[2 + 8 * nc:2 + 8 * nc + ns]
     nd = ci[2 + 8 * nc + ns]
-    mf = cf[:15 * nc].reshape((nc, 15))
-    D = cf[15 * nc:15 * nc + nd]
-    npts = (cf.shape[0] - 15 * nc - nd) // 3
-    pts = cf[15 * nc + nd:].reshape((npts, 3))
+    mf = cf[:16 * nc].reshape((nc, 16))
+    D = cf[16 * nc:16 * nc + nd]
+    npts = (cf.shape[0] - 16 * nc - nd) // 3
+    pts = cf[16 * nc + nd:].reshape((npts, 3))
     return mi, mf, D, start, pts
 
 
-def fk_ball_check_packed(Q, ib, fb, ci, cf, margin, mode, hit, balls, dist):
+def fk_ball_check_packed(Q, ib, fb, ci, cf, gi, margin, mode, hit, balls, dist):
     """:func:`fk_ball_check` with its arrays packed into one int64 and one float64 buffer (see
     :meth:`ExactBallChecker._pack`; the clouds' in ``ci``, ``cf``, their poses after the primitives'
-    in ``fb``): numba's per-argument dispatch cost (~0.25 us per array on this machine) was most of a
+    in ``fb``, then the obstacle grid's (lo, cell); its lists in ``gi``): numba's per-argument dispatch cost (~0.25 us per array on this machine) was most of a
     one-state call with 23 arguments."""
     nj, nb, ng, nu, no, nq = ib[0], ib[1], ib[2], ib[3], ib[4], Q.shape[1]
     i = 5
@@ -235,9 +297,10 @@ def fk_ball_check_packed(Q, ib, fb, ci, cf, margin, mode, hit, balls, dist):
     clouds = _unpack_clouds(ci, cf)
     nc = ci[0]
     cR = fb[f:f + 9 * nc].reshape((nc, 3, 3)); f += 9 * nc
-    ct = fb[f:f + 3 * nc].reshape((nc, 3))
+    ct = fb[f:f + 3 * nc].reshape((nc, 3)); f += 3 * nc
+    gf = fb[f:f + 4]
     return fk_ball_check(Q, lower, upper, parents, revolute, axes, M_R, M_t, idx_q, cov, kind, prm, oR, ot, clouds,
-                         cR, ct, margin, mode, hit, balls, dist)
+                         cR, ct, gi, gf, margin, mode, hit, balls, dist)
 
 
 def world_balls_check(P, radii, kind, prm, oR, ot, margin, out):
@@ -292,6 +355,7 @@ def fk_ball_mc(Q, ib, fb, kind_s, prm_s, oR_s, ot_s, kind_m, prm_m, oR_m, ot_m, 
     gdone = np.zeros(ng, dtype=np.bool_)
     best = np.empty(1)
     dummy = np.zeros(nb, dtype=np.bool_)
+    no_grid = (np.zeros(3, dtype=np.int64), np.zeros(4))
     bad = 0
     for s in range(Q.shape[0]):
         if skip[s]:
@@ -301,25 +365,28 @@ def fk_ball_mc(Q, ib, fb, kind_s, prm_s, oR_s, ot_s, kind_m, prm_m, oR_m, ot_m, 
             continue
         kernels.joint_transforms(Q[s:s + 1], parents, revolute, axes, M_R, M_t, idx_q, R, t)
         gdone[:] = False
-        if _scan(R, t, cov, kind_s, prm_s, oR_s, ot_s, margin, MODE_ANY, dummy, best, Cb, Cg, Cu, gdone):
+        if _scan(R, t, cov, kind_s, prm_s, oR_s, ot_s, margin, MODE_ANY, dummy, best, Cb, Cg, Cu, gdone, no_grid):
             counts[s] = n_samples
             continue
         c = 0
         for k in range(n_samples):
-            if _scan(R, t, cov, kind_m, prm_m, oR_m[k], ot_m[k], margin, MODE_ANY, dummy, best, Cb, Cg, Cu, gdone):
+            if _scan(R, t, cov, kind_m, prm_m, oR_m[k], ot_m[k], margin, MODE_ANY, dummy, best, Cb, Cg, Cu, gdone,
+                     no_grid):
                 c += 1
         counts[s] = c
     return bad
 
 
-# Point clouds, compiled. Cloud c (its own frame): a distance field D on grid points lo + i h (the
-# exact distance from each grid point to the nearest cloud point, from the KD-tree at build time)
-# and the points bucketed in cells of side hb (CSR: start[cell] .. start[cell + 1]). With ``x_g`` the
-# grid point nearest to ``x`` and ``delta = |x - x_g|``, the nearest-point distance obeys
-# ``D(x_g) - delta <= d(x) <= D(x_g) + delta`` (1-Lipschitz), and ``d(x) >= |x - box|`` (the
-# points' box): the bounds decide most balls; the rest scan the buckets their ball reaches.
+# Point clouds, compiled. Cloud c (its own frame): a distance field D on grid points lo + i h -- the
+# Euclidean distance transform of the grid points that hold a cloud point (each point snapped to its
+# nearest grid point, at most ``eps`` <= h sqrt(3) / 2 away), so the distance from a grid point to the
+# nearest cloud point lies within ``D -+ eps`` -- and the points bucketed in cells of side hb (CSR:
+# start[cell] .. start[cell + 1]). With ``x_g`` the grid point nearest to ``x`` and ``delta = |x - x_g|``,
+# the nearest-point distance obeys ``D(x_g) - eps - delta <= d(x) <= D(x_g) + eps + delta`` (1-Lipschitz),
+# and ``d(x) >= |x - box|`` (the points' box): the bounds decide most balls; the rest scan the buckets
+# their ball reaches, exactly.
 # meta_i[c] = (nx, ny, nz, bx, by, bz, D offset, start offset);
-# meta_f[c] = (lo x y z, h, lob x y z, hb, point radius, box lo x y z, box hi x y z).
+# meta_f[c] = (lo x y z, h, lob x y z, hb, point radius, box lo x y z, box hi x y z, eps).
 
 def _cloud_bounds(c, mi, mf, D, lx, ly, lz):
     """(lower, upper) bounds of the distance from the cloud-frame point (lx, ly, lz) to cloud ``c``'s
@@ -331,6 +398,7 @@ def _cloud_bounds(c, mi, mf, D, lx, ly, lz):
     gx, gy, gz = lx - (mf[c, 0] + ix * h), ly - (mf[c, 1] + iy * h), lz - (mf[c, 2] + iz * h)
     delta = np.sqrt(gx * gx + gy * gy + gz * gz)
     d = D[mi[c, 6] + (ix * mi[c, 1] + iy) * mi[c, 2] + iz]
+    delta += mf[c, 15]
     ox = max(max(mf[c, 9] - lx, lx - mf[c, 12]), 0.0)
     oy = max(max(mf[c, 10] - ly, ly - mf[c, 13]), 0.0)
     oz = max(max(mf[c, 11] - lz, lz - mf[c, 14]), 0.0)
@@ -467,6 +535,8 @@ if _nb is not None:
     world_balls_check = _nb.njit(fastmath=True, cache=True, nogil=True)(world_balls_check)
     points_signed_distance = _nb.njit(fastmath=True, cache=True, nogil=True)(points_signed_distance)
     fk_ball_mc = _nb.njit(fastmath=True, cache=True, nogil=True)(fk_ball_mc)
+    _grid_cell = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_grid_cell)
+    build_obstacle_grid = _nb.njit(fastmath=True, cache=True, nogil=True)(build_obstacle_grid)
     _cloud_bounds = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_cloud_bounds)
     _cloud_near = _nb.njit(fastmath=True, cache=True, nogil=True)(_cloud_near)
     _cloud_local = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_cloud_local)
@@ -638,8 +708,10 @@ def fibonacci_sphere(n: int) -> np.ndarray:
 def cover_tolerance(robot, joints, offsets, radii, n_points: int = 2000) -> np.ndarray:
     """Per ball, how far it reaches beyond the robot's primitives on its joint: the max over
     ``n_points`` points of its surface of the distance to the union of those primitives (0 when the
-    ball lies inside them). The sampled max is below the true sup by at most about ``r`` times the
-    lattice's covering angle (~``3.6 / sqrt(n_points)``: 1.6 mm for a 9 cm ball at 2000 points)."""
+    ball lies inside them). A sampled max: the distance is 1-Lipschitz and the 2000-point lattice's
+    covering chord is 0.058 (unit sphere), so it is below the true sup by at most 0.058 r (5 mm for
+    a 9 cm ball) in the worst case; in practice the max sits at a smooth point and the error is
+    second order: on the Panda and the planar arms 2000 and 50 000 points agree to 0.03 mm."""
     U = fibonacci_sphere(n_points)
     out = np.zeros(len(radii))
     for j in np.unique(joints):
@@ -659,11 +731,12 @@ def cover_tolerance(robot, joints, offsets, radii, n_points: int = 2000) -> np.n
 
 
 class _Cloud:
-    """A point-cloud obstacle in its own frame: KD-tree, distance field and buckets (see the compiled
-    cloud kernels above), built once. ``field_spacing`` h (m): the bounds decide a ball unless it
-    is within ``|x - x_g| <= h sqrt(3) / 2`` of touching; ``bucket_spacing`` (m): cells of the scan."""
+    """A point-cloud obstacle in its own frame: KD-tree (distances), distance field and buckets (see
+    the compiled cloud kernels above), built once. ``field_spacing`` h (m): the bounds decide a ball
+    unless it is within ``h sqrt(3)`` of touching; ``bucket_spacing`` (m): cells of the scan."""
 
-    def __init__(self, dims, where, field_spacing: float = 0.02, bucket_spacing: float = 0.03, workers: int = 1):
+    def __init__(self, dims, where, field_spacing: float = 0.015, bucket_spacing: float = 0.03, workers: int = 1):
+        from scipy.ndimage import distance_transform_edt
         from scipy.spatial import cKDTree
 
         if not isinstance(dims, dict) or "points" not in dims or "radius" not in dims:
@@ -683,12 +756,16 @@ class _Cloud:
         self.lo, self.hi = pts.min(axis=0), pts.max(axis=0)
         self.n_points = len(pts)
         h, hb = float(field_spacing), float(bucket_spacing)
-        # the distance field: grid points from 2 h below the box to 2 h above it
+        # the distance field: grid points from 2 h below the box to 2 h above it; the EDT of the snapped
+        # points (0.4 s for 44 000 points over 1.2 x 1.6 x 1.1 m at 1.5 cm; a KD query per grid point
+        # took 28 s)
         f_lo = self.lo - 2 * h
         self.field_shape = np.ceil((self.hi + 2 * h - f_lo) / h).astype(np.int64) + 1
-        axes = [f_lo[a] + h * np.arange(self.field_shape[a]) for a in range(3)]
-        G = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-        self.field = self.tree.query(G, k=1, workers=workers)[0]
+        snap = np.rint((pts - f_lo) / h).astype(np.int64)
+        self.eps = float(np.linalg.norm(pts - (f_lo + h * snap), axis=1).max())
+        empty = np.ones(tuple(self.field_shape), dtype=bool)
+        empty[snap[:, 0], snap[:, 1], snap[:, 2]] = False
+        self.field = np.ascontiguousarray(distance_transform_edt(empty, sampling=h), dtype=np.float64).reshape(-1)
         # buckets over the box, points sorted by bucket (C order)
         self.bucket_shape = np.floor((self.hi - self.lo) / hb).astype(np.int64) + 1
         cell = np.minimum(np.floor((pts - self.lo) / hb).astype(np.int64), self.bucket_shape - 1)
@@ -696,7 +773,7 @@ class _Cloud:
         order = np.argsort(flat, kind="stable")
         self.points = np.ascontiguousarray(pts[order])
         self.start = np.searchsorted(flat[order], np.arange(int(np.prod(self.bucket_shape)) + 1)).astype(np.int64)
-        self.meta_f = np.concatenate([f_lo, [h], self.lo, [hb, self.radius], self.lo, self.hi])
+        self.meta_f = np.concatenate([f_lo, [h], self.lo, [hb, self.radius], self.lo, self.hi, [self.eps]])
 
     def distances(self, P, R, t, workers):
         """Distance (N, K) from the world points P to the nearest point of the cloud, minus its radius."""
@@ -707,7 +784,7 @@ class _Cloud:
 
 def pack_clouds(clouds):
     """The clouds' arrays for the compiled kernels in two buffers: ints ``(n clouds, n starts,
-    meta_i (C, 8), start, n field values)``, floats ``(meta_f (C, 15), D, points)``."""
+    meta_i (C, 8), start, n field values)``, floats ``(meta_f (C, 16), D, points)``."""
     mi, mf, D, start, pts = [], [], [], [], []
     d_off = s_off = p_off = 0
     for c in clouds:
@@ -737,8 +814,10 @@ class ExactBallChecker:
     (used when ``poses`` is None); ``margin`` (m) -- collision when closer than this (eq. 1);
     ``cover`` -- ``(joints, offsets, radii)``, default ``ball_chain(robot, ball_spacing)``;
     ``group_size`` -- balls per culling group; ``workers`` -- threads of the KD-tree (cloud set-up, distances);
-    ``cloud_spacing`` -- (distance field, bucket) spacings of the clouds' index (m): the field costs
-    one KD query per grid point to build (a 20 000-point table-top cloud: 455 000 points, 2-6 s here).
+    ``cloud_spacing`` -- (distance field, bucket) spacings of the clouds' index (m); ``grid_cell`` (m),
+    ``grid_min_obstacles`` -- with at least that many primitives, a uniform grid over the arm's reach
+    (rebuilt by :meth:`set_poses`) lists the obstacles near each link chunk, so a chunk is not
+    measured against every obstacle of a cluttered scene.
 
     Attributes: ``cover_`` (joints, offsets, radii as given), ``n_balls``, ``cover_tolerance_`` (m: how far
     the cover reaches beyond the arm's primitives at most, :func:`cover_tolerance`; a configuration
@@ -752,7 +831,8 @@ class ExactBallChecker:
     """
 
     def __init__(self, robot, obstacles, poses=None, margin: float = 0.0, cover=None, ball_spacing: float = 0.02,
-                 group_size: int = 8, workers: int = 1, cloud_spacing=(0.02, 0.03)):
+                 group_size: int = 8, workers: int = 1, cloud_spacing=(0.015, 0.03), grid_cell: float = 0.1,
+                 grid_min_obstacles: int = 16):
         if not (np.isfinite(margin) and margin >= 0):
             raise InputError(f"margin: expected a finite distance >= 0 (m), got {margin}")
         if isinstance(group_size, bool) or int(group_size) < 1:
@@ -769,6 +849,9 @@ class ExactBallChecker:
             raise InputError(f"cloud_spacing: expected (field, bucket) spacings in metres, got {cloud_spacing!r}") from None
         if len(self.cloud_spacing) != 2 or not all(np.isfinite(v) and v > 0 for v in self.cloud_spacing):
             raise InputError(f"cloud_spacing: expected (field, bucket) spacings > 0 in metres, got {cloud_spacing!r}")
+        if not (np.isfinite(grid_cell) and grid_cell > 0):
+            raise InputError(f"grid_cell: expected a cell size > 0 in metres, got {grid_cell!r}")
+        self.grid_cell, self.grid_min_obstacles = float(grid_cell), int(grid_min_obstacles)
         self.n_checks = 0
         self.n_obs = len(self.obstacles)
         self.prim_joint = np.array([p.joint for p in robot.primitives])
@@ -789,6 +872,10 @@ class ExactBallChecker:
         self._cl = pack_clouds(self._clouds)
         self._kind = np.array(kinds, dtype=np.int64)
         self._prm = np.array(prms, dtype=float).reshape(-1, 3)
+        # bounding radii about the obstacle origins (box: half diagonal; cylinder: hypot; capsule: h + r)
+        p0, p1 = self._prm[:, 0], self._prm[:, 1]
+        self._obs_br = np.select([self._kind == 0, self._kind == 1, self._kind == 2],
+                                 [np.linalg.norm(self._prm, axis=1), p0, np.hypot(p0, p1)], p0 + p1) + 1e-9
         # the cover, grouped for the kernel
         if cover is None:
             cover = ball_chain(robot, self.ball_spacing)
@@ -807,6 +894,11 @@ class ExactBallChecker:
         self._lower = np.asarray(robot.lower, dtype=float)
         self._upper = np.asarray(robot.upper, dtype=float)
         self._pack()
+        # the box every chunk centre stays in: the obstacle grid's extent
+        _, uj, uc, _ = self._chunks
+        boxes = [reach_box(robot, int(j), c) for j, c in zip(uj, uc)]
+        self._reach_lo = np.min([b[0] for b in boxes], axis=0)
+        self._reach_hi = np.max([b[1] for b in boxes], axis=0)
         self.set_poses(poses if poses is not None else [o.pose0 for o in self.obstacles])
 
     @classmethod
@@ -822,7 +914,7 @@ class ExactBallChecker:
         other = copy.copy(self)
         other.margin = float(margin)
         other.n_checks = 0
-        other._set_base()
+        other.set_poses(self.poses)          # the obstacle grid and the base depend on the margin
         return other
 
     def posed(self, poses) -> "ExactBallChecker":
@@ -858,15 +950,29 @@ class ExactBallChecker:
         # a new buffer each time (a with_margin copy keeps its own); the pose arrays are views into it
         no, nc = len(self._prim_idx), len(self._cloud_idx)
         n0 = len(self._fb_fixed)
-        fb = np.empty(n0 + 12 * (no + nc))
+        fb = np.empty(n0 + 12 * (no + nc) + 4)
         fb[:n0] = self._fb_fixed
         f = _fill_poses(T, self._prim_idx, fb, n0)
-        _fill_poses(T, self._cloud_idx, fb, f)
+        f2 = _fill_poses(T, self._cloud_idx, fb, f)
         self._fb = fb
         self._oR, self._ot = fb[n0:n0 + 9 * no].reshape(no, 3, 3), fb[n0 + 9 * no:f].reshape(no, 3)
-        self._cR, self._ct = fb[f:f + 9 * nc].reshape(nc, 3, 3), fb[f + 9 * nc:].reshape(nc, 3)
+        self._cR, self._ct = fb[f:f + 9 * nc].reshape(nc, 3, 3), fb[f + 9 * nc:f2].reshape(nc, 3)
+        self._build_grid(fb[f2:])
         self._cloud_T = [(T[k, :3, :3], T[k, :3, 3]) for k in self._cloud_idx]
         self._set_base()
+
+    def _build_grid(self, gf):
+        """The obstacle grid over the chunk centres' reach box (when there are at least
+        ``grid_min_obstacles`` primitives): ``gf`` = (lo, cell) is written, the lists go to ``_gi``."""
+        gf[:] = 0.0
+        self._gi = np.zeros(3, dtype=np.int64)
+        if len(self._kind) < self.grid_min_obstacles:
+            return
+        lo, hi = self._reach_lo, self._reach_hi
+        shape = np.maximum(np.ceil((hi - lo) / self.grid_cell).astype(np.int64), 1)
+        gf[:3], gf[3] = lo, self.grid_cell
+        self._gi = build_obstacle_grid(self._ot, self._obs_br, float(self._chunks[3].max()) + self.margin,
+                                       np.ascontiguousarray(lo), self.grid_cell, *map(int, shape))
 
     def _set_base(self):
         self.base_collides_ = False
@@ -895,7 +1001,7 @@ class ExactBallChecker:
         hit = np.zeros(n, dtype=bool)
         balls = np.zeros((n, self.n_balls) if mode == MODE_BALLS else (1, 1), dtype=bool)
         dist = np.empty(n if mode == MODE_DISTANCE else 1)
-        if fk_ball_check_packed(Q, self._ib, self._fb, *self._cl, self.margin, mode, hit, balls, dist):
+        if fk_ball_check_packed(Q, self._ib, self._fb, *self._cl, self._gi, self.margin, mode, hit, balls, dist):
             self.robot.check_q(Q, "Q")              # raises the error that names the row
         return hit, balls, dist
 
