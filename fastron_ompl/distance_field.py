@@ -143,11 +143,16 @@ def union_table(obstacles, poses, lo, hi, reach: float, h: float) -> DistanceTab
     if np.any(g_hi <= g_lo):          # out of reach: a single far cell
         g_lo, g_hi = lo, lo + h
     n = np.ceil((g_hi - g_lo) / h).astype(np.int64) + 1
-    X = _grid_nodes(g_lo, n, h)
-    vals = np.full(len(X), np.inf)
-    for o, T in zip(obstacles, poses):
-        vals = np.minimum(vals, shape_sdf(o.shape, o.dims, (X - T[:3, 3]) @ T[:3, :3]))
-    vals = np.minimum(vals, 1e3).astype(np.float32)
+    vals = np.full(tuple(n), 1e3)
+    for o, T, (b_lo, b_hi) in zip(obstacles, poses, boxes):
+        # only the nodes within reach of this obstacle's box: beyond it the minimum is >= reach anyway
+        i0 = np.clip(np.floor((b_lo - g_lo) / h).astype(np.int64), 0, n - 1)
+        i1 = np.clip(np.ceil((b_hi - g_lo) / h).astype(np.int64), 0, n - 1) + 1
+        X = _grid_nodes(g_lo + i0 * h, i1 - i0, h)
+        d = shape_sdf(o.shape, o.dims, (X - T[:3, 3]) @ T[:3, :3]).reshape(tuple(i1 - i0))
+        sl = tuple(slice(a, b) for a, b in zip(i0, i1))
+        vals[sl] = np.minimum(vals[sl], d)
+    vals = vals.reshape(-1).astype(np.float32)
     centre = g_lo + 0.5 * (n - 1) * h
     return DistanceTable(vals, g_lo, n, float(h), centre, 0.5 * (n - 1) * h, float(reach))
 
@@ -392,7 +397,8 @@ class TrackedDistanceModel:
     world-frame table at their fixed poses); every moving obstacle gets a table in its own frame.
     ``cover``: ``(joints, offsets, radii)`` of the arm's balls (default: the workspace model's
     :func:`~fastron_ompl.workspace.ball_chain` at ``ball_spacing``). ``margin``: safety margin (m),
-    the scene's ``label_margin`` in the loop. ``spacing``: table grid (m).
+    the scene's ``label_margin`` in the loop. ``spacing``: the moving obstacles' table grid (m); the
+    static map's is twice as coarse.
 
     :meth:`at` returns an immutable :class:`PosedDistanceModel` for a list of :class:`Instance` (the
     replanning loop publishes one per cycle); building it costs a few small matrix products.
@@ -426,16 +432,18 @@ class TrackedDistanceModel:
             lr.append(float(np.max(np.linalg.norm(self.ball_offsets[a:b] - cen, axis=1) + self.ball_radii[a:b])))
         self._link_c, self._link_r = np.array(lc).reshape(-1, 3), np.array(lr)
         r_min, r_max = float(self.ball_radii.min()), float(self.ball_radii.max())
-        self.tolerance = float(spacing ** 2 / (8 * r_min) + 5e-4) if tolerance is None else float(tolerance)
+        # the static map's table covers the robot's whole reach: twice as coarse (8x fewer nodes)
+        self.spacing, self.static_spacing = float(spacing), 2.0 * float(spacing)
+        h = self.static_spacing
+        self.tolerance = float(h ** 2 / (8 * r_min) + 5e-4) if tolerance is None else float(tolerance)
         self.margin = float(margin)
-        self.spacing = float(spacing)
-        reach = r_max + self.margin + self.tolerance + 2 * spacing
+        reach = r_max + self.margin + self.tolerance + 2 * h
         static = [(k, o) for k, o in enumerate(self.obstacles) if not o.moving]
         boxes = [reach_box(robot, int(j), o) for j, o in zip(self.ball_joints, self.ball_offsets)]
         lo = np.min([b[0] for b in boxes], axis=0) - reach
         hi = np.max([b[1] for b in boxes], axis=0) + reach
         tables, self.table_of = [], {}
-        st = union_table([o for _, o in static], [o.pose0 for _, o in static], lo, hi, reach, spacing)
+        st = union_table([o for _, o in static], [o.pose0 for _, o in static], lo, hi, reach, self.static_spacing)
         self.static_table = None
         if st is not None:
             self.static_table = len(tables)

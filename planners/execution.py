@@ -28,6 +28,7 @@ import time
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from fastron_ompl.errors import InputError
 
@@ -36,7 +37,7 @@ from .replanning import LoopSettings, ReplanningLoop, RobotState
 SUMMARY_FIELDS = ("scene", "seed", "p_max", "variant", "model", "mode", "reached_goal", "collision", "success",
                   "time_to_goal", "path_length", "n_replans", "n_cycles", "failed_cycles", "stale_cycles",
                   "plan_ms_mean", "plan_ms_max", "update_ms_mean", "cycle_ms_mean", "cycle_ms_p95", "cycle_ms_max",
-                  "deadline_misses", "realtime_factor", "min_clearance", "hold_seconds", "train_seconds",
+                  "deadline_misses", "realtime_factor", "charge", "cycle_wall_ms_mean", "min_clearance", "hold_seconds", "train_seconds",
                   "wall_seconds")
 
 
@@ -70,6 +71,8 @@ class EpisodeSummary:
     cycle_ms_max: float = 0.0
     deadline_misses: int = 0        # cycles longer than the period 1/f_P
     realtime_factor: float = float("inf")   # simulated seconds per second of loop compute (>= 1 keeps up)
+    charge: str = "cpu"             # realtime: what a cycle costs, the loop thread's CPU time or its wall time
+    cycle_wall_ms_mean: float = 0.0 # realtime: wall-clock time per cycle on this machine as it was
 
     def row(self) -> dict:
         return {k: getattr(self, k) for k in SUMMARY_FIELDS}
@@ -147,12 +150,13 @@ class PathFollower:
 
 
 MODES = ("realtime", "lockstep", "wall")
+CHARGES = ("cpu", "wall")
 LOCKSTEP_PLAN_TIME = 0.5      # s of planning per cycle in lock-step (the budget before real time)
 
 
 def simulate_episode(scene, robot=None, settings: LoopSettings | None = None, seed: int = 0, seconds: float = 20.0,
                      t0: float = 1.0, control_rate: float = 50.0, mode: str = "realtime", record: bool = True,
-                     model=None, progress=None) -> EpisodeResult:
+                     model=None, progress=None, charge: str = "cpu") -> EpisodeResult:
     """Run one episode (see the module notes) and return its summary and trajectory.
 
     ``mode``: 'realtime' (default: every cycle's compute time passes on the simulated clock -- the
@@ -161,17 +165,25 @@ def simulate_episode(scene, robot=None, settings: LoopSettings | None = None, se
     (the loop in its own thread against the wall clock). ``t0``: the time the robot starts moving
     (the trackers see the obstacles from 0); ``seconds``: time limit after ``t0``. ``model``: a
     trained model to start from (default: trained at ``t0`` against the estimated world, as the
-    robot would; the initial training is not charged).
+    robot would; the initial training is not charged). ``charge`` (real time): what a cycle costs
+    on the clock -- 'cpu' (default), the loop thread's CPU time with BLAS held to one thread: the
+    time the cycle takes on a core of its own, the same on a busy machine as on a quiet one; or
+    'wall', its wall-clock time on this machine as it is (other processes' load included). Both are
+    recorded per episode (``cycle_ms_*`` is the charged one, ``cycle_wall_ms_mean`` the wall one).
     """
     from fastron_ompl.collision import GroundTruthChecker
     from fastron_ompl.scene import Scene, load_scene
 
     if mode not in MODES:
         raise InputError(f"mode: expected one of {MODES}, got {mode!r}")
+    if charge not in CHARGES:
+        raise InputError(f"charge: expected one of {CHARGES}, got {charge!r}")
     if not isinstance(scene, Scene):
         scene = load_scene(scene)
     robot = robot if robot is not None else scene.build_robot()
     s = settings if settings is not None else LoopSettings()
+    if mode == "realtime" and charge == "cpu":
+        s = dataclasses.replace(s, budget_clock="cpu")     # the planner's budget counts what is charged
     if mode == "lockstep":
         # compute is free: per-attempt budgets the planner rarely reaches keep a seed a run
         s = dataclasses.replace(s, plan_time=LOCKSTEP_PLAN_TIME if s.plan_time is None else s.plan_time,
@@ -226,11 +238,16 @@ def simulate_episode(scene, robot=None, settings: LoopSettings | None = None, se
     t_goal = float("nan")
     hold = 0.0
     length = 0.0
-    charged = []                  # realtime: (start, compute seconds) per cycle
+    charged = []                  # realtime: (start, charged compute seconds) per cycle
+    walls = []                    # realtime: wall seconds per cycle
+    blas_limit = None
     next_cycle = t0 + loop.period
     pending = None                # realtime: (time the running cycle ends, its plan)
     if mode == "wall":
         loop.start()
+    if mode == "realtime" and charge == "cpu":
+        # CPU-time charging counts the loop thread only: keep BLAS on it
+        blas_limit = threadpool_limits(limits=1, user_api="blas")
     try:
         for i in range(1, n_ticks + 1):
             if collision or reached:
@@ -240,10 +257,12 @@ def simulate_episode(scene, robot=None, settings: LoopSettings | None = None, se
             if mode == "lockstep" and (i - 1) % per_cycle == 0 and i > 1:
                 loop.tick(t_prev, state)
             elif mode == "realtime" and pending is None and t_prev >= next_cycle - 1e-9:
-                w = time.perf_counter()
+                w, wc = time.perf_counter(), time.thread_time()
                 loop.tick(t_prev, state)
-                c = time.perf_counter() - w
+                wall = time.perf_counter() - w
+                c = time.thread_time() - wc if charge == "cpu" else wall
                 charged.append((t_prev, c))
+                walls.append(wall)
                 pending = (t_prev + c, loop.plan())
                 next_cycle = max(next_cycle + loop.period, t_prev + c)
             elif mode == "wall":
@@ -292,6 +311,8 @@ def simulate_episode(scene, robot=None, settings: LoopSettings | None = None, se
     finally:
         if mode == "wall":
             loop.stop()
+        if blas_limit is not None:
+            blas_limit.restore_original_limits()
     recs = list(loop.records)
     cyc = recs
     plan_ms = [r.seconds["replan"] * 1e3 for r in cyc if r.seconds.get("replan", 0) > 0]
@@ -313,7 +334,8 @@ def simulate_episode(scene, robot=None, settings: LoopSettings | None = None, se
         cycle_ms_p95=float(np.percentile(cycle_s, 95) * 1e3) if len(cycle_s) else 0.0,
         cycle_ms_max=float(cycle_s.max() * 1e3) if len(cycle_s) else 0.0,
         deadline_misses=int(np.sum(cycle_s > loop.period + 1e-9)),
-        realtime_factor=float(sim_seconds / cycle_s.sum()) if cycle_s.sum() > 0 else float("inf"))
+        realtime_factor=float(sim_seconds / cycle_s.sum()) if cycle_s.sum() > 0 else float("inf"),
+        charge=charge if mode == "realtime" else "", cycle_wall_ms_mean=float(np.mean(walls) * 1e3) if walls else 0.0)
     return EpisodeResult(summary=summary, times=np.array(times), q=np.array(Q),
                          obstacle_poses={k: np.stack(v) for k, v in obstacle_poses.items()},
                          plans=plans, adoptions=adoptions, records=recs, stage_seconds=loop.stage_seconds())

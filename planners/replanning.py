@@ -216,6 +216,7 @@ class LoopSettings:
     planner: str = "RRTConnect"
     plan_time: float | None = None            # s of planning per cycle (None: half the cycle period)
     plan_budget: str = "cycle"                # 'cycle': a cycle's attempts share plan_time; 'attempt': each has it
+    budget_clock: str = "wall"                # plan_time counts 'wall' time or this thread's 'cpu' time
     speed: float = 1.0
     queue_size: int = 16
     allowance: int | None = None
@@ -231,7 +232,8 @@ class LoopSettings:
     def __post_init__(self):
         self.p_max = check_p_max(self.p_max)
         for name, allowed in (("variant", VARIANTS), ("model", MODEL_KINDS), ("spacetime", SPACETIME),
-                              ("escape", ESCAPES), ("plan_budget", ("cycle", "attempt"))):
+                              ("escape", ESCAPES), ("plan_budget", ("cycle", "attempt")),
+                              ("budget_clock", ("wall", "cpu"))):
             if getattr(self, name) not in allowed:
                 raise InputError(f"{name}: expected one of {allowed}, got {getattr(self, name)!r}")
         if int(self.evade_candidates) < 1:
@@ -306,6 +308,7 @@ class ReplanningLoop:
         self.period = 1.0 / float(s.rate if s.rate is not None else scene.tracker.rate)
         # a planning attempt that fails holds the cycle for its whole limit: by default half a period
         self.plan_time = float(s.plan_time) if s.plan_time is not None else 0.5 * self.period
+        self._budget_clock = time.thread_time if s.budget_clock == "cpu" else time.perf_counter
         self.world = world if world is not None else make_world(scene, "tracker", np.random.default_rng([self.seed, 1]))
         # every label the loop learns from (initial training, cycle updates, posterior fits) calls
         # "collision" closer than the scene's label_margin: obstacles grown by it, as in training
@@ -550,19 +553,20 @@ class ReplanningLoop:
             return None
         # the attempts of one cycle share its planning budget (a failed attempt runs to its limit);
         # with plan_budget 'attempt' each gets all of it (lock-step: the same seed, the same run)
-        left = self.plan_time if self.s.plan_budget == "attempt" else self._plan_deadline - time.perf_counter()
+        left = self.plan_time if self.s.plan_budget == "attempt" else self._plan_deadline - self._budget_clock()
         if left < MIN_ATTEMPT:
             return None
         res = plan(self.robot, model, q, self.goal, planner=self.s.planner, p_max=p_max,
                    time_limit=left, seed=seed, resolution=self.s.check_resolution,
-                   simplify_limit=None if self.s.plan_budget == "attempt" else SIMPLIFY_SHARE * self.period)
+                   simplify_limit=None if self.s.plan_budget == "attempt" else SIMPLIFY_SHARE * self.period,
+                   cpu_time=self.s.budget_clock == "cpu")
         return res.path if res.solved and len(res.path) >= 2 else None
 
     def tick_replan(self, state: RobotState, reason: str, sec: dict, current_duration: float = np.inf) -> str:
         """Plan from ``state.q``; publish the new plan when it is needed (``reason`` 'risk' /
         'no plan') or, for 'periodic', when it reaches the goal sooner. Returns the outcome."""
         t0 = time.perf_counter()
-        self._plan_deadline = t0 + self.plan_time
+        self._plan_deadline = self._budget_clock() + self.plan_time
         try:
             snap, model = self.handle.view(self.clock())
             q = np.asarray(state.q, dtype=float)

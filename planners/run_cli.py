@@ -45,6 +45,9 @@ def add_arguments(p) -> None:
                             "real time, each cycle's compute time passes on the simulated clock")
     clock.add_argument("--wall", action="store_const", const="wall", dest="mode",
                        help="run the loop in its background thread against the wall clock")
+    p.add_argument("--charge", choices=("cpu", "wall"), default="cpu",
+                   help="real time: charge a cycle its thread's CPU time (default; the same on a busy machine) "
+                        "or its wall-clock time on this machine as it is")
     p.add_argument("-v", "--verbose", action="store_true", help="log failed cycles")
 
 
@@ -57,7 +60,7 @@ def settings_from_args(args) -> LoopSettings:
 def print_summary(res) -> None:
     s = res.summary
     print(f"scene {s.scene}, seed {s.seed}, p_max {s.p_max}, variant {s.variant}, model {s.model}, "
-          f"clock {s.mode}" + (" (compute charged)" if s.mode == "realtime" else
+          f"clock {s.mode}" + (f" (compute charged: {s.charge} time)" if s.mode == "realtime" else
                                " (compute free: debugging only)" if s.mode == "lockstep" else ""))
     print(f"  goal reached   {s.reached_goal}" + (f" in {s.time_to_goal:.2f} s" if s.reached_goal else ""))
     print(f"  collision      {s.collision}" + (f" at t = {s.collision_time:.2f} s" if s.collision else ""))
@@ -67,8 +70,10 @@ def print_summary(res) -> None:
     print(f"  replans        {s.n_replans} over {s.n_cycles} cycles ({s.failed_cycles} failed, "
           f"{s.stale_cycles} stale); held still {s.hold_seconds:.2f} s")
     print(f"  per cycle      {s.cycle_ms_mean:.1f} ms mean, {s.cycle_ms_p95:.1f} ms p95, {s.cycle_ms_max:.1f} ms max "
-          f"(model update {s.update_ms_mean:.1f} ms); {s.deadline_misses} deadline misses; real-time factor "
-          f"{s.realtime_factor:.2f}")
+          f"(charged); {s.deadline_misses} deadline misses; real-time factor {s.realtime_factor:.2f}")
+    if s.mode == "realtime":
+        print(f"  wall clock     {s.cycle_wall_ms_mean:.1f} ms per cycle on this machine as it was; stages "
+              f"(wall): model update {s.update_ms_mean:.1f} ms")
     print(f"  planning       {s.plan_ms_mean:.1f} ms mean, {s.plan_ms_max:.1f} ms max; initial training "
           f"{s.train_seconds:.2f} s")
     total = sum(res.stage_seconds.values()) or 1.0
@@ -87,7 +92,8 @@ def run(args) -> int:
     settings = settings_from_args(args)
     scene = load_scene(args.scene)
     res = simulate_episode(scene, settings=settings, seed=args.seed, seconds=args.seconds,
-                           mode=getattr(args, "mode", "realtime"), record=args.html is not None)
+                           mode=getattr(args, "mode", "realtime"), record=args.html is not None,
+                           charge=getattr(args, "charge", "cpu"))
     print_summary(res)
     if args.json:
         with open(args.json, "w") as f:

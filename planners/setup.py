@@ -235,13 +235,23 @@ def _status_str(status) -> str:
     return status.asString() if hasattr(status, "asString") else str(status)
 
 
-def solve_setup(ss, time_limit: float, simplify: bool = True,
-                simplify_limit: float | None = None) -> tuple[str, bool, float, float]:
+def termination(limit: float, cpu: bool = False):
+    """A planner termination condition ``limit`` s from now: wall-clock (OMPL's timed condition), or
+    with ``cpu`` on this thread's CPU time (the real-time loop charged with CPU time budgets its
+    planner the same way; OMPL polls it once per planner iteration)."""
+    if not cpu:
+        return ob.timedPlannerTerminationCondition(float(limit))
+    end = time.thread_time() + float(limit)
+    return ob.PlannerTerminationCondition(lambda: time.thread_time() > end)
+
+
+def solve_setup(ss, time_limit: float, simplify: bool = True, simplify_limit: float | None = None,
+                cpu_time: bool = False) -> tuple[str, bool, float, float]:
     """Solve with a timed termination condition (``solve(t)`` costs ~0.9 ms extra per call in ompl 2.0.1
     for t >= 1 s); non-anytime planners stop at the first exact solution. Simplification gets
     ``simplify_limit`` s (default: the solve limit, clipped to [0.05, 1]). Returns
     ``(status, exact, solve_time, simplify_time)``."""
-    ptc = ob.timedPlannerTerminationCondition(float(time_limit))
+    ptc = termination(time_limit, cpu_time)
     t0 = time.perf_counter()
     status = ss.solve(ptc)
     t_solve = time.perf_counter() - t0
@@ -250,7 +260,7 @@ def solve_setup(ss, time_limit: float, simplify: bool = True,
     if exact and simplify:
         t0 = time.perf_counter()
         lim = max(0.05, min(1.0, float(time_limit))) if simplify_limit is None else float(simplify_limit)
-        ss.simplifySolution(ob.timedPlannerTerminationCondition(lim))
+        ss.simplifySolution(termination(lim, cpu_time))
         t_simp = time.perf_counter() - t0
     return _status_str(status), exact, t_solve, t_simp
 
@@ -258,7 +268,8 @@ def solve_setup(ss, time_limit: float, simplify: bool = True,
 def plan(robot, model, start, goal, *, planner: str = "RRTConnect", p_max: float = 0.05, time_limit: float = 5.0,
          seed: int = 0, resolution: float = DEFAULT_RESOLUTION, simplify: bool = True, gt_checker=None,
          verify_factor: int = DEFAULT_VERIFY_FACTOR, repair: bool = True, repair_time: float | None = None,
-         max_repair_rounds: int = 3, batched_motion: bool = True, simplify_limit: float | None = None) -> PlanResult:
+         max_repair_rounds: int = 3, batched_motion: bool = True, simplify_limit: float | None = None,
+         cpu_time: bool = False) -> PlanResult:
     """Plan from ``start`` to ``goal`` with ``model`` behind the OMPL adapters.
 
     With ``gt_checker`` (a :class:`~fastron_ompl.collision.GroundTruthChecker`) the returned path is
@@ -267,6 +278,7 @@ def plan(robot, model, start, goal, *, planner: str = "RRTConnect", p_max: float
     stretch cannot be re-planned locally (its end states can sit in a narrow passage), the whole path
     start -> goal is re-planned with the ground truth at ``resolution`` -- the last resort, reported as
     one more repair -- and what the finer verification finds on it is repaired locally again.
+    ``cpu_time``: the solve and simplification limits count this thread's CPU time, not the wall.
     """
     name = planner_name(planner)
     if not (float(time_limit) > 0):
@@ -276,7 +288,8 @@ def plan(robot, model, start, goal, *, planner: str = "RRTConnect", p_max: float
     seed_ompl(seed)
     ss, checker, validator = make_setup(robot, model, start, goal, p_max=p_max, resolution=resolution, planner=name,
                                         batched_motion=batched_motion)
-    status, exact, t_solve, t_simp = solve_setup(ss, time_limit, simplify=simplify, simplify_limit=simplify_limit)
+    status, exact, t_solve, t_simp = solve_setup(ss, time_limit, simplify=simplify, simplify_limit=simplify_limit,
+                                                 cpu_time=cpu_time)
     Q = path_to_array(ss.getSolutionPath(), robot.nq) if exact else np.zeros((0, robot.nq))
     if validator is None:  # DiscreteMotionValidator: every state went through isValid
         checks, calls = checker.n_calls, checker.n_calls
