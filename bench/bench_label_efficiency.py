@@ -136,9 +136,11 @@ def gaussian_runs(scene, robot, bases, Qt, labels, budgets, cycles, dt, sigma, l
     return out
 
 
-def run_scene(name, speeds, omega, budgets, seeds, cycles, dt, n_test, sigma, log):
+def run_scene(name, speeds, omega, budgets, seeds, cycles, dt, n_test, sigma, log, max_support=None):
     times = [0.0] + [(c + 1) * dt for c in range(cycles)]
     scene0 = scene_with_motion(name, speeds[0], omega)
+    if max_support is not None:         # the C-space model's capacity (the scene's by default)
+        scene0.model.max_support_points = max_support
     robot = scene0.build_robot()
     Qt = robot.sample_uniform(n_test, np.random.default_rng(12345))
     bases, train = {}, {}
@@ -163,7 +165,8 @@ def run_scene(name, speeds, omega, budgets, seeds, cycles, dt, n_test, sigma, lo
         cases.append(dict(speed=speed, colliding=float(np.mean(np.concatenate(labels) == 1)),
                           field=field_runs(scene, robot, Qt, labels, times, seeds, log),
                           gaussian=gaussian_runs(scene, robot, bases, Qt, labels, budgets, cycles, dt, sigma, log)))
-    return dict(scene=name, budgets=budgets, test=n_test, train=train, cases=cases)
+    return dict(scene=name, budgets=budgets, test=n_test, max_support_points=scene0.model.max_support_points,
+                train=train, cases=cases)
 
 
 # ------------------------------------------------------------------------------------- report
@@ -240,6 +243,8 @@ def main(argv=None) -> int:
     p.add_argument("--test", type=int, default=None, help="override the test-set size")
     p.add_argument("--sigma", type=float, default=0.1,
                    help="Gaussian exploitation std-dev (0.1: the tuned choice for Gaussian in bench_dynamic_eval)")
+    p.add_argument("--max-support", type=int, default=None,
+                   help="override the C-space model's max_support_points (default: the scene's)")
     p.add_argument("--target", type=float, default=0.99)
     p.add_argument("--out", default=str(RESULTS / "label_efficiency.json"))
     p.add_argument("--table", action="store_true", help="print the tables from --out")
@@ -257,7 +262,7 @@ def main(argv=None) -> int:
         budgets, n_test = DEFAULTS[name]
         scenes.append(run_scene(name, args.speeds, args.omega, args.budgets or budgets, list(range(args.seeds)),
                                 args.cycles, args.dt, args.test or n_test, args.sigma,
-                                lambda s: print(s, flush=True)))
+                                lambda s: print(s, flush=True), args.max_support))
     res = dict(date=time.strftime("%Y-%m-%d"), machine=f"{platform.machine()} {platform.node()} {os.cpu_count()} cpus",
                load_before=load0, load_after=os.getloadavg(), wall_s=time.perf_counter() - t0,
                seeds=args.seeds, cycles=args.cycles, dt=args.dt, omega=args.omega, speeds=args.speeds,
