@@ -77,7 +77,7 @@ def test_episode_judged_by_the_ground_truth(crossing):
 
 
 class SlowModel:
-    """A real model made slow: every answer takes ``delay`` seconds of compute."""
+    """A real model made slow: every answer burns ``delay`` seconds of CPU first."""
 
     def __init__(self, model, delay):
         self.model, self.delay = model, delay
@@ -88,7 +88,9 @@ class SlowModel:
         return getattr(self.model, name)
 
     def collision_probability(self, Q):
-        time.sleep(self.delay)
+        end = time.thread_time() + self.delay          # compute, not a sleep: CPU time is what is charged
+        while time.thread_time() < end:
+            pass
         return self.model.collision_probability(Q)
 
     def collides(self, Q):
