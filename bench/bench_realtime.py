@@ -1,8 +1,9 @@
 """Real-time replanning loop (issue 18): cycle times with compute charged, per stage, per variant.
 
-Each episode runs with ``mode='realtime'`` (every cycle's measured compute time passes on the
-simulated clock; the robot follows its last plan meanwhile), one at a time so that cycles do not
-compete for the two cores. Per (scene, variant): cycle time mean / p95 / max over all cycles of all
+Each episode runs with ``mode='realtime'`` (every cycle's compute time passes on the simulated
+clock; the robot follows its last plan meanwhile), charged with the loop thread's CPU time (the
+default; stage times on the same clock), so numbers hold on a busy machine; the wall time per
+cycle is recorded beside it. Per (scene, variant): cycle time mean / p95 / max over all cycles of all
 episodes, deadline misses (cycles longer than 1/f_P), per-stage p95, goal reached, collisions,
 time held still. Then the model alone: cost per configuration of the published model (known poses,
 with the trackers' covariances, with the whole horizon) against coal on the same configurations.
@@ -43,11 +44,12 @@ def episodes(scene_path, variant, seeds, seconds, p_max):
     robot = scene.build_robot()
     rows, cycles, stages = [], [], {k: [] for k in STAGES}
     for seed in seeds:
-        res = simulate_episode(scene, robot, LoopSettings(p_max=p_max, variant=variant), seed=seed, seconds=seconds,
+        kw = dict(variant="exact", model="exact-balls") if variant == "exact-balls" else dict(variant=variant)
+        res = simulate_episode(scene, robot, LoopSettings(p_max=p_max, **kw), seed=seed, seconds=seconds,
                                record=False)
         s = res.summary
         rows.append(s.row())
-        cycles += [sum(r.seconds.values()) * 1e3 for r in res.records]
+        cycles += list(res.cycle_seconds * 1e3)                    # as charged (CPU time by default)
         for r in res.records:
             for k in STAGES:
                 stages[k].append(r.seconds.get(k, 0.0) * 1e3)
@@ -61,6 +63,7 @@ def episodes(scene_path, variant, seeds, seconds, p_max):
         "cycle_ms": {"mean": float(np.mean(cycles)) if cycles else 0.0, "p95": _pct(cycles, 95),
                      "max": float(np.max(cycles)) if cycles else 0.0},
         "charged_cycle_ms_p95_median": float(np.median([r["cycle_ms_p95"] for r in rows])),
+        "wall_cycle_ms_mean": float(np.mean([r["cycle_wall_ms_mean"] for r in rows])),
         "deadline_misses": int(sum(r["deadline_misses"] for r in rows)),
         "cycles": int(sum(r["n_cycles"] for r in rows)),
         "stage_ms_mean": {k: float(np.mean(v)) if v else 0.0 for k, v in stages.items()},
@@ -130,7 +133,8 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--scenes", default=",".join(PANDA_SCENES),
                    help="comma-separated scene names or files (missing ones are skipped)")
-    p.add_argument("--variants", default="workspace,exact")
+    p.add_argument("--variants", default="workspace,exact",
+                   help="comma-separated loop variants; 'exact-balls' = variant exact with model exact-balls")
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--first-seed", type=int, default=1)
     p.add_argument("--seconds", type=float, default=10.0)

@@ -91,6 +91,7 @@ class EpisodeResult:
     obstacle_poses: dict
     plans: list = field(default_factory=list)          # (t adopted, path, probabilities, reason)
     adoptions: list = field(default_factory=list)      # (t the plan was made, t it took effect, version)
+    cycle_seconds: np.ndarray = field(default_factory=lambda: np.zeros(0))   # what each cycle was charged
     records: list = field(default_factory=list)        # CycleRecord per cycle
     stage_seconds: dict = field(default_factory=dict)
 
@@ -338,4 +339,5 @@ def simulate_episode(scene, robot=None, settings: LoopSettings | None = None, se
         charge=charge if mode == "realtime" else "", cycle_wall_ms_mean=float(np.mean(walls) * 1e3) if walls else 0.0)
     return EpisodeResult(summary=summary, times=np.array(times), q=np.array(Q),
                          obstacle_poses={k: np.stack(v) for k, v in obstacle_poses.items()},
-                         plans=plans, adoptions=adoptions, records=recs, stage_seconds=loop.stage_seconds())
+                         plans=plans, adoptions=adoptions, records=recs, stage_seconds=loop.stage_seconds(),
+                         cycle_seconds=cycle_s)

@@ -55,6 +55,7 @@ SPACETIME = ("max", "timed")
 ESCAPES = ("evade", "plan")
 SIMPLIFY_SHARE = 0.1          # of a cycle period for OMPL's path simplification (it runs to its limit)
 MIN_ATTEMPT = 0.005           # s: a planning attempt with less of the cycle's budget left is not started
+INITIAL_PLAN_TIME = 1.0       # s: the first plan, made before the robot moves (not charged)
 EVADE_MAX_STATES = 2048       # states per evasion move set at the full count; planar arms need <= 1024
 EVADE_COARSE_STATES = 8       # states per move when ranking every candidate
 EVADE_REFINE = 4              # best-ranked candidates judged at the full count
@@ -308,7 +309,8 @@ class ReplanningLoop:
         self.period = 1.0 / float(s.rate if s.rate is not None else scene.tracker.rate)
         # a planning attempt that fails holds the cycle for its whole limit: by default half a period
         self.plan_time = float(s.plan_time) if s.plan_time is not None else 0.5 * self.period
-        self._budget_clock = time.thread_time if s.budget_clock == "cpu" else time.perf_counter
+        # the clock of the planning budget and of the stage times: wall, or this thread's CPU time
+        self._cost_clock = time.thread_time if s.budget_clock == "cpu" else time.perf_counter
         self.world = world if world is not None else make_world(scene, "tracker", np.random.default_rng([self.seed, 1]))
         # every label the loop learns from (initial training, cycle updates, posterior fits) calls
         # "collision" closer than the scene's label_margin: obstacles grown by it, as in training
@@ -342,7 +344,8 @@ class ReplanningLoop:
         self.n_replans = 0
         self.n_goal_rejected = 0                 # plans skipped because the model rejects the goal
         self.t_last_replan = -np.inf
-        self._plan_deadline = 0.0                # perf_counter time the current cycle's planning ends
+        self._plan_deadline = 0.0                # _cost_clock time the current cycle's planning ends
+        self._budget = 0.0                       # planning seconds of the current call
         self.train_seconds = 0.0
         self._prior_precision = s.prior_precision   # None: estimated by the evidence on the first fit
         self._n_posterior_fits = 0
@@ -396,7 +399,9 @@ class ReplanningLoop:
         # no horizon at t0: the trackers have only just started (their predicted spread is large);
         # the first cycle, 1/f_P later, publishes the first horizon and checks the plan against it
         self._publish(freeze(model, self.robot), t0, t0, 0.0, sec)
-        self.tick_replan(RobotState(t0, q0, q0[None, :]), reason="no plan", sec=sec)
+        # before the robot moves there is time: the first plan gets INITIAL_PLAN_TIME at least
+        self.tick_replan(RobotState(t0, q0, q0[None, :]), reason="no plan", sec=sec,
+                         budget=max(self.plan_time, INITIAL_PLAN_TIME))
         return self
 
     def _initialise_field(self, t0: float, q0) -> "ReplanningLoop":
@@ -418,7 +423,9 @@ class ReplanningLoop:
         self.train_seconds = time.perf_counter() - t_start
         sec = dict.fromkeys(STAGES, 0.0)
         self._publish_field(t0, sec)
-        self.tick_replan(RobotState(t0, q0, q0[None, :]), reason="no plan", sec=sec)
+        # before the robot moves there is time: the first plan gets INITIAL_PLAN_TIME at least
+        self.tick_replan(RobotState(t0, q0, q0[None, :]), reason="no plan", sec=sec,
+                         budget=max(self.plan_time, INITIAL_PLAN_TIME))
         return self
 
     def _publish_field(self, t: float, sec: dict) -> ModelSnapshot:
@@ -427,9 +434,9 @@ class ReplanningLoop:
         instant, each valid for the half-steps around it; published for ``t + 1/f_P``."""
         from fastron_ompl.distance_field import Instance
 
-        t0 = time.perf_counter()
+        t0 = self._cost_clock()
         self.world.advance(t)
-        t1 = time.perf_counter()
+        t1 = self._cost_clock()
         sec["observe"] += t1 - t0
         n = max(1, int(self.s.horizon_steps))
         step = (self.period + self.s.horizon) / n
@@ -443,19 +450,19 @@ class ReplanningLoop:
                                   -np.inf if j == 0 else tau - step / 2, np.inf if j == n else tau + step / 2)
                          for j, (tau, st) in enumerate(zip(times, states)) for k in self.field.moving]
             posed = self.field.at(instances, t)
-        t2 = time.perf_counter()
+        t2 = self._cost_clock()
         sec["horizon"] += t2 - t1
         snap = self.handle.publish(posed, t + self.period)
-        sec["publish"] += time.perf_counter() - t2
+        sec["publish"] += self._cost_clock() - t2
         return snap
 
     # ------------------------------------------------------------------ stages
     def _publish(self, frozen, t_obs: float, t_model: float, lead: float, sec: dict) -> ModelSnapshot:
-        t0 = time.perf_counter()
+        t0 = self._cost_clock()
         pm = frozen
         if self.kind == "probabilistic":
             pm = self._posterior(frozen)
-        t1 = time.perf_counter()
+        t1 = self._cost_clock()
         sec["posterior"] += t1 - t0
         if self.kind == "probabilistic" and self.s.variant != "frozen" and lead > 0:
             state = self.world.state(t_obs) if lead <= 0 else self.world.next_state(t_obs, lead)
@@ -464,10 +471,10 @@ class ReplanningLoop:
                                     damping=self.cycle_settings.damping, target=self.cycle_settings.target)
         else:
             hz = HorizonModel([t_model], [pm])
-        t2 = time.perf_counter()
+        t2 = self._cost_clock()
         sec["horizon"] += t2 - t1
         snap = self.handle.publish(hz, t_model)
-        sec["publish"] += time.perf_counter() - t2
+        sec["publish"] += self._cost_clock() - t2
         return snap
 
     def _posterior(self, frozen):
@@ -509,17 +516,17 @@ class ReplanningLoop:
         return w0
 
     def _update(self, t: float, sec: dict) -> ModelSnapshot:
-        t0 = time.perf_counter()
+        t0 = self._cost_clock()
         self.world.advance(t)
-        sec["observe"] += time.perf_counter() - t0
+        sec["observe"] += self._cost_clock() - t0
         rep = self.updater.step(t, self.period)
         sec["shift"] += rep.seconds.get("targets", 0.0) + rep.seconds.get("jacobians", 0.0)
         sec["sample"] += rep.seconds.get("sampling", 0.0)
         sec["label"] += rep.seconds.get("labelling", 0.0)
         sec["update"] += rep.seconds.get("update", 0.0)
-        t0 = time.perf_counter()
+        t0 = self._cost_clock()
         frozen = freeze(self.model, self.robot)
-        sec["publish"] += time.perf_counter() - t0
+        sec["publish"] += self._cost_clock() - t0
         return self._publish(frozen, t, t + self.period, self.period, sec)
 
     def path_risk(self, model, Q, t: float) -> tuple[float, np.ndarray, np.ndarray]:
@@ -553,7 +560,7 @@ class ReplanningLoop:
             return None
         # the attempts of one cycle share its planning budget (a failed attempt runs to its limit);
         # with plan_budget 'attempt' each gets all of it (lock-step: the same seed, the same run)
-        left = self.plan_time if self.s.plan_budget == "attempt" else self._plan_deadline - self._budget_clock()
+        left = self._budget if self.s.plan_budget == "attempt" else self._plan_deadline - self._cost_clock()
         if left < MIN_ATTEMPT:
             return None
         res = plan(self.robot, model, q, self.goal, planner=self.s.planner, p_max=p_max,
@@ -562,11 +569,14 @@ class ReplanningLoop:
                    cpu_time=self.s.budget_clock == "cpu")
         return res.path if res.solved and len(res.path) >= 2 else None
 
-    def tick_replan(self, state: RobotState, reason: str, sec: dict, current_duration: float = np.inf) -> str:
+    def tick_replan(self, state: RobotState, reason: str, sec: dict, current_duration: float = np.inf,
+                    budget: float | None = None) -> str:
         """Plan from ``state.q``; publish the new plan when it is needed (``reason`` 'risk' /
-        'no plan') or, for 'periodic', when it reaches the goal sooner. Returns the outcome."""
-        t0 = time.perf_counter()
-        self._plan_deadline = self._budget_clock() + self.plan_time
+        'no plan') or, for 'periodic', when it reaches the goal sooner. Returns the outcome.
+        ``budget``: planning seconds for this call (default ``plan_time``)."""
+        t0 = self._cost_clock()
+        self._budget = self.plan_time if budget is None else float(budget)
+        self._plan_deadline = self._cost_clock() + self._budget
         try:
             snap, model = self.handle.view(self.clock())
             q = np.asarray(state.q, dtype=float)
@@ -614,7 +624,7 @@ class ReplanningLoop:
             return reason
         finally:
             self.t_last_replan = state.t
-            sec["replan"] += time.perf_counter() - t0
+            sec["replan"] += self._cost_clock() - t0
 
     def evasion(self, model, q, t: float, p_here: float) -> np.ndarray | None:
         """An evasive move ``[q, q_e]``: of ``evade_candidates`` straight moves to configurations
@@ -693,17 +703,17 @@ class ReplanningLoop:
         return bool(np.max(np.abs(np.asarray(q) - self.goal)) <= tol)
 
     def _check_and_replan(self, t, state: RobotState, rec: CycleRecord, sec: dict):
-        t0 = time.perf_counter()
+        t0 = self._cost_clock()
         _, model = self.handle.view(t)
         plan = self.plan_ref
         rem = np.atleast_2d(np.asarray(state.remaining, dtype=float))
         if plan is None or plan.hold or len(rem) < 2:
-            sec["check"] += time.perf_counter() - t0
+            sec["check"] += self._cost_clock() - t0
             rec.replanned = self.tick_replan(state, "no plan", sec)
             return
         risk, _, _ = self.path_risk(model, rem, t)
         rec.risk = risk
-        sec["check"] += time.perf_counter() - t0
+        sec["check"] += self._cost_clock() - t0
         if risk > self.s.p_max:
             rec.replanned = self.tick_replan(state, "risk", sec)
         elif self.s.replan_period > 0 and t - self.t_last_replan >= self.s.replan_period - 1e-9:
