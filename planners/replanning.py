@@ -56,6 +56,7 @@ ESCAPES = ("evade", "plan")
 SIMPLIFY_SHARE = 0.1          # of a cycle period for OMPL's path simplification (it runs to its limit)
 MIN_ATTEMPT = 0.005           # s: a planning attempt with less of the cycle's budget left is not started
 INITIAL_PLAN_TIME = 1.0       # s: the first plan, made before the robot moves (not charged)
+CYCLE_SHARE = 0.7             # of a period: a cycle's planning stops this long after the cycle began
 EVADE_MAX_STATES = 2048       # states per evasion move set at the full count; planar arms need <= 1024
 EVADE_COARSE_STATES = 8       # states per move when ranking every candidate
 EVADE_REFINE = 4              # best-ranked candidates judged at the full count
@@ -346,6 +347,7 @@ class ReplanningLoop:
         self.t_last_replan = -np.inf
         self._plan_deadline = 0.0                # _cost_clock time the current cycle's planning ends
         self._budget = 0.0                       # planning seconds of the current call
+        self._cycle_end = np.inf                 # _cost_clock time by which a cycle's planning stops
         self.train_seconds = 0.0
         self._prior_precision = s.prior_precision   # None: estimated by the evidence on the first fit
         self._n_posterior_fits = 0
@@ -577,6 +579,9 @@ class ReplanningLoop:
         t0 = self._cost_clock()
         self._budget = self.plan_time if budget is None else float(budget)
         self._plan_deadline = self._cost_clock() + self._budget
+        if budget is None and self.s.plan_budget == "cycle":
+            # the whole cycle has a deadline: planning gets what the update and the check left of it
+            self._plan_deadline = min(self._plan_deadline, self._cycle_end)
         try:
             snap, model = self.handle.view(self.clock())
             q = np.asarray(state.q, dtype=float)
@@ -674,6 +679,7 @@ class ReplanningLoop:
         failure inside the cycle: it is logged and recorded (``ok=False``)."""
         with self._tick_lock:
             self._sim_now = float(t)
+            self._cycle_end = self._cost_clock() + CYCLE_SHARE * self.period   # planning stops by then
             sec = dict.fromkeys(STAGES, 0.0)
             rec = CycleRecord(t=float(t), ok=True, seconds=sec)
             self.n_cycles += 1

@@ -72,8 +72,8 @@ def print_summary(res) -> None:
     print(f"  per cycle      {s.cycle_ms_mean:.1f} ms mean, {s.cycle_ms_p95:.1f} ms p95, {s.cycle_ms_max:.1f} ms max "
           f"(charged); {s.deadline_misses} deadline misses; real-time factor {s.realtime_factor:.2f}")
     if s.mode == "realtime":
-        print(f"  wall clock     {s.cycle_wall_ms_mean:.1f} ms per cycle on this machine as it was; stages "
-              f"(wall): model update {s.update_ms_mean:.1f} ms")
+        print(f"  wall clock     {s.cycle_wall_ms_mean:.1f} ms per cycle on this machine as it was (other "
+              f"processes' load included); model update {s.update_ms_mean:.1f} ms per cycle ({s.charge} time)")
     print(f"  planning       {s.plan_ms_mean:.1f} ms mean, {s.plan_ms_max:.1f} ms max; initial training "
           f"{s.train_seconds:.2f} s")
     total = sum(res.stage_seconds.values()) or 1.0
