@@ -89,6 +89,7 @@ class SetpointMotion(Motion):
 
     kind = "setpoint"
     CHUNK = 2000  # fine steps simulated per extension
+    MAX_STEPS = 2_000_000  # fine steps simulated at most (1e4 s at the default step): a query beyond is an error
 
     def __init__(self, pose0, speed=0.0, heading=None, altitude=None, time_constant=0.5,
                  speed_noise=0.0, heading_noise=0.0, altitude_noise=0.0, changes=(),
@@ -127,6 +128,11 @@ class SetpointMotion(Motion):
                 s[2] = c["altitude"]
 
     def _extend(self, k_needed: int) -> None:
+        if k_needed > self.MAX_STEPS:
+            from .errors import InputError
+
+            raise InputError(f"t: {k_needed * self.step:.6g} s is beyond the {self.MAX_STEPS * self.step:.6g} s a "
+                             f"setpoint motion simulates (step {self.step} s)")
         h, a = self.step, np.exp(-self.step / self.time_constant)
         lo, hi = self.speed_limits
         while len(self._states) <= k_needed:
@@ -162,6 +168,8 @@ class SetpointMotion(Motion):
         """True model state ``[r_rho, r_psi, r_z, y_rho, y_psi, z, x, y]`` at time ``t`` (eq. 14)."""
         t = max(float(t), 0.0)
         u = t / self.step
+        if not u <= self.MAX_STEPS:            # also NaN / inf
+            self._extend(self.MAX_STEPS + 1)   # raises, naming the limit
         k = int(np.floor(u))
         self._extend(k + 1)
         f = u - k

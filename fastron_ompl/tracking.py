@@ -373,7 +373,7 @@ class _Track:
         self.updates = 0
         self._t_seen: float | None = None     # time of the last accepted observation (or of the start)
         self._last_seen = None                # (t, observation-like vector) answered while lost
-        self._t_lost: float | None = None     # when the track was lost (time cannot go back before it)
+        self._t_last: float | None = None     # time of the last step (time cannot go back before it)
 
     _can_use_heading = True
 
@@ -407,7 +407,7 @@ class _Track:
             raise InputError(f"{self.name}: observation.t: non-finite time {t}")
         if abs(t) > MAX_TIME:
             raise InputError(f"{self.name}: observation.t: {t} s is outside [-{MAX_TIME:g}, {MAX_TIME:g}] s")
-        last = self.t if self.initialized else (self._buffer[-1][0] if self._buffer else self._t_lost)
+        last = self._t_last          # every step so far, missing frames and unstarted tracks included
         if last is not None and t < last - 1e-12:
             raise InputError(f"{self.name}: observation.t: {t} is before the track's time {last}")
         if z is None:
@@ -440,6 +440,7 @@ class _Track:
         it was gated out, ``None`` if there was nothing to fuse (missing, or track not started).
         """
         t, z = self._check(t, z)
+        self._t_last = t
         if self.initialized and t - self._t_seen > MAX_COAST:
             self._lose(t)                     # a long gap: re-initialise rather than coast through it
         if not self.initialized:
@@ -487,7 +488,6 @@ class _Track:
         t_seen = self._t_seen if self._t_seen is not None else self.t
         self._last_seen = (float(t_seen), m[:self.obs_dim].copy())
         self.initialized = False
-        self._t_lost = t
         self.restarts.append(t)
         self._buffer = []
         self._rejections_in_a_row = 0
