@@ -515,7 +515,8 @@ def mutate_file(case, raw: bytes, rng) -> tuple[bytes, str]:
         data["meta"] = np.frombuffer(_pick(rng, [b"{", b"{'a': 1}", b"\xff\xfe", b"", b"[1, 2"]), dtype=np.uint8)
         meta = None
     elif cls == "json-list":
-        meta = _pick(rng, [[1, 2], "x", 3, None])
+        data["meta"] = np.frombuffer(json.dumps(_pick(rng, [[1, 2], "x", 3, None])).encode(), dtype=np.uint8)
+        meta = None
     elif cls == "deep-json":
         d = int(rng.integers(1000, 100000))
         data["meta"] = np.frombuffer(b"[" * d + b"]" * d, dtype=np.uint8)
@@ -972,8 +973,19 @@ def run_tracker(case, ctx) -> tuple[bool, str]:
             x, P = tr.x, tr.P
             if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P))):
                 return False, f"op {k} {op}: non-finite filter state"
-            if not np.allclose(P, P.T, rtol=1e-6, atol=1e-12) or np.linalg.eigvalsh(0.5 * (P + P.T)).min() <= 0:
-                return False, f"op {k} {op}: covariance not symmetric positive definite"
+            # numerically positive definite: the Cholesky factor the sigma points need exists (an
+            # eigenvalue within rounding of 0 next to 1e10 is not a failure)
+            asym = float(np.max(np.abs(P - P.T))) / max(float(np.max(np.abs(P))), 1e-300)
+            w = np.linalg.eigvalsh(0.5 * (P + P.T))
+            try:
+                np.linalg.cholesky(P)
+                np.linalg.cholesky(P.T)
+                chol = True
+            except np.linalg.LinAlgError:
+                chol = False
+            if asym > 1e-6 or not chol or w.min() < -1e-12 * w.max():
+                return False, (f"op {k} {op}: covariance not symmetric positive definite (relative asymmetry "
+                               f"{asym:.2g}, eigenvalues {w.min():.3g} .. {w.max():.3g})")
     return True, ""
 
 
