@@ -168,7 +168,7 @@ def relative_motion(world, t_obs: float, lead: float, h: float):
 def path_times(robot, Q, speed: float = 1.0) -> np.ndarray:
     """Arrival times (from 0) at the waypoints of ``Q`` (M, nq) when every segment is run with all
     joints synchronised and the slowest at ``speed`` times its velocity limit."""
-    Q = as_batch(Q, None, "Q")   # width: each model checks its own
+    Q = robot.check_q(Q, "Q", check_limits=False)
     vmax = robot.speed_limits(speed)
     if len(Q) < 2:
         return np.zeros(len(Q))
@@ -181,7 +181,7 @@ def timed_dense_path(robot, Q, step: float, t0: float, speed: float = 1.0) -> tu
     robot is at each, starting at ``Q[0]`` at ``t0``."""
     from fastron_ompl.ompl_adapters import dense_path
 
-    Q = as_batch(Q, None, "Q")   # width: each model checks its own
+    Q = robot.check_q(Q, "Q", check_limits=False)
     if len(Q) < 2:
         return Q.copy(), np.full(len(Q), float(t0))
     D = dense_path(Q, step)
