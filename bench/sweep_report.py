@@ -20,14 +20,14 @@ from planners.sweep import format_table, plot_summary, read_rows, summarise  # n
 
 
 def checks_table(summary) -> str:
-    lines = ["| variant | p_max | episodes | collision upper 95 % | <= p_max? | success [95% CI] | >= 90 %? |",
-             "|---|---|---|---|---|---|---|"]
+    lines = ["| scene | variant | p_max | episodes | collision upper 95 % | <= p_max? | success [95% CI] | >= 90 %? |",
+             "|---|---|---|---|---|---|---|---|"]
     for s in summary:
         hi = s["collision_ci"][1]
         slo, shi = s["success_ci"]
         ok_c = "yes" if hi <= s["p_max"] else "no"
         ok_s = "yes" if slo >= 0.9 else ("no" if shi < 0.9 else "open")
-        lines.append(f"| {s['variant']} | {s['p_max']:g} | {s['n']} | {hi:.3f} | {ok_c} | "
+        lines.append(f"| {s['scene']} | {s['variant']} | {s['p_max']:g} | {s['n']} | {hi:.3f} | {ok_c} | "
                      f"{s['success_rate']:.3f} [{slo:.3f}, {shi:.3f}] | {ok_s} |")
     return "\n".join(lines)
 
@@ -37,6 +37,7 @@ def main(argv=None) -> int:
     p.add_argument("--csv", default=str(ROOT / "bench" / "results" / "sweep.csv"))
     p.add_argument("--plot", default=str(ROOT / "bench" / "results" / "sweep.png"))
     p.add_argument("--p-max", default=None, help="only these thresholds (comma-separated)")
+    p.add_argument("--json", default=None, help="also write the summary (one row per cell) as JSON here")
     a = p.parse_args(argv)
     rows = [r for r in read_rows(a.csv) if not r.get("error")]
     if a.p_max:
@@ -50,6 +51,13 @@ def main(argv=None) -> int:
     print(checks_table(summary))
     if a.plot:
         print(f"\nwrote {plot_summary(summary, a.plot)}")
+    if a.json:
+        import json
+        import os
+        import time
+        Path(a.json).write_text(json.dumps({"csv": str(a.csv), "date": time.strftime("%Y-%m-%d %H:%M"),
+                                            "load": os.getloadavg(), "cells": summary}, indent=1, default=float))
+        print(f"wrote {a.json}")
     return 0
 
 
