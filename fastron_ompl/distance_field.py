@@ -224,6 +224,25 @@ def _box_lower_bound(c, half, T, x, y, z):
     return math.sqrt(qx * qx + qy * qy + qz * qz)
 
 
+def _to_table(inst_int, inst_f, c, half, off, rej_R, rej_f, i, px, py, pz, reach):
+    """World point ``p`` (a ball or a link's sphere of ``reach``) in instance ``i``'s table frame:
+    ``(x, y, z, lb)`` with ``lb`` a lower bound of its signed distance, or ``lb = inf`` when the
+    instance's rejection sphere (world frame) already rules it out."""
+    ex, ey, ez = px - inst_f[i, 29], py - inst_f[i, 30], pz - inst_f[i, 31]
+    rb = rej_R[i] + reach * rej_f[i]
+    if ex * ex + ey * ey + ez * ez > rb * rb:
+        return 0.0, 0.0, 0.0, np.inf
+    dx, dy, dz = px - inst_f[i, 9], py - inst_f[i, 10], pz - inst_f[i, 11]
+    x = inst_f[i, 0] * dx + inst_f[i, 1] * dy + inst_f[i, 2] * dz
+    y = inst_f[i, 3] * dx + inst_f[i, 4] * dy + inst_f[i, 5] * dz
+    z = inst_f[i, 6] * dx + inst_f[i, 7] * dy + inst_f[i, 8] * dz
+    T = inst_int[i, 1]
+    lb = _box_lower_bound(c, half, T, x, y, z)
+    if lb > 0.0:
+        lb += off[T]              # outside the grid: the table's own lower bound
+    return x, y, z, lb
+
+
 def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offsets, radii,
                       link_ptr, link_c, link_r, inst_int, inst_f, vals, ptr, lo, shape, h, c, half, off, margin, n_groups,
                       timed, times, stop_above, z_skip, out):
@@ -277,19 +296,11 @@ def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offse
                     continue
                 if m[inst_int[i, 0]] >= 1.0:
                     continue
-                ex, ey, ez = lx - inst_f[i, 29], ly - inst_f[i, 30], lz - inst_f[i, 31]
-                rb = rej_R[i] + (link_r[L] + margin) * rej_f[i]
-                if ex * ex + ey * ey + ez * ez > rb * rb:
-                    continue
                 # the link's sphere against the table's box, in the table's frame
-                T = inst_int[i, 1]
-                dx, dy, dz = lx - inst_f[i, 9], ly - inst_f[i, 10], lz - inst_f[i, 11]
-                x = inst_f[i, 0] * dx + inst_f[i, 1] * dy + inst_f[i, 2] * dz
-                y = inst_f[i, 3] * dx + inst_f[i, 4] * dy + inst_f[i, 5] * dz
-                z = inst_f[i, 6] * dx + inst_f[i, 7] * dy + inst_f[i, 8] * dz
-                lb = _box_lower_bound(c, half, T, x, y, z)
-                if lb > 0.0:
-                    lb += off[T]
+                x, y, z, lb = _to_table(inst_int, inst_f, c, half, off, rej_R, rej_f, i, lx, ly, lz,
+                                        link_r[L] + margin)
+                if lb == np.inf:
+                    continue
                 lever = math.sqrt(x * x + y * y + z * z) + link_r[L]
                 if lb - link_r[L] - margin > rej_a[i] + rej_k[i] * lever:
                     continue
@@ -308,19 +319,10 @@ def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offse
                     g = inst_int[i, 0]
                     if m[g] >= 1.0:
                         continue
-                    # bounding sphere of the table's box (world frame) grown by the rejection radius
-                    ex, ey, ez = px - inst_f[i, 29], py - inst_f[i, 30], pz - inst_f[i, 31]
-                    rb = rej_R[i] + reach * rej_f[i]
-                    if ex * ex + ey * ey + ez * ez > rb * rb:
+                    x, y, z, lb = _to_table(inst_int, inst_f, c, half, off, rej_R, rej_f, i, px, py, pz, reach)
+                    if lb == np.inf:
                         continue
                     T = inst_int[i, 1]
-                    dx, dy, dz = px - inst_f[i, 9], py - inst_f[i, 10], pz - inst_f[i, 11]
-                    x = inst_f[i, 0] * dx + inst_f[i, 1] * dy + inst_f[i, 2] * dz
-                    y = inst_f[i, 3] * dx + inst_f[i, 4] * dy + inst_f[i, 5] * dz
-                    z = inst_f[i, 6] * dx + inst_f[i, 7] * dy + inst_f[i, 8] * dz
-                    lb = _box_lower_bound(c, half, T, x, y, z)
-                    if lb > 0.0:
-                        lb += off[T]              # outside the grid: the table's own lower bound
                     certain = inst_int[i, 2] == 1
                     if certain:
                         if lb > reach:
@@ -373,6 +375,7 @@ if _nb is not None:
     _sdf_at = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_sdf_at)
     _box_sdf = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_box_sdf)
     _box_lower_bound = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_box_lower_bound)
+    _to_table = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_to_table)
     field_probability = _nb.njit(fastmath=True, cache=True, nogil=True)(field_probability)
 
 
