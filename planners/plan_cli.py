@@ -38,6 +38,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="load the model from this .npz if it exists, else train and save it there")
     parser.add_argument("--no-repair", action="store_true", help="verify the path but do not repair it")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("--path-risk", type=float, default=None, dest="path_risk",
+                        help="chance constraint: return a path whose bound on P(any collision along it) is <= "
+                             "this, or report that none was found (fastron_ompl.path_risk)")
+    parser.add_argument("--risk-weight", type=float, default=None, dest="risk_weight",
+                        help="optimise length + this x motion risk (RRTstar, BITstar, ...; not the PRM family)")
     parser.add_argument("--model", default="fastron", choices=("fastron", "probabilistic", "gp"),
                         help="collision model behind the checker: the Fastron's 0/1 answer, its Laplace weight "
                              "posterior, or a GP over signed distance (default fastron)")
@@ -117,7 +122,8 @@ def run(args) -> int:
     t_model = time.perf_counter() - t0
     res = plan(robot, model, scene.start, scene.goal, planner=name, p_max=args.p_max, time_limit=args.time,
                seed=args.seed, resolution=args.resolution or DEFAULT_RESOLUTION, gt_checker=gt,
-               repair=not args.no_repair)
+               repair=not args.no_repair, path_risk=getattr(args, "path_risk", None),
+               risk_weight=getattr(args, "risk_weight", None))
     first = res.first_verification
     if not res.solved:
         verdict = "not verified (no exact solution)"
@@ -135,6 +141,12 @@ def run(args) -> int:
           f"repair {res.repair_time * 1e3:.1f} ms")
     if res.solved:
         print(f"path       {len(res.path)} waypoints, length {res.path_length:.3f}")
+    if res.risk is not None:
+        print(f"path risk  bound {res.risk.bound:.4g} (union {res.risk.union:.4g}, chain {res.risk.chain:.4g}, "
+              f"largest state {res.risk.max_state:.4g}) over {res.risk.n_states} states, per-state threshold "
+              f"{res.risk_p_max:.4g}")
+    elif getattr(args, "path_risk", None) is not None:
+        print(f"path risk  {res.status}")
     print(f"checks     model {res.model_checks} states in {res.model_calls} calls; ground truth {res.gt_checks} "
           f"(verification + repair)" + (f", {n_train} for training" if n_train else ""))
     if first is not None:
@@ -144,9 +156,11 @@ def run(args) -> int:
         print(f"verified   {verdict}")
     if args.out:
         out = res.to_json(robot=robot, scene=scene)
-        out.update({"p_max": args.p_max, "seed": args.seed, "model": {"type": type(model).__name__,
+        out.update({"p_max": args.p_max, "seed": args.seed, "path_risk_budget": getattr(args, "path_risk", None),
+                    "risk_weight": getattr(args, "risk_weight", None), "model": {"type": type(model).__name__,
                     "support_points": model_size(model), "source": source}})
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(json.dumps(out, indent=1))
         print(f"wrote      {args.out}")
-    return 0 if (res.solved and res.verified) else 1
+    risk_ok = res.risk is None or res.risk.bound <= args.path_risk   # repairs can add risk
+    return 0 if (res.solved and res.verified and risk_ok) else 1

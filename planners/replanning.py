@@ -53,6 +53,7 @@ FIELD_VARIANTS = ("workspace", "exact")   # tracked distance fields (no C-space 
 MODEL_KINDS = ("auto", "probabilistic", "fastron")
 SPACETIME = ("max", "timed")
 ESCAPES = ("evade", "plan")
+RISK_RULES = ("state", "path")   # remaining path judged by its largest P, or by its path-risk bound
 SIMPLIFY_SHARE = 0.1          # of a cycle period for OMPL's path simplification (it runs to its limit)
 MIN_ATTEMPT = 0.005           # s: a planning attempt with less of the cycle's budget left is not started
 EVADE_MAX_STATES = 2048       # states judged per evasion (one batched call); planar arms need <= 1024
@@ -199,6 +200,10 @@ class LoopSettings:
     notes; ``evade_time=0``: hold); ``escape``: 'evade' first (default) or 'plan' first (a relaxed
     plan to the goal; the order before 2026-12-16: on ``planar_4dof_crossing``, whose model is
     softer, such plans led through states at P ~ 0.2 into the box).
+    ``risk_rule``: the remaining path is held to ``p_max`` by its largest P(collision) ('state') or
+    to ``path_risk`` by its path-risk bound ('path': :mod:`fastron_ompl.path_risk`, min of the union
+    and chain bounds; new plans are then asked for ``plan(..., path_risk=path_risk)``); the robot's
+    own state and evasion keep the per-state ``p_max``.
     """
 
     p_max: float = 0.05
@@ -224,11 +229,17 @@ class LoopSettings:
     evade_time: float = 0.5                   # s of motion an evasive step may take (0: hold instead)
     evade_candidates: int = 64                # straight moves tried per evasion (one batched model call)
     escape: str = "evade"                     # robot above p_max: 'evade' first, or 'plan' (relaxed) first
+    risk_rule: str = "state"                  # remaining-path check: 'state' (max P <= p_max) or 'path' (bound)
+    path_risk: float = 0.05                   # 'path': the remaining path's risk bound must stay <= this
 
     def __post_init__(self):
         self.p_max = check_p_max(self.p_max)
+        from fastron_ompl.path_risk import check_risk
+
+        self.path_risk = check_risk(self.path_risk)
         for name, allowed in (("variant", VARIANTS), ("model", MODEL_KINDS), ("spacetime", SPACETIME),
-                              ("escape", ESCAPES), ("plan_budget", ("cycle", "attempt"))):
+                              ("escape", ESCAPES), ("plan_budget", ("cycle", "attempt")),
+                              ("risk_rule", RISK_RULES)):
             if getattr(self, name) not in allowed:
                 raise InputError(f"{name}: expected one of {allowed}, got {getattr(self, name)!r}")
         if int(self.evade_candidates) < 1:
@@ -502,10 +513,23 @@ class ReplanningLoop:
         return self._publish(frozen, t, t + self.period, self.period, sec)
 
     def path_risk(self, model, Q, t: float) -> tuple[float, np.ndarray, np.ndarray]:
-        """``(risk, dense states, their probabilities)`` of the path ``Q`` started at ``t``."""
+        """``(risk, dense states, their probabilities)`` of the path ``Q`` started at ``t``: the
+        largest P(collision) along it, or with ``risk_rule='path'`` its path-risk bound
+        (:func:`fastron_ompl.path_risk.path_risk_bound`, judged as :meth:`_judge` does)."""
         D, times = timed_dense_path(self.robot, Q, self.step_len, t, self.s.speed)
+        if self.s.risk_rule == "path" and len(D):
+            from fastron_ompl.path_risk import chain_bound, group_probabilities, union_bound
+
+            timed = self.s.spacetime == "timed" and hasattr(model, "probability_at")
+            P, W = group_probabilities(model, D, times if timed else None)
+            return min(union_bound(P), chain_bound(P, W)), D, 1.0 - np.prod(1.0 - P, axis=0)
         p = self._judge(model, D, times)
         return (float(p.max()) if len(p) else 0.0), D, p
+
+    @property
+    def risk_limit(self) -> float:
+        """What :meth:`path_risk` of the remaining path is held to: ``p_max`` or ``path_risk``."""
+        return self.s.path_risk if self.s.risk_rule == "path" else self.s.p_max
 
     def _judge(self, model, D, times) -> np.ndarray:
         """P(collision) of states ``D`` the robot reaches at ``times``: at those times
@@ -537,7 +561,8 @@ class ReplanningLoop:
             return None
         res = plan(self.robot, model, q, self.goal, planner=self.s.planner, p_max=p_max,
                    time_limit=left, seed=seed, resolution=self.s.check_resolution,
-                   simplify_limit=None if self.s.plan_budget == "attempt" else SIMPLIFY_SHARE * self.period)
+                   simplify_limit=None if self.s.plan_budget == "attempt" else SIMPLIFY_SHARE * self.period,
+                   path_risk=self.s.path_risk if self.s.risk_rule == "path" and p_max <= self.s.p_max else None)
         return res.path if res.solved and len(res.path) >= 2 else None
 
     def tick_replan(self, state: RobotState, reason: str, sec: dict, current_duration: float = np.inf) -> str:
@@ -569,7 +594,7 @@ class ReplanningLoop:
                     P = self._plan(now_model, q, seed + 1)
                     if P is not None:
                         r, _, _ = self.path_risk(model if self.s.spacetime == "timed" else now_model, P, state.t)
-                        if r > self.s.p_max:
+                        if r > self.risk_limit:
                             P = None
             if P is not None and reason == "periodic" and \
                     path_times(self.robot, P, self.s.speed)[-1] >= current_duration - 1e-6:
@@ -675,7 +700,7 @@ class ReplanningLoop:
         risk, _, _ = self.path_risk(model, rem, t)
         rec.risk = risk
         sec["check"] += time.perf_counter() - t0
-        if risk > self.s.p_max:
+        if risk > self.risk_limit:
             rec.replanned = self.tick_replan(state, "risk", sec)
         elif self.s.replan_period > 0 and t - self.t_last_replan >= self.s.replan_period - 1e-9:
             rec.replanned = self.tick_replan(state, "periodic", sec,

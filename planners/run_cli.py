@@ -45,13 +45,19 @@ def add_arguments(p) -> None:
                             "real time, each cycle's compute time passes on the simulated clock")
     clock.add_argument("--wall", action="store_const", const="wall", dest="mode",
                        help="run the loop in its background thread against the wall clock")
+    p.add_argument("--risk-rule", choices=("state", "path"), default="state", dest="risk_rule",
+                   help="remaining-path check: 'state' (largest P <= --p-max, default) or 'path' "
+                        "(path-risk bound <= --path-risk)")
+    p.add_argument("--path-risk", type=float, default=0.05, dest="path_risk",
+                   help="path-risk budget of --risk-rule path (default 0.05)")
     p.add_argument("-v", "--verbose", action="store_true", help="log failed cycles")
 
 
 def settings_from_args(args) -> LoopSettings:
     return LoopSettings(p_max=args.p_max, rate=args.rate, variant=args.variant, model=args.model,
                         horizon=args.horizon, spacetime=args.spacetime, planner=args.planner,
-                        plan_time=args.plan_time, speed=args.speed)
+                        plan_time=args.plan_time, speed=args.speed,
+                        risk_rule=getattr(args, "risk_rule", "state"), path_risk=getattr(args, "path_risk", 0.05))
 
 
 def print_summary(res) -> None:

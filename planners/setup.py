@@ -163,6 +163,9 @@ class PlanResult:
     first_verification: Verification | None  # before repair
     repairs: list = field(default_factory=list)
     repair_time: float = 0.0
+    risk: object = None                 # fastron_ompl.path_risk.PathRisk of the path (with path_risk)
+    risk_p_max: float | None = None     # the per-state threshold that gave it
+    risk_rounds: list = field(default_factory=list)   # [(per-state threshold, bound or None)] tried
 
     @property
     def repaired(self) -> bool:
@@ -188,6 +191,11 @@ class PlanResult:
                          "solved": r.solved, "time": r.time} for r in self.repairs],
             "path": self.path.tolist(),
         }
+        if self.risk is not None or self.risk_rounds:
+            out["path_risk"] = None if self.risk is None else {
+                "bound": self.risk.bound, "union": self.risk.union, "chain": self.risk.chain,
+                "max_state": self.risk.max_state, "n_states": self.risk.n_states, "p_max": self.risk_p_max}
+            out["risk_rounds"] = [{"p_max": p, "bound": b} for p, b in self.risk_rounds]
         if robot is not None:
             out["joint_names"] = list(robot.joint_names)
         if scene is not None:
@@ -200,12 +208,16 @@ class PlanResult:
 # ---------------------------------------------------------------------- set-up and solve
 
 def make_setup(robot, model, start, goal, p_max: float = 0.05, resolution: float = DEFAULT_RESOLUTION,
-               planner: str = "RRTConnect", planner_range: float | None = None, batched_motion: bool = True):
+               planner: str = "RRTConnect", planner_range: float | None = None, batched_motion: bool = True,
+               risk_weight: float | None = None):
     """``(SimpleSetup, checker, validator)`` for ``model`` with the adapters plugged in.
 
     With ``batched_motion=False`` OMPL's own ``DiscreteMotionValidator`` checks motions state by
     state through the Python checker (the baseline of the benchmarks); ``validator`` is then None.
-    Call it inside a function and drop the objects when done (see the module notes on leaks).
+    With ``risk_weight`` the optimisation objective is
+    :class:`~fastron_ompl.path_risk.RiskAwareObjective` (length + weight x motion risk; optimising
+    planners use it, the others ignore it). Call it inside a function and drop the objects when
+    done (see the module notes on leaks).
     """
     p_max = check_p_max(p_max)
     start = check_config(robot, start, "start")
@@ -222,6 +234,10 @@ def make_setup(robot, model, start, goal, p_max: float = 0.05, resolution: float
         validator = BatchedMotionValidator(si, model, p_max=p_max)
         si.setMotionValidator(validator)
     si.setStateValidityCheckingResolution(float(resolution))
+    if risk_weight is not None:
+        from fastron_ompl.path_risk import RiskAwareObjective
+
+        ss.setOptimizationObjective(RiskAwareObjective(si, model, weight=risk_weight, resolution=resolution))
     ss.setStartAndGoalStates(array_to_state(space, start), array_to_state(space, goal))
     pl = make_planner(planner, si)
     if planner_range is not None and hasattr(pl, "setRange"):
@@ -258,8 +274,21 @@ def solve_setup(ss, time_limit: float, simplify: bool = True,
 def plan(robot, model, start, goal, *, planner: str = "RRTConnect", p_max: float = 0.05, time_limit: float = 5.0,
          seed: int = 0, resolution: float = DEFAULT_RESOLUTION, simplify: bool = True, gt_checker=None,
          verify_factor: int = DEFAULT_VERIFY_FACTOR, repair: bool = True, repair_time: float | None = None,
-         max_repair_rounds: int = 3, batched_motion: bool = True, simplify_limit: float | None = None) -> PlanResult:
+         max_repair_rounds: int = 3, batched_motion: bool = True, simplify_limit: float | None = None,
+         path_risk: float | None = None, risk_weight: float | None = None, risk_rounds: int = 5) -> PlanResult:
     """Plan from ``start`` to ``goal`` with ``model`` behind the OMPL adapters.
+
+    **Path risk** (:mod:`fastron_ompl.path_risk`). With ``path_risk`` (a probability Delta) the
+    returned path's bound on P(any collision along it) -- ``min`` of the union and chain bounds over
+    the states the motion validator checks, judged by ``model.collision_probability`` -- is at most
+    Delta, or the result is unsolved and its status says none was found. Risk allocation: uniform
+    per state and tightened on failure -- round 1 plans with the per-state threshold
+    ``min(p_max, Delta)`` (necessary: the bound is at least the largest state's probability); a path
+    whose bound B exceeds Delta sends the next round to ``p * min(0.5, 0.8 Delta / B)``; up to
+    ``risk_rounds`` rounds share ``time_limit`` (an optimising planner gets an equal share of what is
+    left per round). ``risk_weight`` (lambda): optimise length + lambda x risk per motion
+    (:class:`~fastron_ompl.path_risk.RiskAwareObjective`) with an optimising planner (RRTstar,
+    BITstar, ...; the PRM family hangs on a Python objective in ompl 2.0.1 and is refused).
 
     With ``gt_checker`` (a :class:`~fastron_ompl.collision.GroundTruthChecker`) the returned path is
     verified at ``resolution / verify_factor`` and, if ``repair``, its invalid stretches are
@@ -273,21 +302,17 @@ def plan(robot, model, start, goal, *, planner: str = "RRTConnect", p_max: float
         raise InputError(f"time: expected a positive planning time in seconds, got {time_limit!r}")
     if int(verify_factor) < 1:
         raise InputError(f"verify_factor: expected an integer >= 1, got {verify_factor!r}")
-    seed_ompl(seed)
-    ss, checker, validator = make_setup(robot, model, start, goal, p_max=p_max, resolution=resolution, planner=name,
-                                        batched_motion=batched_motion)
-    status, exact, t_solve, t_simp = solve_setup(ss, time_limit, simplify=simplify, simplify_limit=simplify_limit)
-    Q = path_to_array(ss.getSolutionPath(), robot.nq) if exact else np.zeros((0, robot.nq))
-    if validator is None:  # DiscreteMotionValidator: every state went through isValid
-        checks, calls = checker.n_calls, checker.n_calls
-        motions = int(ss.getSpaceInformation().getMotionValidator().getCheckedMotionCount())
+    if risk_weight is not None and name in PYTHON_OBJECTIVE_HANGS:
+        raise InputError(f"risk_weight: {name} hangs with a Python optimisation objective in ompl 2.0.1; "
+                         f"use RRTstar or BITstar")
+    if path_risk is None:
+        result = _solve(robot, model, start, goal, name, p_max, time_limit, seed, resolution, simplify,
+                        batched_motion, simplify_limit, risk_weight)
     else:
-        checks, calls = checker.n_calls + validator.n_states, checker.n_calls + validator.n_model_calls
-        motions = validator.n_motions
-    result = PlanResult(planner=name, status=status, solved=exact, solve_time=t_solve, simplify_time=t_simp,
-                        path=Q, path_length=path_length(Q), model_checks=checks, model_calls=calls,
-                        motions=motions, gt_checks=0, verification=None, first_verification=None)
-    del ss, checker, validator
+        result = _solve_within_risk(robot, model, start, goal, name, p_max, time_limit, seed, resolution, simplify,
+                                    batched_motion, simplify_limit, risk_weight, path_risk, risk_rounds)
+    exact = result.solved
+    Q = result.path
     if gt_checker is None or not exact:
         return result
     n0 = gt_checker.n_checks
@@ -322,10 +347,88 @@ def plan(robot, model, start, goal, *, planner: str = "RRTConnect", p_max: float
             Q, ver = local_repairs(piece, verify_path(gt_checker, piece, step), seed + 2000)
     result.repair_time = time.perf_counter() - t0
     result.verification = ver
+    if path_risk is not None and result.repairs:   # repaired stretches come from the ground truth: re-judge
+        result.risk = _risk_of(model, Q, resolution, robot)
     result.path = Q
     result.path_length = path_length(Q)
     result.gt_checks = gt_checker.n_checks - n0
     return result
+
+
+PYTHON_OBJECTIVE_HANGS = ("PRM", "PRMstar")   # measured in ompl 2.0.1: solve() never returns
+
+
+def _solve(robot, model, start, goal, name, p_max, time_limit, seed, resolution, simplify, batched_motion,
+           simplify_limit, risk_weight) -> PlanResult:
+    """One set-up and solve (no verification)."""
+    seed_ompl(seed)
+    ss, checker, validator = make_setup(robot, model, start, goal, p_max=p_max, resolution=resolution, planner=name,
+                                        batched_motion=batched_motion, risk_weight=risk_weight)
+    status, exact, t_solve, t_simp = solve_setup(ss, time_limit, simplify=simplify, simplify_limit=simplify_limit)
+    Q = path_to_array(ss.getSolutionPath(), robot.nq) if exact else np.zeros((0, robot.nq))
+    if validator is None:  # DiscreteMotionValidator: every state went through isValid
+        checks, calls = checker.n_calls, checker.n_calls
+        motions = int(ss.getSpaceInformation().getMotionValidator().getCheckedMotionCount())
+    else:
+        checks, calls = checker.n_calls + validator.n_states, checker.n_calls + validator.n_model_calls
+        motions = validator.n_motions
+    del ss, checker, validator
+    return PlanResult(planner=name, status=status, solved=exact, solve_time=t_solve, simplify_time=t_simp,
+                      path=Q, path_length=path_length(Q), model_checks=checks, model_calls=calls,
+                      motions=motions, gt_checks=0, verification=None, first_verification=None)
+
+
+def _risk_of(model, Q, resolution, robot):
+    from fastron_ompl.path_risk import path_risk_bound
+
+    return path_risk_bound(model, Q, step=float(resolution) * max_extent(robot))
+
+
+def _solve_within_risk(robot, model, start, goal, name, p_max, time_limit, seed, resolution, simplify,
+                       batched_motion, simplify_limit, risk_weight, path_risk, risk_rounds) -> PlanResult:
+    """Rounds of :func:`_solve` with a tightening per-state threshold until a path's risk bound is
+    at most ``path_risk`` (see :func:`plan`)."""
+    from fastron_ompl.path_risk import check_risk
+
+    delta = check_risk(path_risk)
+    if int(risk_rounds) < 1:
+        raise InputError(f"risk_rounds: expected an integer >= 1, got {risk_rounds!r}")
+    p = min(check_p_max(p_max), delta)
+    anytime = PLANNERS[name][1]
+    deadline = time.perf_counter() + float(time_limit)
+    best, tried, total = None, [], None
+    for r in range(int(risk_rounds)):
+        left = deadline - time.perf_counter()
+        if left <= 1e-3:
+            break
+        res = _solve(robot, model, start, goal, name, p, left / (int(risk_rounds) - r) if anytime else left,
+                     seed + r, resolution, simplify, batched_motion, simplify_limit, risk_weight)
+        if total is None:
+            total = res
+        else:
+            for f in ("solve_time", "simplify_time", "model_checks", "model_calls", "motions"):
+                setattr(total, f, getattr(total, f) + getattr(res, f))
+        if not res.solved:
+            tried.append((p, None))
+            break                   # a tighter threshold cannot make an unsolved problem solvable
+        risk = _risk_of(model, res.path, resolution, robot)
+        tried.append((p, risk.bound))
+        if risk.bound <= delta:
+            best = (res, risk, p)
+            break
+        p *= min(0.5, 0.8 * delta / risk.bound)
+    total.risk_rounds = tried
+    if best is None:
+        bounds = [b for _, b in tried if b is not None]
+        total.solved = False
+        total.status = (f"no path with risk bound <= {delta:g} in {len(tried)} round(s)"
+                        + (f" (best {min(bounds):.3g})" if bounds else " (no solution)"))
+        total.path, total.path_length = np.zeros((0, robot.nq)), 0.0
+        return total
+    res, risk, p = best
+    total.status, total.solved, total.path, total.path_length = res.status, True, res.path, res.path_length
+    total.risk, total.risk_p_max = risk, p
+    return total
 
 
 # ---------------------------------------------------------------------- verification and repair
