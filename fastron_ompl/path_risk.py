@@ -291,6 +291,11 @@ class RiskAwareObjective(ob.OptimizationObjective):
     call, so the costs are positive (for distinct states) and add up along a path to an upper bound
     on its risk. ``motionCostHeuristic`` is the length (admissible: the risk term is >= 0).
 
+    No cost-to-go heuristic (measured, ompl 2.0.1): the bindings reach no Python ``costToGo``
+    override and do not convert a Python callable for ``setCostToGoHeuristic``, so BIT* runs
+    without one (its rejection sampler warns) and searches differently from how it does with OMPL's
+    own path-length objective; compare weights against ``weight=0`` (the same search, length only).
+
     Subclasses ``ob.OptimizationObjective`` directly (ompl 2.0.1 ignores Python
     ``StateCostIntegralObjective`` subclasses). Like the adapters it stores the state space, not
     ``si``. Counters: ``n_calls`` (motionCost calls), ``n_states`` (states evaluated).

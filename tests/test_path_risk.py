@@ -89,6 +89,39 @@ def test_a_path_under_path_risk_satisfies_it(planar):
     assert tiny.solved or "no path with risk bound <= 1e-12" in tiny.status
 
 
+class _TwoBoxes:
+    """The planar box at two places, independent (a model without per-obstacle parts: one group)."""
+
+    def __init__(self, a, b):
+        self.a, self.b = a, b
+
+    def collision_probability(self, Q):
+        return 1.0 - (1.0 - self.a.collision_probability(Q)) * (1.0 - self.b.collision_probability(Q))
+
+
+def test_the_risk_allocation_tightens_and_never_returns_a_path_above_the_budget(planar):
+    """Round 1 plans at the per-state threshold Delta; a path passing both boxes can carry a bound
+    above Delta, and the next round plans at a strictly lower threshold (RRTConnect's first
+    solution, no simplification: a seed is a run)."""
+    scene, robot, field, _, pm = planar
+    far = field.at([Instance(k, scene.obstacle_poses(9.0)[k], COV) for k in field.moving])
+    model = _TwoBoxes(pm, far)
+    step = 0.01 * max_extent(robot)
+    rounds = []
+    for seed in range(4):
+        res = plan(robot, model, scene.start, scene.goal, planner="RRTConnect", p_max=0.4, time_limit=2.0,
+                   seed=seed, path_risk=0.2, simplify=False)
+        ps = [p for p, _ in res.risk_rounds]
+        assert ps[0] == 0.2 and all(b < a for a, b in zip(ps, ps[1:]))
+        assert all(b is None or b > 0.2 for _, b in res.risk_rounds[:-1])     # only a failed round goes on
+        if res.solved:
+            assert path_risk_bound(model, res.path, step=step).bound <= 0.2
+        else:
+            assert res.status.startswith("no path with risk bound <= 0.2")
+        rounds.append(len(ps))
+    assert max(rounds) >= 2
+
+
 def _solve_with_weight(robot, pm, scene, planner, weight, seed=0, time_limit=1.0):
     seed_ompl(seed)
     ss, _, _ = make_setup(robot, pm, scene.start, scene.goal, p_max=0.4, planner=planner, risk_weight=weight)
