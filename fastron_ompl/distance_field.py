@@ -522,6 +522,17 @@ class PosedDistanceModel:
             return None
         return PosedDistanceModel(self.base, self._int[first], self._f[first], self._n_groups, self.t)
 
+    def parts(self) -> list:
+        """``[(group, model, windows)]`` per obstacle group present (0: the static map, then one per
+        moving obstacle): the snapshot with that group's instances alone and their time windows
+        ``(n, 2)`` (``t0, t1``) -- for per-obstacle path-risk bounds (:mod:`fastron_ompl.path_risk`)."""
+        out = []
+        for g in np.unique(self._int[:, 0]):
+            rows = np.flatnonzero(self._int[:, 0] == g)
+            out.append((int(g), PosedDistanceModel(self.base, self._int[rows], self._f[rows], self._n_groups, self.t),
+                        self._f[rows][:, 25:27].copy()))
+        return out
+
     def _run(self, Q, times, stop_above) -> np.ndarray:
         Q = np.ascontiguousarray(self.robot.check_q(Q, "Q", check_limits=False), dtype=np.float64)
         out = np.empty(len(Q))

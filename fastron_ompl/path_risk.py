@@ -94,25 +94,13 @@ class PathRisk:
 
 # ---------------------------------------------------------------------------- per-obstacle parts
 
-def _posed_parts(model):
-    """For a :class:`~fastron_ompl.distance_field.PosedDistanceModel`: ``[(group, rows)]``, one per
-    obstacle group present (0: the static map); None for any other model."""
-    rows = getattr(model, "_int", None)
-    if rows is None or not hasattr(model, "base") or not hasattr(model, "_f"):
-        return None
-    groups = np.unique(rows[:, 0])
-    return [(int(g), np.flatnonzero(rows[:, 0] == g)) for g in groups]
-
-
 def group_probabilities(model, Q, times=None) -> tuple[np.ndarray, np.ndarray]:
     """``(P, W)``, each (G, N): ``P[g, s]`` the probability that state ``Q[s]`` (at ``times[s]`` if
     given, else the model's ``collision_probability``: the maximum over its horizon) collides with
     obstacle group ``g``; ``W[g, s]`` the id of the time window (instance) that judged it (-1: none).
     Per obstacle for the tracked distance field, one group for any other model."""
-    from .distance_field import PosedDistanceModel
-
     _check_model(model)
-    parts = _posed_parts(model)
+    parts = model.parts() if callable(getattr(model, "parts", None)) else None
     timed = times is not None
     if timed:
         times = np.asarray(times, dtype=float).reshape(-1)
@@ -126,13 +114,11 @@ def group_probabilities(model, Q, times=None) -> tuple[np.ndarray, np.ndarray]:
         return p[None, :], np.zeros((1, len(p)), dtype=np.int64)
     P = np.zeros((len(parts), len(Q)))
     W = np.full((len(parts), len(Q)), -1, dtype=np.int64)
-    for j, (g, rows) in enumerate(parts):
-        sub = PosedDistanceModel(model.base, model._int[rows], model._f[rows], model._n_groups, model.t)
+    for j, (_, sub, win) in enumerate(parts):
         if timed:
             P[j] = sub.probability_at(Q, times)
-            t0, t1 = model._f[rows, 25], model._f[rows, 26]
-            inside = (times[None, :] >= t0[:, None]) & (times[None, :] < t1[:, None])      # (rows, N)
-            W[j] = np.where(inside.any(axis=0), rows[np.argmax(inside, axis=0)], -1)
+            inside = (times[None, :] >= win[:, :1]) & (times[None, :] < win[:, 1:])       # (instances, N)
+            W[j] = np.where(inside.any(axis=0), np.argmax(inside, axis=0), -1)
         else:
             P[j] = sub.collision_probability(Q)
             W[j] = 0          # the maximum over the horizon: one (union) event per state
@@ -246,7 +232,8 @@ def path_monte_carlo(field, instances, Q, times=None, n_samples: int = 1000, rng
             continue
         X = C[rows].reshape(-1, 3)
         d = shape_sdf(o.shape, o.dims, (X - T[:3, 3]) @ T[:3, :3])
-        lever = np.linalg.norm(X[:, :2] - T[:2, 3], axis=1) + 1e-9
+        # the surface point that could reach a ball is within d of it: its yaw lever arm <= lever + d
+        lever = np.linalg.norm(X[:, :2] - T[:2, 3], axis=1) + np.maximum(d, 0.0)
         spread = MC_REACH_SIGMAS * (math.sqrt(max(np.trace(cov[:3, :3]), 0.0))
                                     + math.sqrt(max(cov[3, 3], 0.0)) * lever)
         r = np.broadcast_to(reach, (len(rows), reach.shape[1])).reshape(-1)
