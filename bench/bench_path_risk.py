@@ -267,11 +267,12 @@ def main(argv=None) -> int:
     res["load_after"] = os.getloadavg()
     if Path(args.out).is_file() and set(parts) != {"bounds", "objective", "chance"}:
         old = json.loads(Path(args.out).read_text())      # a partial run keeps the other parts
+        earlier = {e["part"]: e for e in old.get("kept_from_earlier_run", [])}
         for p in ("bounds", "objective", "chance", "loop"):
             if p not in res and p in old:
                 res[p] = old[p]
-                res.setdefault("kept_from_earlier_run", []).append(
-                    {"part": p, **{k: old.get(k) for k in ("date", "command", "load_before", "load_after", "seconds")}})
+                res.setdefault("kept_from_earlier_run", []).append(earlier.get(p) or (
+                    {"part": p, **{k: old.get(k) for k in ("date", "command", "load_before", "load_after", "seconds")}}))
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(res, indent=1))
     brief = {k: v for k, v in res.get("bounds", {}).items() if k != "rows"}
