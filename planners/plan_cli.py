@@ -98,32 +98,16 @@ def model_size(model) -> int:
     return int(len(getattr(model, "alpha_", [])))
 
 
-def check_risk_args(planner: str, path_risk, risk_weight) -> None:
-    """``--path-risk`` / ``--risk-weight`` checked before training (the same checks ``plan`` makes)."""
-    from fastron_ompl.path_risk import check_risk
-
-    from .setup import PYTHON_OBJECTIVE_HANGS
-
-    if path_risk is not None:
-        check_risk(path_risk, "--path-risk")
-    if risk_weight is not None:
-        if not (np.isfinite(risk_weight) and risk_weight >= 0):
-            raise InputError(f"--risk-weight: expected a number >= 0, got {risk_weight!r}")
-        if planner in PYTHON_OBJECTIVE_HANGS:
-            raise InputError(f"--risk-weight: {planner} hangs with a Python optimisation objective in ompl 2.0.1; "
-                             f"use RRTstar or BITstar")
-
-
 def run(args) -> int:
     from ompl import util as ou
 
     from fastron_ompl.collision import GroundTruthChecker
 
-    from .setup import DEFAULT_RESOLUTION, plan, planner_name
+    from .setup import DEFAULT_RESOLUTION, check_risk_options, plan, planner_name
 
     ou.setLogLevel(ou.LOG_WARN)
     name = planner_name(args.planner)           # fail fast on a bad name, before training
-    check_risk_args(name, getattr(args, "path_risk", None), getattr(args, "risk_weight", None))
+    check_risk_options(name, getattr(args, "path_risk", None), getattr(args, "risk_weight", None), prefix="--")
     if not (args.time > 0):
         raise InputError(f"--time: expected a positive number of seconds, got {args.time}")
     scene = load_scene(resolve_scene(args.scene))

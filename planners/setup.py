@@ -302,9 +302,7 @@ def plan(robot, model, start, goal, *, planner: str = "RRTConnect", p_max: float
         raise InputError(f"time: expected a positive planning time in seconds, got {time_limit!r}")
     if int(verify_factor) < 1:
         raise InputError(f"verify_factor: expected an integer >= 1, got {verify_factor!r}")
-    if risk_weight is not None and name in PYTHON_OBJECTIVE_HANGS:
-        raise InputError(f"risk_weight: {name} hangs with a Python optimisation objective in ompl 2.0.1; "
-                         f"use RRTstar or BITstar")
+    check_risk_options(name, path_risk, risk_weight)
     if path_risk is None:
         result = _solve(robot, model, start, goal, name, p_max, time_limit, seed, resolution, simplify,
                         batched_motion, simplify_limit, risk_weight)
@@ -356,6 +354,26 @@ def plan(robot, model, start, goal, *, planner: str = "RRTConnect", p_max: float
 
 
 PYTHON_OBJECTIVE_HANGS = ("PRM", "PRMstar")   # measured in ompl 2.0.1: solve() never returns
+
+
+def check_risk_options(planner: str, path_risk=None, risk_weight=None, prefix: str = "") -> None:
+    """``path_risk`` a probability in (0, 1] or None; ``risk_weight`` >= 0 or None, and not with a
+    planner that hangs on a Python objective (``prefix``: '--' to name CLI flags)."""
+    from fastron_ompl.path_risk import check_risk
+
+    if path_risk is not None:
+        check_risk(path_risk, "--path-risk" if prefix else "path_risk")
+    if risk_weight is not None:
+        name = "--risk-weight" if prefix else "risk_weight"
+        try:
+            w = float(risk_weight)
+        except (TypeError, ValueError):
+            raise InputError(f"{name}: expected a number >= 0, got {risk_weight!r}") from None
+        if not (math.isfinite(w) and w >= 0):
+            raise InputError(f"{name}: expected a number >= 0, got {risk_weight!r}")
+        if planner in PYTHON_OBJECTIVE_HANGS:
+            raise InputError(f"{name}: {planner} hangs with a Python optimisation objective in ompl 2.0.1; "
+                             f"use RRTstar or BITstar")
 
 
 def _solve(robot, model, start, goal, name, p_max, time_limit, seed, resolution, simplify, batched_motion,
