@@ -248,6 +248,9 @@ class LoopSettings:
                               ("budget_clock", ("wall", "cpu")), ("risk_rule", RISK_RULES)):
             if getattr(self, name) not in allowed:
                 raise InputError(f"{name}: expected one of {allowed}, got {getattr(self, name)!r}")
+        if self.variant in FIELD_VARIANTS and self.model not in ("auto", "exact-balls"):
+            raise InputError(f"model: variant {self.variant!r} publishes distance fields ('auto') or the exact ball "
+                             f"checker ('exact-balls'); {self.model!r} is a C-space Fastron (variants ik, gaussian, frozen)")
         if int(self.evade_candidates) < 1:
             raise InputError(f"evade_candidates: expected an integer >= 1, got {self.evade_candidates!r}")
         for name in ("horizon", "replan_period", "evade_time"):

@@ -117,11 +117,11 @@ def test_wilson_interval():
 def test_sweep_cli_table_and_plot(tmp_path, capsys):
     out = tmp_path / "s.csv"
     png = tmp_path / "s.png"
-    rc = main(["sweep", SCENE, "--p-max", "0.1", "--seeds", "1", "--workers", "1", "--model", "fastron",
+    rc = main(["sweep", SCENE, "--p-max", "0.1", "--seeds", "1", "--workers", "1", "--variants", "ik", "--model", "fastron",
                "--seconds", "2", "--csv", str(out), "--plot", str(png), "--no-progress", "--markdown"])
     assert rc == 0
     text = capsys.readouterr().out
-    assert "| planar_2dof_crossing | ik | fastron | 0.1 | 1 |" in text
+    assert "| planar_2dof_crossing | ik | fastron | realtime | 0.1 | 1 |" in text
     assert png.stat().st_size > 5000
     assert main(["sweep", SCENE, "--p-max", "0.1,x", "--csv", str(out)]) == 2
     assert "--p-max" in capsys.readouterr().err
