@@ -2,7 +2,10 @@
 
 Two backends answer the same questions: ``coal`` (through pinocchio's geometry model; the default,
 about 7x faster from Python) and ``fcl`` (python-fcl). Labels follow the model's convention:
-``+1`` = in collision, ``-1`` = free. Only robot-vs-obstacle pairs are checked (self-collision off).
+``+1`` = in collision, ``-1`` = free. Robot primitives may be meshes (coal / fcl BVH models of
+the collision meshes). Robot-vs-obstacle pairs are always checked; the robot's ``self_pairs`` too
+when its self-collision is on (:meth:`Robot.set_self_collision`): ``collides`` / ``labels`` then
+answer "touches an obstacle or itself", the per-pair and per-ball queries stay robot-vs-obstacle.
 """
 from __future__ import annotations
 
@@ -54,6 +57,13 @@ def coal_shape(shape: str, dims: dict):
 
 
 def _fcl_shape(shape: str, dims: dict):
+    if shape == "mesh":
+        V, T = dims["vertices"], mesh_triangles_of(dims)
+        m = fcl.BVHModel()
+        m.beginModel(len(V), len(T))
+        m.addSubModel(V, T)
+        m.endModel()
+        return m
     if shape == "box":
         return fcl.Box(*map(float, dims["size"]))
     if shape == "sphere":
@@ -65,8 +75,17 @@ def _fcl_shape(shape: str, dims: dict):
     raise InputError(f"shape: unknown {shape!r}")
 
 
+def mesh_triangles_of(dims: dict) -> np.ndarray:
+    """Triangles (T, 3) of a mesh primitive's ``dims`` (read from coal's model once)."""
+    from .robot import Primitive, mesh_triangles
+
+    return mesh_triangles(Primitive("", "mesh", dims, 0, "", np.eye(4), -1))
+
+
 def bounding_radius(shape: str, dims: dict) -> float:
-    """Radius of a sphere about the shape's centre that contains it."""
+    """Radius of a sphere about the shape's centre (a mesh: its frame's origin) that contains it."""
+    if shape == "mesh":
+        return float(np.linalg.norm(dims["vertices"], axis=1).max())
     if shape == "sphere":
         return float(dims["radius"])
     if shape == "box":
@@ -78,6 +97,8 @@ def bounding_radius(shape: str, dims: dict) -> float:
 
 def half_extents(shape: str, dims: dict) -> np.ndarray:
     """Half extents of a box about the shape's centre (in its frame) that contains it."""
+    if shape == "mesh":
+        return np.abs(dims["vertices"]).max(axis=0)
     if shape == "box":
         return 0.5 * np.asarray(dims["size"], dtype=float)
     r = float(dims["radius"])
@@ -110,6 +131,7 @@ class GroundTruthChecker:
         self.n_checks = 0
         self.n_prim = len(robot.primitives)
         self.n_obs = len(self.obstacles)
+        self.self_pairs = np.asarray(getattr(robot, "self_pairs", np.zeros((0, 2))), dtype=np.int64).reshape(-1, 2)
         # per-primitive moving joint (0 = base); used for per-link labels
         self.prim_joint = np.array([p.joint for p in robot.primitives])
         # broad phase: bounding spheres of the primitives against bounding boxes of the obstacles
@@ -141,10 +163,12 @@ class GroundTruthChecker:
             self._obs_ids.append(self._gm.addGeometryObject(
                 pin.GeometryObject(f"obstacle:{getattr(o, 'name', k)}", 0, pin.SE3.Identity(),
                                    coal_shape(o.shape, o.dims))))
-        # pair index = primitive * n_obs + obstacle
+        # pair index = primitive * n_obs + obstacle; then the self pairs (index n_prim * n_obs + k)
         for i in range(self.n_prim):
             for oid in self._obs_ids:
                 self._gm.addCollisionPair(pin.CollisionPair(i, oid))
+        for a, b in self.self_pairs:
+            self._gm.addCollisionPair(pin.CollisionPair(int(a), int(b)))
         self._gd = self._gm.createData()
         for req in self._gd.collisionRequests:
             req.security_margin = self.margin
@@ -203,7 +227,7 @@ class GroundTruthChecker:
         Q = self.robot.check_q(Q, "Q")
         self.n_checks += len(Q)
         out = np.zeros(len(Q), dtype=bool)
-        if self.n_obs == 0:
+        if self.n_obs == 0 and len(self.self_pairs) == 0:
             return out
         if self.backend == "coal":
             # coal's own loop over all pairs (it bounds each pair first) beats the numpy broad phase
@@ -215,7 +239,28 @@ class GroundTruthChecker:
             R, t = self.robot.primitive_poses(Q)
             for i in range(len(Q)):
                 self._fcl_place(R[i], t[i])
-                out[i] = self._fcl_any()
+                out[i] = self._fcl_any() or self._fcl_self()
+        return out
+
+    def self_collides(self, Q) -> np.ndarray:
+        """Boolean (N,): does configuration i touch itself (a pair of ``self_pairs``; False when off)."""
+        Q = self.robot.check_q(Q, "Q")
+        self.n_checks += len(Q)
+        out = np.zeros(len(Q), dtype=bool)
+        if len(self.self_pairs) == 0:
+            return out
+        if self.backend == "coal":
+            gm, gd, m, d = self._gm, self._gd, self._model, self._data
+            first = self.n_prim * self.n_obs
+            for i, q in enumerate(Q):
+                pin.forwardKinematics(m, d, q)
+                pin.updateGeometryPlacements(m, d, gm, gd)
+                out[i] = any(pin.computeCollision(gm, gd, first + k) for k in range(len(self.self_pairs)))
+        else:
+            R, t = self.robot.primitive_poses(Q)
+            for i in range(len(Q)):
+                self._fcl_place(R[i], t[i])
+                out[i] = self._fcl_self()
         return out
 
     def _fcl_any(self) -> bool:
@@ -224,6 +269,10 @@ class GroundTruthChecker:
                 if fcl.collide(a, b, self._creq, fcl.CollisionResult()):
                     return True
         return False
+
+    def _fcl_self(self) -> bool:
+        return any(fcl.collide(self._fr[a], self._fr[b], self._creq, fcl.CollisionResult())
+                   for a, b in self.self_pairs)
 
     def labels(self, Q) -> np.ndarray:
         """Labels (N,) int8: +1 in collision, -1 free."""
@@ -312,7 +361,7 @@ class GroundTruthChecker:
             gm, gd, m, d = self._gm, self._gd, self._model, self._data
             for i, q in enumerate(Q):
                 pin.computeDistances(m, d, gm, gd, q)
-                ds = np.array([r.min_distance for r in gd.distanceResults])
+                ds = np.array([r.min_distance for r in gd.distanceResults[:self.n_prim * self.n_obs]])
                 k = int(np.argmin(ds))
                 r = gd.distanceResults[k]
                 dist[i], pr[i], po[i] = ds[k], r.getNearestPoint1(), r.getNearestPoint2()
@@ -344,7 +393,7 @@ class GroundTruthChecker:
             try:
                 pin.computeCollisions(self._model, self._data, gm, gd, Q[0], False)
                 for k, res in enumerate(gd.collisionResults):
-                    if not res.isCollision():
+                    if k >= self.n_prim * self.n_obs or not res.isCollision():   # robot-obstacle only
                         continue
                     a, b = divmod(k, self.n_obs)
                     for c in res.getContacts():

@@ -210,6 +210,13 @@ def _primitive_points(p) -> list[np.ndarray]:
     elif p.shape == "box":
         k = int(np.argmax(p.dims["size"]))
         half = R[:, k] * 0.5 * p.dims["size"][k]
+    elif p.shape == "mesh":
+        # the vertices' centroid and the ends of their principal axis
+        V = p.dims["vertices"] @ R.T + c
+        m = V.mean(axis=0)
+        u = np.linalg.svd(V - m, full_matrices=False)[2][0]
+        s = (V - m) @ u
+        return [m, m + s.min() * u, m + s.max() * u]
     else:
         return [c]
     return [c, c - half, c + half]

@@ -23,8 +23,10 @@ class Primitive:
     """One collision primitive of the robot: shape, dims, parent joint, placement in that joint."""
 
     name: str
-    shape: str          # sphere | box | cylinder | capsule
-    dims: dict          # sphere: radius; box: size (full); cylinder/capsule: radius, length
+    shape: str          # sphere | box | cylinder | capsule | mesh
+    dims: dict          # sphere: radius; box: size (full); cylinder/capsule: radius, length;
+                        # mesh: vertices (V, 3) in the geometry frame (as coal loaded them, scale
+                        # applied), path (the mesh file), bvh (coal's model); see mesh_triangles
     joint: int          # parent joint index in the pinocchio model (0 = fixed base)
     link: str           # parent link (frame) name
     placement: np.ndarray  # 4x4, in the parent joint frame
@@ -43,9 +45,12 @@ def _primitive_of(gobj, model, index) -> Primitive:
         shape, dims = "capsule", {"radius": float(g.radius), "length": 2.0 * float(g.halfLength)}
     elif isinstance(g, coal.Cylinder):
         shape, dims = "cylinder", {"radius": float(g.radius), "length": 2.0 * float(g.halfLength)}
+    elif isinstance(g, coal.BVHModelBase) and g.num_tris > 0:
+        shape, dims = "mesh", {"vertices": np.array(g.vertices(), dtype=float), "path": str(gobj.meshPath),
+                               "bvh": g}
     else:
         raise SceneError(f"robot geometry {gobj.name}: unsupported collision shape {type(g).__name__} "
-                         "(use sphere, box, cylinder or capsule primitives)")
+                         "(use sphere, box, cylinder or capsule primitives, or STL/DAE/OBJ meshes)")
     return Primitive(name=gobj.name, shape=shape, dims=dims, joint=int(gobj.parentJoint),
                      link=model.frames[gobj.parentFrame].name, placement=gobj.placement.homogeneous.copy(),
                      geom_index=index)
@@ -103,6 +108,8 @@ class Robot:
                            np.array([np.zeros(3) if k is None else k[1] for k in self._kind]),
                            np.array(self._M_R), np.array(self._M_t), np.array(self._idx_q, dtype=np.int64))
         self.primitives = [_primitive_of(g, model, k) for k, g in enumerate(geom_model.geometryObjects)]
+        self.self_collision = False
+        self.self_pairs = np.zeros((0, 2), dtype=np.int64)
         # ancestors[i]: joints on the path from the base to joint i (inclusive), base excluded
         self.ancestors = []
         for i in range(self.njoints):
@@ -114,12 +121,26 @@ class Robot:
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_urdf(cls, urdf, locked_joints: dict | None = None, package_dirs=None) -> "Robot":
+    def from_urdf(cls, urdf, locked_joints: dict | None = None, package_dirs=None, srdf=None,
+                  self_collision: bool = False, name: str | None = None) -> "Robot":
+        """Load a URDF's kinematics and collision geometry (primitives and STL/DAE/OBJ meshes).
+
+        ``package_dirs``: folders that ``package://`` URIs resolve against; default
+        :func:`default_package_dirs` (the URDF's folder and its parents, and example-robot-data's
+        share). ``srdf``: its ``disable_collisions`` pairs are left out of self-collision, which
+        ``self_collision`` turns on (:meth:`set_self_collision`). Errors name the file or field.
+        """
         urdf = Path(urdf)
         if not urdf.is_file():
             raise SceneError(f"robot.urdf: file not found: {urdf}")
-        pkg = [str(p) for p in (package_dirs or [urdf.parent])]
-        model, geom = pin.buildModelsFromUrdf(str(urdf), package_dirs=pkg, geometry_types=pin.COLLISION)[:2]
+        if package_dirs is None:
+            pkg = default_package_dirs(urdf)
+        else:
+            pkg = [Path(p) for p in package_dirs]
+            for k, d in enumerate(pkg):
+                if not d.is_dir():
+                    raise SceneError(f"robot.package_dirs[{k}]: folder not found: {d}")
+        model, geom = _build_models(urdf, [str(p) for p in pkg])
         locked_joints = dict(locked_joints or {})
         if locked_joints:
             q_ref = pin.neutral(model)
@@ -131,8 +152,37 @@ class Robot:
                 jid = model.getJointId(jname)
                 q_ref[model.joints[jid].idx_q] = value
                 ids.append(jid)
+                # a link named like the joint (the SO-100's "gripper") makes buildReducedModel's
+                # frame look-up ambiguous: that link's frame becomes "<name> (link)"
+                for i, f in enumerate(model.frames):
+                    if f.name == jname and f.type != pin.FrameType.JOINT:
+                        f.name = f"{jname} (link)"
+                        model.frames[i] = f
             model, geom = pin.buildReducedModel(model, geom, ids, q_ref)
-        return cls(model, geom, name=urdf.stem)
+        robot = cls(model, geom, name=name or urdf.stem)
+        robot.urdf = urdf
+        robot.srdf = None if srdf is None else Path(srdf)
+        robot.disabled_pairs = set() if srdf is None else read_srdf_disabled(srdf)
+        robot.set_self_collision(self_collision)
+        return robot
+
+    def set_self_collision(self, on: bool) -> None:
+        """Turn self-collision checking on or off. ``self_pairs`` (P, 2): the primitive pairs that are
+        checked -- primitives on different joints that are not adjacent (one joint the other's
+        parent) and whose links the SRDF does not disable. Empty when off."""
+        self.self_collision = bool(on)
+        pairs = []
+        if self.self_collision:
+            disabled = getattr(self, "disabled_pairs", set())
+            for a, pa in enumerate(self.primitives):
+                for b in range(a + 1, len(self.primitives)):
+                    pb = self.primitives[b]
+                    if pa.joint == pb.joint or self.parents[pa.joint] == pb.joint or self.parents[pb.joint] == pa.joint:
+                        continue
+                    if frozenset((pa.link, pb.link)) in disabled:
+                        continue
+                    pairs.append((a, b))
+        self.self_pairs = np.array(pairs, dtype=np.int64).reshape(-1, 2)
 
     # ------------------------------------------------------------------ input checks
     def check_q(self, Q, name: str = "Q", check_limits: bool = True) -> np.ndarray:
@@ -260,6 +310,68 @@ class Robot:
     def moving_joints(self) -> list[int]:
         """Joints (1..njoints-1) that carry at least one collision primitive."""
         return sorted({p.joint for p in self.primitives if p.joint > 0})
+
+
+def mesh_triangles(p: Primitive) -> np.ndarray:
+    """Vertex indices (T, 3) of a mesh primitive's triangles (read from coal once, then kept)."""
+    if "triangles" not in p.dims:
+        g = p.dims["bvh"]
+        p.dims["triangles"] = np.array([[t[0], t[1], t[2]] for t in (g.tri_indices(i) for i in range(g.num_tris))],
+                                       dtype=np.int64).reshape(-1, 3)
+    return p.dims["triangles"]
+
+
+def default_package_dirs(urdf) -> list[Path]:
+    """Where ``package://`` URIs of ``urdf`` are looked up: its folder and each parent folder (a
+    package's URDF usually sits in ``<package>/urdf/``), then example-robot-data's ``share`` folder
+    (its URIs read ``package://example-robot-data/robots/...``) when that is installed."""
+    urdf = Path(urdf).resolve()
+    dirs = [urdf.parent, *urdf.parent.parents]
+    try:
+        from .scene import example_robot_data_dir
+        dirs.append(example_robot_data_dir().parent)
+    except SceneError:
+        pass
+    return dirs
+
+
+def _build_models(urdf: Path, package_dirs: list[str]):
+    """pinocchio's kinematic and collision models, its errors turned into one SceneError."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        ET.parse(urdf)
+    except ET.ParseError as e:
+        raise SceneError(f"robot.urdf: {urdf} is not valid XML: {e}") from None
+    try:
+        return pin.buildModelsFromUrdf(str(urdf), package_dirs=package_dirs, geometry_types=pin.COLLISION)[:2]
+    except (ValueError, RuntimeError, IOError) as e:
+        # coal's loader errors start with its source location; keep from its "message:" on
+        lines = [ln.strip() for ln in str(e).strip().splitlines() if ln.strip()]
+        at = next((i for i, ln in enumerate(lines) if ln.startswith("message:")), None)
+        msg = (" ".join(lines[at:])[len("message:"):].strip() if at is not None
+               else (lines[0] if lines else type(e).__name__))
+        raise SceneError(f"robot.urdf: {urdf}: {msg} (package_dirs: {', '.join(package_dirs)})") from None
+
+
+def read_srdf_disabled(srdf) -> set:
+    """The SRDF's ``disable_collisions`` link pairs, as frozensets of two link names."""
+    import xml.etree.ElementTree as ET
+
+    srdf = Path(srdf)
+    if not srdf.is_file():
+        raise SceneError(f"robot.srdf: file not found: {srdf}")
+    try:
+        root = ET.parse(srdf).getroot()
+    except ET.ParseError as e:
+        raise SceneError(f"robot.srdf: {srdf} is not valid XML: {e}") from None
+    out = set()
+    for el in root.iter("disable_collisions"):
+        a, b = el.get("link1"), el.get("link2")
+        if not a or not b:
+            raise SceneError(f"robot.srdf: {srdf}: disable_collisions needs link1 and link2")
+        out.add(frozenset((a, b)))
+    return out
 
 
 def _skew(v) -> np.ndarray:

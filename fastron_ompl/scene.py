@@ -5,10 +5,14 @@ Schema (YAML; every key is checked, unknown keys are errors)::
     name: panda_shelf                 # optional, defaults to the file stem
     seed: 0                           # optional; seeds random obstacle motion
     robot:
-      name: panda                     # a robot from example-robot-data (see ROBOTS), or
+      name: ur5                       # a robot from example-robot-data (see ROBOTS), or
       urdf: planar_2dof.urdf          # a URDF path relative to the scene file
-      locked_joints: {panda_finger_joint1: 0.0}   # optional; joint name -> fixed value
-      self_collision: false           # optional (not used by the checker yet)
+      package_dirs: [../my_pkgs]      # optional (urdf); where package:// URIs resolve (default: the
+                                      # URDF's folder and its parents, and example-robot-data's share)
+      srdf: my_robot.srdf             # optional (urdf); its disable_collisions pairs skip self-collision
+      locked_joints: {panda_finger_joint1: 0.0}   # optional; joint name -> fixed value (replaces the
+                                      # named robot's default, which locks its gripper)
+      self_collision: false           # optional; true: also check link pairs (not adjacent, not SRDF-disabled)
     obstacles:
       - name: table                   # unique
         shape: box                    # box | sphere | cylinder | capsule
@@ -48,10 +52,25 @@ SHAPES = {
     "capsule": {"radius", "length"},
 }
 
-# Robots shipped by example-robot-data: name -> (path under robots/, default locked joints)
+# Fixed-base arms shipped by example-robot-data: name -> URDF and SRDF (under robots/; srdf None when
+# none ships) and the joints locked by default (grippers). ``panda`` is the primitive (capsule) model;
+# ``panda_mesh`` the same arm with its collision meshes.
 ROBOTS = {
-    "panda": ("panda_description/urdf/panda_collision.urdf",
-              {"panda_finger_joint1": 0.0, "panda_finger_joint2": 0.0}),
+    "panda": {"urdf": "panda_description/urdf/panda_collision.urdf", "srdf": "panda_description/srdf/panda.srdf",
+              "locked": {"panda_finger_joint1": 0.0, "panda_finger_joint2": 0.0}},
+    "panda_mesh": {"urdf": "panda_description/urdf/panda.urdf", "srdf": "panda_description/srdf/panda.srdf",
+                   "locked": {"panda_finger_joint1": 0.0, "panda_finger_joint2": 0.0}},
+    "ur3": {"urdf": "ur_description/urdf/ur3_joint_limited_robot.urdf", "srdf": "ur_description/srdf/ur5.srdf",
+            "locked": {}},
+    "ur5": {"urdf": "ur_description/urdf/ur5_joint_limited_robot.urdf",
+            "srdf": "ur_description/srdf/ur5_joint_limited_robot.srdf", "locked": {}},
+    "ur10": {"urdf": "ur_description/urdf/ur10_joint_limited_robot.urdf", "srdf": "ur_description/srdf/ur5.srdf",
+             "locked": {}},
+    "xarm7": {"urdf": "xarm_description/urdf/xarm7.urdf", "srdf": "xarm_description/srdf/xarm7.srdf", "locked": {}},
+    "z1": {"urdf": "z1_description/urdf/z1.urdf", "srdf": "z1_description/srdf/z1.srdf",
+           "locked": {"jointGripper": 0.0}},
+    "so100": {"urdf": "so_arm_description/urdf/so100.urdf", "srdf": None, "locked": {"gripper": 0.0}},
+    "so101": {"urdf": "so_arm_description/urdf/so101.urdf", "srdf": None, "locked": {"gripper": 0.0}},
 }
 
 
@@ -146,9 +165,10 @@ class Obstacle:
 class RobotSpec:
     urdf: Path
     locked_joints: dict
-    package_dirs: list
+    package_dirs: list | None          # None: Robot.from_urdf's default search path
     self_collision: bool = False
     name: str | None = None
+    srdf: Path | None = None
 
 
 @dataclass
@@ -174,7 +194,8 @@ class Scene:
         where = self.path or self.name
         try:
             robot = Robot.from_urdf(self.robot.urdf, locked_joints=self.robot.locked_joints,
-                                    package_dirs=self.robot.package_dirs)
+                                    package_dirs=self.robot.package_dirs, srdf=self.robot.srdf,
+                                    self_collision=self.robot.self_collision, name=self.robot.name)
         except SceneError as e:
             raise SceneError(f"{where}: {e}") from None
         for key in ("start", "goal"):
@@ -249,22 +270,45 @@ def _parse_robot(block, where, base_dir):
     w = f"{where}: robot"
     if block is None:
         raise SceneError(f"{w}: required (give robot.name or robot.urdf)")
-    check_keys(block, {"name", "urdf", "locked_joints", "self_collision"}, w)
+    if not isinstance(block, dict):
+        raise SceneError(f"{w}: expected a mapping, got {block!r}")
+    check_keys(block, {"name", "urdf", "package_dirs", "srdf", "locked_joints", "self_collision"}, w)
     if ("name" in block) == ("urdf" in block):
         raise SceneError(f"{w}: give exactly one of 'name' or 'urdf'")
     if "name" in block:
+        for key in ("package_dirs", "srdf"):
+            if key in block:
+                raise SceneError(f"{w}.{key}: only with robot.urdf (a named robot brings its own)")
         if block["name"] not in ROBOTS:
             raise SceneError(f"{w}.name: unknown robot {block['name']!r} (known: {', '.join(sorted(ROBOTS))})")
-        rel, locked = ROBOTS[block["name"]]
+        entry = ROBOTS[block["name"]]
         share = example_robot_data_dir()
-        urdf = share / "robots" / rel
-        package_dirs = [str(share.parent)]
-        locked = dict(locked)
+        urdf = share / "robots" / entry["urdf"]
+        srdf = None if entry["srdf"] is None else share / "robots" / entry["srdf"]
+        package_dirs = [share.parent]
+        locked = dict(entry["locked"])
     else:
-        urdf = (base_dir / str(block["urdf"])).resolve()
+        if not isinstance(block["urdf"], str):
+            raise SceneError(f"{w}.urdf: expected a path, got {block['urdf']!r}")
+        urdf = (base_dir / block["urdf"]).resolve()
         if not urdf.is_file():
             raise SceneError(f"{w}.urdf: file not found: {urdf}")
-        package_dirs = [str(urdf.parent)]
+        srdf = None
+        if "srdf" in block:
+            if not isinstance(block["srdf"], str):
+                raise SceneError(f"{w}.srdf: expected a path, got {block['srdf']!r}")
+            srdf = (base_dir / block["srdf"]).resolve()
+            if not srdf.is_file():
+                raise SceneError(f"{w}.srdf: file not found: {srdf}")
+        package_dirs = None
+        if "package_dirs" in block:
+            pd = block["package_dirs"]
+            if not isinstance(pd, list) or not all(isinstance(d, str) for d in pd):
+                raise SceneError(f"{w}.package_dirs: expected a list of folder paths, got {pd!r}")
+            package_dirs = [(base_dir / d).resolve() for d in pd]
+            for k, d in enumerate(package_dirs):
+                if not d.is_dir():
+                    raise SceneError(f"{w}.package_dirs[{k}]: folder not found: {d}")
         locked = {}
     lj = block.get("locked_joints", None)
     if lj is not None:
@@ -277,7 +321,7 @@ def _parse_robot(block, where, base_dir):
     if not isinstance(sc, bool):
         raise SceneError(f"{w}.self_collision: expected true/false, got {sc!r}")
     return RobotSpec(urdf=urdf, locked_joints=locked, package_dirs=package_dirs, self_collision=sc,
-                     name=block.get("name"))
+                     name=block.get("name"), srdf=srdf)
 
 
 def scene_from_dict(data: dict, path: Path | None = None) -> Scene:
