@@ -27,6 +27,8 @@ from .fastron import ClassifierAnswers, Fastron
 
 RADIUS_STEP = 5e-4   # ball radii are rounded up to this (m), so near-equal radii share a model
 _EPS = 1e-3          # the margin's eps (as in Fastron.margin)
+MESH_MAX_BALLS = 24       # balls per collision mesh at most (query cost grows with the ball count)
+MESH_RADIUS_STEP = 0.005  # m: mesh balls' radii rounded up to this (fewer radii, fewer models)
 
 
 def ball_chain(robot, spacing: float):
@@ -36,17 +38,40 @@ def ball_chain(robot, spacing: float):
     ``s <= spacing``, radius ``sqrt(r^2 + (s/2)^2)`` (covers the cylinder between two balls and its
     end discs). Box: the same along its longest edge, with the cross-section's half-diagonal as
     ``r``. Balls inside another ball of the same link are dropped (the end spheres of the Panda's
-    capsules). Radii are rounded up to :data:`RADIUS_STEP`.
+    capsules). Radii are rounded up to :data:`RADIUS_STEP`. Mesh: its cached conservative cover
+    (:func:`mesh_ball_cover`).
     """
+    joints, offsets, radii, _ = _ball_cover(robot, spacing)
+    return joints, offsets, radii
+
+
+def mesh_ball_cover(p, spacing: float):
+    """The :class:`~fastron_ompl.mesh_cover.MeshCover` of mesh primitive ``p`` used by the ball
+    chains: pieces of at most ``spacing / 2``, slabs of ``1.5 * spacing``, at most
+    :data:`MESH_MAX_BALLS` balls, radii in steps of :data:`MESH_RADIUS_STEP`."""
+    from .mesh_cover import mesh_cover
+    from .robot import mesh_triangles
+
+    return mesh_cover(p.dims["vertices"], lambda: mesh_triangles(p), tolerance=0.5 * spacing, slab=1.5 * spacing,
+                      max_balls=MESH_MAX_BALLS, radius_step=MESH_RADIUS_STEP, path=p.dims.get("path"))
+
+
+def _ball_cover(robot, spacing: float):
+    """:func:`ball_chain` plus the primitive index of every ball."""
     if not (np.isfinite(spacing) and spacing > 0):
         raise InputError(f"ball_spacing: expected a distance > 0 in metres, got {spacing}")
-    balls = []   # (joint, centre in joint frame, radius)
-    for p in robot.primitives:
+    balls = []   # (joint, centre in joint frame, radius, primitive)
+    for gi, p in enumerate(robot.primitives):
         if p.joint == 0:
             continue
         c, R = p.placement[:3, 3], p.placement[:3, :3]
+        if p.shape == "mesh":
+            cover = mesh_ball_cover(p, spacing)
+            for cc, rr in zip(cover.centres, cover.radii):
+                balls.append((p.joint, c + R @ cc, float(rr), gi))
+            continue
         if p.shape == "sphere":
-            balls.append((p.joint, c, p.dims["radius"]))
+            balls.append((p.joint, c, p.dims["radius"], gi))
             continue
         if p.shape in ("cylinder", "capsule"):
             axis, length, r = R[:, 2], p.dims["length"], p.dims["radius"]
@@ -59,17 +84,18 @@ def ball_chain(robot, spacing: float):
         gap = length / (n - 1)
         rho = float(np.hypot(r, gap / 2))
         for t in np.linspace(-length / 2, length / 2, n):
-            balls.append((p.joint, c + t * axis, rho))
+            balls.append((p.joint, c + t * axis, rho, gi))
     keep = []
-    for i, (ji, ci, ri) in enumerate(balls):
+    for i, (ji, ci, ri, _) in enumerate(balls):
         inside = any(j != i and jj == ji and np.linalg.norm(ci - cj) + ri <= rj + 1e-9 and (ri < rj or j < i)
-                     for j, (jj, cj, rj) in enumerate(balls))
+                     for j, (jj, cj, rj, _) in enumerate(balls))
         if not inside:
             keep.append(i)
     joints = np.array([balls[i][0] for i in keep], dtype=np.int64)
     offsets = np.array([balls[i][1] for i in keep], dtype=float).reshape(-1, 3)
     radii = np.array([np.ceil(balls[i][2] / RADIUS_STEP - 1e-6) * RADIUS_STEP for i in keep])
-    return joints, offsets, radii
+    prims = np.array([balls[i][3] for i in keep], dtype=np.int64)
+    return joints, offsets, radii, prims
 
 
 def reach_box(robot, joint: int, offset) -> tuple[np.ndarray, np.ndarray]:
