@@ -123,14 +123,19 @@ def _build(V, T, tol, max_balls, slab, radius_step) -> MeshCover:
     extent = float(np.max(V.max(axis=0) - V.min(axis=0)))
     g = max(min(VOXEL, extent / 40.0), 1e-4)       # voxel size: fine enough for thin links
     fine = subdivide(pieces, 0.5 * g)              # surface samples: corners at most g/2 apart
-    samples = fine.reshape(-1, 3)
-    h_sample = 0.5 * g / np.sqrt(3.0)              # any surface point is this close to a sample
-    tree = cKDTree(samples)
-    # voxels: surface where a sample falls, interior = enclosed by the surface
     lo = V.min(axis=0) - 2 * g
     shape = np.ceil((V.max(axis=0) + 2 * g - lo) / g).astype(int) + 1
+    # samples snapped to a grid of g/4 (one per cell): a surface point is within h_sample of one
+    q = 0.25 * g
+    qshape = 4 * shape
+    key = np.floor((fine.reshape(-1, 3) - lo) / q).astype(np.int64)
+    key = np.array(np.unravel_index(np.unique(np.ravel_multi_index(key.T, qshape)), qshape)).T
+    samples = lo + (key + 0.5) * q
+    h_sample = 0.5 * g / np.sqrt(3.0) + 0.5 * np.sqrt(3.0) * q
+    tree = cKDTree(samples)
+    # voxels: surface where a sample falls, interior = enclosed by the surface
     surf = np.zeros(shape, dtype=bool)
-    idx = np.floor((samples - lo) / g).astype(int)
+    idx = key // 4
     surf[idx[:, 0], idx[:, 1], idx[:, 2]] = True
     inside = ndimage.binary_fill_holes(surf) & ~surf
 

@@ -56,13 +56,14 @@ def mesh_ball_cover(p, spacing: float):
                       max_balls=MESH_MAX_BALLS, radius_step=MESH_RADIUS_STEP, path=p.dims.get("path"))
 
 
-def _ball_cover(robot, spacing: float):
-    """:func:`ball_chain` plus the primitive index of every ball."""
+def _ball_cover(robot, spacing: float, include_base: bool = False):
+    """:func:`ball_chain` plus the primitive index of every ball (``include_base``: also cover the
+    primitives on the fixed base, for self-collision)."""
     if not (np.isfinite(spacing) and spacing > 0):
         raise InputError(f"ball_spacing: expected a distance > 0 in metres, got {spacing}")
     balls = []   # (joint, centre in joint frame, radius, primitive)
     for gi, p in enumerate(robot.primitives):
-        if p.joint == 0:
+        if p.joint == 0 and not include_base:
             continue
         c, R = p.placement[:3, 3], p.placement[:3, :3]
         if p.shape == "mesh":
@@ -86,9 +87,11 @@ def _ball_cover(robot, spacing: float):
         for t in np.linspace(-length / 2, length / 2, n):
             balls.append((p.joint, c + t * axis, rho, gi))
     keep = []
-    for i, (ji, ci, ri, _) in enumerate(balls):
-        inside = any(j != i and jj == ji and np.linalg.norm(ci - cj) + ri <= rj + 1e-9 and (ri < rj or j < i)
-                     for j, (jj, cj, rj, _) in enumerate(balls))
+    for i, (ji, ci, ri, pi) in enumerate(balls):
+        # for self-collision a ball stays unless a ball of its own primitive holds it
+        inside = any(j != i and jj == ji and (not include_base or pj == pi)
+                     and np.linalg.norm(ci - cj) + ri <= rj + 1e-9 and (ri < rj or j < i)
+                     for j, (jj, cj, rj, pj) in enumerate(balls))
         if not inside:
             keep.append(i)
     joints = np.array([balls[i][0] for i in keep], dtype=np.int64)
@@ -159,6 +162,7 @@ class WorkspaceFastron(ClassifierAnswers):
         self.base_collides_ = False
         self.threshold_ = None
         self.set_ball_order(np.arange(self.n_balls))
+        self._self_check = SelfCheck(robot, self.ball_spacing)
         # one grid per radius, covering every position its balls can reach
         lo, hi = [], []
         for g in range(len(self.radii_)):
@@ -308,6 +312,8 @@ class WorkspaceFastron(ClassifierAnswers):
         if kernels.fk_grid_max(np.ascontiguousarray(Q), *self.robot._fk_arrays, *self._q_balls, self.grids_,
                                self._grid_ptr, self._grid_lo, self._grid_shape, self.grid_spacing, stop_above, out):
             self.robot.check_q(Q, "Q", check_limits=False)   # raises the error that names the row
+        if self._self_check.n_pairs:
+            out[self._self_check.collides(Q)] = 1.0        # self-collision: exact on the ball covers
         return out
 
     def margin(self, Q) -> np.ndarray:
@@ -324,6 +330,95 @@ class WorkspaceFastron(ClassifierAnswers):
     def _check_fitted(self):
         if not hasattr(self, "grids_"):
             raise InputError("model: not fitted yet (call fit first)")
+
+
+class SelfCheck:
+    """Self-collision of a robot on its ball covers, exact and conservative: primitives ``a``, ``b``
+    of a pair in ``robot.self_pairs`` collide when a ball of ``a`` and a ball of ``b`` overlap.
+
+    Self-collision depends on the configuration only, not on the world, so the models do not learn
+    it: the workspace model ORs this check into its answer (margin 1 where it hits), fused with FK in
+    one compiled call. A pair is first tested on the bounding balls of its two primitives' balls.
+    Base primitives (joint 0) are covered too here, as they can be hit by the arm.
+    """
+
+    def __init__(self, robot, spacing: float):
+        self.robot = robot
+        pairs = np.asarray(getattr(robot, "self_pairs", np.zeros((0, 2))), dtype=np.int64).reshape(-1, 2)
+        self.n_pairs = len(pairs)
+        if not self.n_pairs:
+            return
+        j, o, r, prim = _ball_cover(robot, spacing, include_base=True)
+        order = np.argsort(prim, kind="stable")
+        j, o, r, prim = j[order], o[order], r[order], prim[order]
+        n_prim = len(robot.primitives)
+        self.ptr = np.searchsorted(prim, np.arange(n_prim + 1)).astype(np.int64)
+        self.ball_joint, self.ball_offset, self.ball_radius = j, np.ascontiguousarray(o), r
+        # bounding ball of each primitive's balls, in its joint frame
+        bj = np.zeros(n_prim, dtype=np.int64)
+        bo = np.zeros((n_prim, 3))
+        br = np.zeros(n_prim)
+        for k in range(n_prim):
+            a, b = self.ptr[k], self.ptr[k + 1]
+            if b > a:
+                bj[k] = j[a]
+                bo[k] = 0.5 * (o[a:b].min(axis=0) + o[a:b].max(axis=0))
+                br[k] = float((np.linalg.norm(o[a:b] - bo[k], axis=1) + r[a:b]).max())
+        self.bound_joint, self.bound_offset, self.bound_radius = bj, bo, br
+        self.pair_a, self.pair_b = pairs[:, 0].copy(), pairs[:, 1].copy()
+
+    def collides(self, Q) -> np.ndarray:
+        """Boolean (N,): some pair's covers overlap (``Q`` validated by the caller)."""
+        out = np.zeros(len(Q), dtype=np.bool_)
+        if self.n_pairs:
+            _fk_self_collide(np.ascontiguousarray(Q, dtype=float), *self.robot._fk_arrays, self.bound_joint,
+                             self.bound_offset, self.bound_radius, self.ptr, self.ball_joint, self.ball_offset,
+                             self.ball_radius, self.pair_a, self.pair_b, out)
+        return out
+
+
+def _point(R, t, j, off):
+    x = t[0, j, 0] + R[0, j, 0, 0] * off[0] + R[0, j, 0, 1] * off[1] + R[0, j, 0, 2] * off[2]
+    y = t[0, j, 1] + R[0, j, 1, 0] * off[0] + R[0, j, 1, 1] * off[1] + R[0, j, 1, 2] * off[2]
+    z = t[0, j, 2] + R[0, j, 2, 0] * off[0] + R[0, j, 2, 1] * off[1] + R[0, j, 2, 2] * off[2]
+    return x, y, z
+
+
+def _fk_self_collide(Q, parents, revolute, axes, M_R, M_t, idx_q, bj, bo, br, ptr, j, o, r, pa, pb, out):
+    nj = parents.shape[0]
+    R = np.empty((1, nj, 3, 3))
+    t = np.empty((1, nj, 3))
+    for s in range(Q.shape[0]):
+        kernels.joint_transforms(Q[s:s + 1], parents, revolute, axes, M_R, M_t, idx_q, R, t)
+        hit = False
+        for p in range(pa.shape[0]):
+            a, b = pa[p], pb[p]
+            xa, ya, za = _point(R, t, bj[a], bo[a])
+            xb, yb, zb = _point(R, t, bj[b], bo[b])
+            rr = br[a] + br[b]
+            if (xa - xb) ** 2 + (ya - yb) ** 2 + (za - zb) ** 2 > rr * rr:
+                continue
+            for i in range(ptr[a], ptr[a + 1]):
+                xi, yi, zi = _point(R, t, j[i], o[i])
+                rb = r[i] + br[b]
+                if (xi - xb) ** 2 + (yi - yb) ** 2 + (zi - zb) ** 2 > rb * rb:
+                    continue
+                for k in range(ptr[b], ptr[b + 1]):
+                    xk, yk, zk = _point(R, t, j[k], o[k])
+                    rk = r[i] + r[k]
+                    if (xi - xk) ** 2 + (yi - yk) ** 2 + (zi - zk) ** 2 < rk * rk:
+                        hit = True
+                        break
+                if hit:
+                    break
+            if hit:
+                break
+        out[s] = hit
+
+
+if kernels._nb is not None:
+    _point = kernels._nb.njit(cache=True, nogil=True, inline="always")(_point)
+    _fk_self_collide = kernels._nb.njit(cache=True, nogil=True)(_fk_self_collide)
 
 
 def collision_first_order(Y) -> np.ndarray:
