@@ -1,0 +1,195 @@
+"""Any arm (issue 20): robots by name, any URDF with package:// meshes, mesh covers, self-collision."""
+from __future__ import annotations
+
+import re
+import shutil
+
+import numpy as np
+import pytest
+import yaml
+from scipy.spatial import cKDTree
+
+from fastron_ompl.collision import GroundTruthChecker
+from fastron_ompl.errors import SceneError
+from fastron_ompl.scene import ROBOTS, example_robot_data_dir, load_scene, scene_from_dict, scenes_dir
+from fastron_ompl.workspace import SelfCheck, ball_chain
+
+SPACING = 0.02
+
+
+def robot_by_name(name, self_collision=False):
+    sc = scene_from_dict({"robot": {"name": name, "self_collision": self_collision},
+                          "problem": {"start": [0.0], "goal": [0.0]}})
+    from fastron_ompl.robot import Robot
+
+    s = sc.robot
+    return Robot.from_urdf(s.urdf, s.locked_joints, s.package_dirs, s.srdf, s.self_collision, name)
+
+
+EXPECTED_DOF = {"panda": 7, "panda_mesh": 7, "ur3": 6, "ur5": 6, "ur10": 6, "xarm7": 7, "z1": 6, "so100": 5,
+                "so101": 5}
+
+
+def test_registry_lists_the_robots():
+    assert set(EXPECTED_DOF) == set(ROBOTS)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(EXPECTED_DOF))
+def test_robot_loads_by_name_and_its_cover_holds_its_meshes(name):
+    robot = robot_by_name(name)
+    assert robot.nq == EXPECTED_DOF[name]
+    joints, offsets, radii = ball_chain(robot, SPACING)
+    meshes = [p for p in robot.primitives if p.shape == "mesh" and p.joint > 0]
+    if name != "panda":
+        assert meshes, "expected collision meshes"
+    for p in meshes:
+        # the mesh's vertices in its joint frame, each inside a ball on that joint
+        V = p.dims["vertices"] @ p.placement[:3, :3].T + p.placement[:3, 3]
+        mine = joints == p.joint
+        C, r = offsets[mine], radii[mine]
+        d, k = cKDTree(C).query(V, k=min(len(C), 8))
+        d, k = d.reshape(len(V), -1), k.reshape(len(V), -1)
+        inside = np.any(d <= r[k] + 1e-9, axis=1)
+        if not inside.all():   # the nearest centres need not hold the point: check all balls
+            rest = V[~inside]
+            inside[~inside] = np.any(np.linalg.norm(rest[:, None] - C[None], axis=2) <= r[None] + 1e-9, axis=1)
+        assert inside.all(), f"{p.name}: {int((~inside).sum())} vertices outside the cover"
+
+
+def _copy_ur5_outside(tmp_path):
+    """The UR5's URDF and meshes copied to ``tmp_path/my_arm_description`` with package:// URIs."""
+    share = example_robot_data_dir() / "robots" / "ur_description"
+    pkg = tmp_path / "my_arm_description"
+    (pkg / "urdf").mkdir(parents=True)
+    shutil.copytree(share / "meshes" / "ur5", pkg / "meshes" / "ur5")
+    text = (share / "urdf" / "ur5_joint_limited_robot.urdf").read_text()
+    text = text.replace("package://example-robot-data/robots/ur_description/", "package://my_arm_description/")
+    assert "package://my_arm_description/meshes/ur5/collision" in text
+    (pkg / "urdf" / "my_arm.urdf").write_text(text)
+    return pkg
+
+
+def test_urdf_outside_the_repository_with_package_meshes(tmp_path):
+    pkg = _copy_ur5_outside(tmp_path)
+    scene = {"robot": {"urdf": str(pkg / "urdf" / "my_arm.urdf")},
+             "obstacles": [{"shape": "box", "size": [0.3, 0.3, 0.3], "position": [0.5, 0.0, 0.3]}],
+             "problem": {"start": [0.0] * 6, "goal": [0.5] * 6}}
+    sc = scene_from_dict(scene, tmp_path / "s.yaml")
+    robot = sc.build_robot()
+    meshes = [p for p in robot.primitives if p.shape == "mesh"]
+    assert len(meshes) == 7 and all(str(tmp_path) in p.dims["path"] for p in meshes)
+    # the same geometry as the shipped UR5: the same labels on coal
+    ref = robot_by_name("ur5")
+    Q = robot.sample_uniform(200, np.random.default_rng(0))
+    a = GroundTruthChecker(robot, sc.obstacles).labels(Q)
+    b = GroundTruthChecker(ref, sc.obstacles).labels(Q)
+    assert 0 < (a == 1).mean() < 1 and np.array_equal(a, b)
+    # package_dirs given explicitly works too; the folder that holds the package
+    scene["robot"]["package_dirs"] = [str(tmp_path)]
+    assert scene_from_dict(scene, tmp_path / "s.yaml").build_robot().nq == 6
+
+
+def test_mesh_ground_truth_coal_and_fcl_agree():
+    robot = robot_by_name("ur5")
+    sc = load_scene(scenes_dir() / "ur5_bins.yaml")
+    Q = robot.sample_uniform(150, np.random.default_rng(1))
+    a = GroundTruthChecker(robot, sc.obstacles, backend="coal").labels(Q)
+    b = GroundTruthChecker(robot, sc.obstacles, backend="fcl").labels(Q)
+    assert 0.1 < (a == 1).mean() < 0.95 and np.array_equal(a, b)
+
+
+def test_self_collision_off_by_default_and_on_when_asked():
+    assert len(robot_by_name("ur5").self_pairs) == 0
+    robot = robot_by_name("ur5", self_collision=True)
+    pairs = {frozenset((robot.primitives[a].link, robot.primitives[b].link)) for a, b in robot.self_pairs}
+    assert pairs
+    # adjacent links and the SRDF's disabled pairs are left out
+    assert frozenset(("upper_arm_link", "forearm_link")) not in pairs       # adjacent
+    assert frozenset(("forearm_link", "wrist_3_link")) not in pairs         # SRDF
+    assert frozenset(("base_link", "forearm_link")) in pairs
+
+
+def test_self_collision_labels_agree_with_coal_on_the_meshes():
+    robot = robot_by_name("ur5", self_collision=True)
+    Q = robot.sample_uniform(400, np.random.default_rng(2))
+    coal = GroundTruthChecker(robot, [], backend="coal")
+    s = coal.self_collides(Q)
+    assert 0.02 < s.mean() < 0.6
+    # the same answer from python-fcl on the meshes, and in labels (no obstacles here)
+    assert np.array_equal(s, GroundTruthChecker(robot, [], backend="fcl").self_collides(Q))
+    assert np.array_equal(coal.labels(Q) == 1, s)
+    # q = 0 (arm stretched out) is free of self-collision
+    assert not coal.self_collides(np.zeros((1, 6)))[0]
+    # the models' check on the ball covers is conservative: every self-collision is caught
+    b = SelfCheck(robot, SPACING).collides(Q)
+    assert b[s].all()
+    assert np.mean(b == s) > 0.9
+
+
+def test_workspace_model_reports_self_collision():
+    from fastron_ompl.workspace import WorkspaceFastron
+
+    robot = robot_by_name("ur5", self_collision=True)
+    sc = load_scene(scenes_dir() / "ur5_bins.yaml")
+    gt = GroundTruthChecker(robot, sc.obstacles)
+    Q = robot.sample_uniform(300, np.random.default_rng(3))
+    model = WorkspaceFastron(robot, max_updates=200, max_support_points=300, max_points=3000)
+    model.fit(Q, model.labels_from_checker(gt, Q))
+    s = gt.self_collides(Q)
+    assert s.any() and model.collides(Q[s]).all()
+
+
+@pytest.mark.slow
+def test_ur5_reduced_budget_against_coal_on_the_meshes():
+    import dataclasses
+
+    from fastron_ompl.active_learning import train_model
+
+    sc = load_scene(scenes_dir() / "ur5_bins.yaml")
+    robot = sc.build_robot()
+    gt = GroundTruthChecker.from_scene(sc, robot)
+    settings = dataclasses.replace(sc.model, n_initial=8000, rounds=4, allowance=1500)
+    model = train_model(settings, robot, gt, np.random.default_rng(0))
+    Q = robot.sample_uniform(3000, np.random.default_rng(7))
+    y = gt.labels(Q)
+    p = model.predict(Q)
+    coll = y == 1
+    assert np.mean(p[coll] == 1) > 0.99
+    assert np.mean(p == y) > 0.97
+
+
+def _scene_file(tmp_path, robot_block, n=6):
+    f = tmp_path / "scene.yaml"
+    f.write_text(yaml.safe_dump({"robot": robot_block, "problem": {"start": [0.0] * n, "goal": [0.0] * n}}))
+    return f
+
+
+BAD_JOINT = """<robot name="x"><link name="base"/><link name="l1"><collision><geometry>
+<mesh filename="package://pkg/meshes/MESH"/></geometry></collision></link>
+<joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><axis xyz="0 0 1"/>
+<limit lower="-1" upper="1" effort="1" velocity="1"/></joint></robot>"""
+
+
+@pytest.mark.parametrize("case, field", [
+    ("unparseable", "broken.urdf"), ("missing_mesh", "nope.stl"), ("unreadable_mesh", "bad.stl"),
+    ("locked", "robot.locked_joints"), ("name", "robot.name"), ("package_dirs", "robot.package_dirs[0]"),
+    ("srdf", "robot.srdf")])
+def test_bad_robot_input_is_one_scene_error(tmp_path, case, field):
+    (tmp_path / "pkg" / "meshes").mkdir(parents=True)
+    (tmp_path / "pkg" / "meshes" / "bad.stl").write_text("not a mesh")
+    (tmp_path / "broken.urdf").write_text('<robot name="x"><link name="a"/>')
+    (tmp_path / "nope.urdf").write_text(BAD_JOINT.replace("MESH", "nope.stl"))
+    (tmp_path / "bad.urdf").write_text(BAD_JOINT.replace("MESH", "bad.stl"))
+    block = {"unparseable": {"urdf": "broken.urdf"}, "missing_mesh": {"urdf": "nope.urdf"},
+             "unreadable_mesh": {"urdf": "bad.urdf"},
+             "locked": {"name": "ur5", "locked_joints": {"no_such_joint": 0.0}},
+             "name": {"name": "r2d2"}, "package_dirs": {"urdf": "bad.urdf", "package_dirs": ["nowhere"]},
+             "srdf": {"urdf": "bad.urdf", "srdf": "missing.srdf"}}[case]
+    with pytest.raises(SceneError) as e:
+        load_scene(_scene_file(tmp_path, block)).build_robot()
+    msg = str(e.value)
+    assert field in msg and "Traceback" not in msg
+    if case == "name":
+        assert all(n in msg for n in ROBOTS)
+    assert len(re.findall("SceneError", msg)) == 0
