@@ -1,6 +1,7 @@
 """Any-arm benchmark (issue 20): mesh robots from example-robot-data in bin scenes.
 
     .venv/bin/python bench/bench_arms.py [--scenes ur5_bins xarm7_bins z1_bins] [--test 5000] [--pairs 10]
+        [--n-initial N --rounds R --allowance A]   # a smaller training budget than the scenes'
 
 Per scene, in one run: the robot's ball cover (balls, radii, the largest per-ball bound and the
 measured over-approximation of its mesh covers, and the cover's own labels against coal on the
@@ -14,6 +15,7 @@ RRTConnect on coal. Writes bench/results/arms.json.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -65,8 +67,10 @@ def cover_report(robot, gt, spacing, Q, y):
             "false_positive_rate": float(np.mean(hit[~coll])) if (~coll).any() else None}
 
 
-def bench_scene(name, n_test, n_pairs, time_limit, seed):
+def bench_scene(name, n_test, n_pairs, time_limit, seed, budget=None):
     scene = load_scene(scenes_dir() / f"{name}.yaml")
+    if budget:
+        scene.model = dataclasses.replace(scene.model, **budget)
     robot = scene.build_robot()
     gt = GroundTruthChecker.from_scene(scene, robot)
     Qt = robot.sample_uniform(n_test, np.random.default_rng(seed + 1))
@@ -137,18 +141,26 @@ def main(argv=None) -> int:
     ap.add_argument("--pairs", type=int, default=10)
     ap.add_argument("--time", type=float, default=10.0, help="per-solve time limit, s")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--n-initial", type=int, dest="n_initial", help="override the scenes' model.n_initial")
+    ap.add_argument("--rounds", type=int, help="override the scenes' model.rounds")
+    ap.add_argument("--allowance", type=int, help="override the scenes' model.allowance")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "arms.json"))
     args = ap.parse_args(argv)
     ou.setLogLevel(ou.LOG_ERROR)
+    budget = {k: getattr(args, k) for k in ("n_initial", "rounds", "allowance") if getattr(args, k) is not None}
     t0 = time.time()
     load0 = os.getloadavg()
-    rows = [bench_scene(s, args.test, args.pairs, args.time, args.seed) for s in args.scenes]
-    out = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime(t0)), "machine": platform.platform(),
-           "cpu_count": os.cpu_count(), "load_before": load0, "load_after": os.getloadavg(),
-           "test": args.test, "pairs": args.pairs, "time_limit": args.time, "seed": args.seed, "scenes": rows}
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(out, indent=1))
-    print(f"wrote {args.out}")
+    rows = []
+    for s in args.scenes:
+        rows.append(bench_scene(s, args.test, args.pairs, args.time, args.seed, budget))
+        # written after every scene, so a long run leaves what it finished
+        out = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime(t0)), "machine": platform.platform(),
+               "cpu_count": os.cpu_count(), "load_before": load0, "load_after": os.getloadavg(),
+               "test": args.test, "pairs": args.pairs, "time_limit": args.time, "seed": args.seed,
+               "budget_override": budget, "scenes": rows}
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps(out, indent=1))
+        print(f"wrote {args.out}", flush=True)
     return 0
 
 

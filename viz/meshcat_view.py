@@ -87,6 +87,8 @@ def tool_point(robot) -> tuple[int, np.ndarray]:
             ext = p.dims["radius"]
         elif p.shape == "box":
             ext = float(np.abs(dl) @ (0.5 * np.asarray(p.dims["size"])))
+        elif p.shape == "mesh":
+            ext = float((p.dims["vertices"] @ dl).max())
         else:                                    # cylinder / capsule along local z
             ext = p.dims["radius"] * np.sqrt(max(0.0, 1 - dl[2] ** 2)) + 0.5 * p.dims["length"] * abs(dl[2])
             if p.shape == "capsule":
