@@ -161,10 +161,25 @@ class Robot:
             model, geom = pin.buildReducedModel(model, geom, ids, q_ref)
         robot = cls(model, geom, name=name or urdf.stem)
         robot.urdf = urdf
+        robot.package_dirs = [str(p) for p in pkg]
         robot.srdf = None if srdf is None else Path(srdf)
         robot.disabled_pairs = set() if srdf is None else read_srdf_disabled(srdf)
         robot.set_self_collision(self_collision)
         return robot
+
+    def visual_model(self):
+        """The URDF's visual geometry on this (reduced) model, for drawing; None when the robot was
+        not loaded from a URDF, has no visual geometry, or pinocchio cannot attach it."""
+        if not hasattr(self, "_visual"):
+            self._visual = None
+            if getattr(self, "urdf", None) is not None:
+                try:
+                    gm = pin.buildGeomFromUrdf(self.model, str(self.urdf), pin.VISUAL,
+                                               package_dirs=self.package_dirs)
+                    self._visual = gm if len(gm.geometryObjects) else None
+                except (ValueError, RuntimeError, IOError):
+                    self._visual = None
+        return self._visual
 
     def set_self_collision(self, on: bool) -> None:
         """Turn self-collision checking on or off. ``self_pairs`` (P, 2): the primitive pairs that are

@@ -196,3 +196,22 @@ def test_bad_robot_input_is_one_scene_error(tmp_path, case, field):
     if case == "name":
         assert all(n in msg for n in ROBOTS)
     assert len(re.findall("SceneError", msg)) == 0
+
+
+def test_viewer_draws_the_ur5_visual_meshes(tmp_path):
+    import base64
+
+    import umsgpack
+
+    from viz.episode import episode_from_path, write_episode_html
+
+    sc = load_scene(scenes_dir() / "ur5_bins.yaml")
+    robot = sc.build_robot()
+    visual = robot.visual_model()
+    assert visual is not None and all(o.meshPath.endswith(".dae") for o in visual.geometryObjects)
+    ep = episode_from_path(sc, robot, np.vstack([sc.start, sc.goal]), np.zeros(2), title="ur5")
+    out = write_episode_html(ep, sc.obstacles, robot, tmp_path / "ur5.html")
+    page = out.read_text()
+    blobs = re.findall(r'fetch\("data:application/octet-binary;base64,([A-Za-z0-9+/=]+)"\)', page)
+    paths = {c["path"] for c in (umsgpack.unpackb(base64.b64decode(b)) for b in blobs) if c["type"] == "set_object"}
+    assert all(f"/meshcat/robot/visuals/{o.name}" in paths for o in visual.geometryObjects)

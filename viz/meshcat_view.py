@@ -3,7 +3,8 @@
 The robot is drawn by pinocchio's ``MeshcatVisualizer`` from its **collision** geometry (the
 spheres, cylinders and boxes the checker and the model see). That geometry is what the collision
 probabilities are about, it is tiny (no meshes), and the Panda's visual ``.dae`` meshes would add
-megabytes of inlined mesh data to every self-contained HTML file.
+megabytes of inlined mesh data to every self-contained HTML file. A robot whose collision geometry
+is already meshes (the UR, xArm, SO arms) is drawn from its URDF's visual meshes when it has them.
 
 Scene tree (under meshcat's ``/meshcat``)::
 
@@ -190,15 +191,19 @@ class MeshcatView:
         r = self.robot
         import pinocchio as pin
 
-        # an empty visual model: the collision geometry is what we draw (pinocchio needs one)
-        pv = MeshcatVisualizer(r.model, r.geom_model, pin.GeometryModel(), data=r.model.createData())
+        # primitives: an empty visual model, the collision geometry is what we draw (pinocchio needs
+        # one); mesh robots: their visual meshes when the URDF has them
+        visual = r.visual_model() if any(p.shape == "mesh" for p in r.primitives) else None
+        pv = MeshcatVisualizer(r.model, r.geom_model, visual if visual is not None else pin.GeometryModel(),
+                               data=r.model.createData())
         with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
             warnings.simplefilter("ignore")
             pv.initViewer(viewer=self.vis)
             # pinocchio truncates 255 * c; hand it the centre of our rounded byte so both agree
             rgb = [(round(255 * float(c)) + 0.5) / 255 for c in rgba[:3]]
             pv.loadViewerModel(rootNodeName=node, collision_color=rgb + [float(rgba[3])])
-        pv.displayCollisions(True)
+        pv.displayCollisions(visual is None)
+        pv.displayVisuals(visual is not None)
         self._robots[node] = pv
         return pv
 
