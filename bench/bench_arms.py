@@ -67,6 +67,32 @@ def cover_report(robot, gt, spacing, Q, y):
             "false_positive_rate": float(np.mean(hit[~coll])) if (~coll).any() else None}
 
 
+def self_collision_report(names, n, seed, spacing=0.02):
+    """Per robot: share of uniform configurations that self-collide on coal (meshes), and the
+    ball-cover check's recall, agreement and cost on the same configurations."""
+    from fastron_ompl.robot import Robot
+    from fastron_ompl.scene import scene_from_dict
+    from fastron_ompl.workspace import SelfCheck
+
+    rows = []
+    for name in names:
+        s = scene_from_dict({"robot": {"name": name, "self_collision": True},
+                             "problem": {"start": [0.0], "goal": [0.0]}}).robot
+        robot = Robot.from_urdf(s.urdf, s.locked_joints, s.package_dirs, s.srdf, True, name)
+        Q = robot.sample_uniform(n, np.random.default_rng(seed))
+        gt = GroundTruthChecker(robot, [])
+        y = gt.self_collides(Q)
+        chk = SelfCheck(robot, spacing)
+        b = chk.collides(Q)
+        rows.append({"robot": name, "pairs": int(len(robot.self_pairs)), "unchecked_pairs": [
+                         [robot.primitives[a].link, robot.primitives[b].link] for a, b in chk.unchecked_pairs],
+                     "colliding": float(y.mean()),
+                     "recall": float(b[y].mean()) if y.any() else None, "agreement": float(np.mean(b == y)),
+                     "balls_us": per_config_us(chk.collides, Q), "coal_us": per_config_us(gt.self_collides, Q, 1)})
+        print(f"self-collision {name}: {rows[-1]}", flush=True)
+    return rows
+
+
 def bench_scene(name, n_test, n_pairs, time_limit, seed, budget=None):
     scene = load_scene(scenes_dir() / f"{name}.yaml")
     if budget:
@@ -144,9 +170,21 @@ def main(argv=None) -> int:
     ap.add_argument("--n-initial", type=int, dest="n_initial", help="override the scenes' model.n_initial")
     ap.add_argument("--rounds", type=int, help="override the scenes' model.rounds")
     ap.add_argument("--allowance", type=int, help="override the scenes' model.allowance")
+    ap.add_argument("--self-collision", nargs="*", dest="self_robots",
+                    help="only the self-collision report for these robots (default ur5 xarm7 z1), to "
+                         "bench/results/arms_self.json")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "arms.json"))
     args = ap.parse_args(argv)
     ou.setLogLevel(ou.LOG_ERROR)
+    if args.self_robots is not None:
+        load0 = os.getloadavg()
+        rows = self_collision_report(args.self_robots or ["ur5", "xarm7", "z1"], 2000, args.seed)
+        out = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "machine": platform.platform(),
+               "load_before": load0, "load_after": os.getloadavg(), "n": 2000, "robots": rows}
+        f = Path(args.out).with_name("arms_self.json")
+        f.write_text(json.dumps(out, indent=1))
+        print(f"wrote {f}")
+        return 0
     budget = {k: getattr(args, k) for k in ("n_initial", "rounds", "allowance") if getattr(args, k) is not None}
     t0 = time.time()
     load0 = os.getloadavg()

@@ -263,6 +263,23 @@ class GroundTruthChecker:
                 out[i] = self._fcl_self()
         return out
 
+    def self_pair_collisions(self, q) -> np.ndarray:
+        """Boolean (len(self_pairs),): which self pair touches at the one configuration ``q``."""
+        Q = self.robot.check_q(q, "q")
+        self.n_checks += 1
+        if len(self.self_pairs) == 0:
+            return np.zeros(0, dtype=bool)
+        if self.backend == "coal":
+            gm, gd, m, d = self._gm, self._gd, self._model, self._data
+            pin.forwardKinematics(m, d, Q[0])
+            pin.updateGeometryPlacements(m, d, gm, gd)
+            first = self.n_prim * self.n_obs
+            return np.array([pin.computeCollision(gm, gd, first + k) for k in range(len(self.self_pairs))], dtype=bool)
+        R, t = self.robot.primitive_poses(Q)
+        self._fcl_place(R[0], t[0])
+        return np.array([fcl.collide(self._fr[a], self._fr[b], self._creq, fcl.CollisionResult()) > 0
+                         for a, b in self.self_pairs], dtype=bool)
+
     def _fcl_any(self) -> bool:
         for a in self._fr:
             for b in self._fo:

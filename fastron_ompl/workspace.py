@@ -339,12 +339,19 @@ class SelfCheck:
     Self-collision depends on the configuration only, not on the world, so the models do not learn
     it: the workspace model ORs this check into its answer (margin 1 where it hits), fused with FK in
     one compiled call. A pair is first tested on the bounding balls of its two primitives' balls.
-    Base primitives (joint 0) are covered too here, as they can be hit by the arm.
+    Base primitives (joint 0) are covered too here, as they can be hit by the arm. Pairs whose
+    covers overlap where their meshes do not, at the reference configuration, are not checked
+    (``unchecked_pairs``; see :meth:`_drop_overlapping`).
     """
 
     def __init__(self, robot, spacing: float):
         self.robot = robot
         pairs = np.asarray(getattr(robot, "self_pairs", np.zeros((0, 2))), dtype=np.int64).reshape(-1, 2)
+        self.unchecked_pairs = np.zeros((0, 2), dtype=np.int64)
+        self.n_pairs = len(pairs)
+        if not self.n_pairs:
+            return
+        pairs = self._drop_overlapping(robot, pairs, spacing)
         self.n_pairs = len(pairs)
         if not self.n_pairs:
             return
@@ -366,6 +373,32 @@ class SelfCheck:
                 br[k] = float((np.linalg.norm(o[a:b] - bo[k], axis=1) + r[a:b]).max())
         self.bound_joint, self.bound_offset, self.bound_radius = bj, bo, br
         self.pair_a, self.pair_b = pairs[:, 0].copy(), pairs[:, 1].copy()
+
+    def _drop_overlapping(self, robot, pairs, spacing):
+        """Leave out (``unchecked_pairs``) the pairs whose covers overlap at the robot's reference
+        configuration (0 clipped to the limits) where coal finds their meshes apart: there the covers
+        cannot tell (the Z1's links two joints apart), and the check would call every configuration
+        a collision. An SRDF that disables such pairs is the proper fix."""
+        from .collision import GroundTruthChecker
+
+        q0 = np.clip(np.zeros(robot.nq), robot.lower, robot.upper)
+        saved = robot.self_pairs
+        try:
+            robot.self_pairs = pairs
+            exact = GroundTruthChecker(robot, []).self_pair_collisions(q0)
+        finally:
+            robot.self_pairs = saved
+        j, o, r, prim = _ball_cover(robot, spacing, include_base=True)
+        P = robot.points(q0[None], j, o)[0]
+        keep = []
+        for k, (a, b) in enumerate(pairs):
+            A, B = prim == a, prim == b
+            d = np.linalg.norm(P[A][:, None] - P[B][None], axis=2)
+            overlap = bool(np.any(d < r[A][:, None] + r[B][None]))
+            keep.append(not (overlap and not exact[k]))
+        keep = np.array(keep, dtype=bool)
+        self.unchecked_pairs = pairs[~keep]
+        return pairs[keep]
 
     def collides(self, Q) -> np.ndarray:
         """Boolean (N,): some pair's covers overlap (``Q`` validated by the caller)."""
