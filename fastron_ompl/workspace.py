@@ -28,6 +28,8 @@ from .fastron import ClassifierAnswers, Fastron
 RADIUS_STEP = 5e-4   # ball radii are rounded up to this (m), so near-equal radii share a model
 _EPS = 1e-3          # the margin's eps (as in Fastron.margin)
 MAX_GRID_CELLS = 2e8  # all radii's grids together (float32: 0.8 GB)
+MESH_MAX_BALLS = 24       # balls per collision mesh at most (query cost grows with the ball count)
+MESH_RADIUS_STEP = 0.005  # m: mesh balls' radii rounded up to this (fewer radii, fewer models)
 
 
 def ball_chain(robot, spacing: float):
@@ -44,15 +46,46 @@ def cover_primitives(primitives, spacing: float):
     ``s <= spacing``, radius ``sqrt(r^2 + (s/2)^2)`` (covers the cylinder between two balls and its
     end discs). Box: the same along its longest edge, with the cross-section's half-diagonal as
     ``r``. Balls inside another ball of the same link are dropped (the end spheres of the Panda's
-    capsules). Radii are rounded up to :data:`RADIUS_STEP`.
+    capsules). Radii are rounded up to :data:`RADIUS_STEP`. Mesh: its cached conservative cover
+    (:func:`mesh_ball_cover`).
     """
+    joints, offsets, radii, _ = _ball_cover(primitives, spacing)
+    return joints, offsets, radii
+
+
+def mesh_ball_cover(p, spacing: float):
+    """The :class:`~fastron_ompl.mesh_cover.MeshCover` of mesh primitive ``p`` used by the ball
+    chains: pieces of at most ``spacing / 2``, slabs of ``1.5 * spacing``, at most
+    :data:`MESH_MAX_BALLS` balls, radii in steps of :data:`MESH_RADIUS_STEP`."""
+    from .mesh_cover import mesh_cover
+    from .robot import mesh_triangles
+
+    return mesh_cover(p.dims["vertices"], lambda: mesh_triangles(p), tolerance=0.5 * spacing, slab=1.5 * spacing,
+                      max_balls=MESH_MAX_BALLS, radius_step=MESH_RADIUS_STEP, path=p.dims.get("path"))
+
+
+def _robot_cover(robot, spacing: float):
+    """Every primitive of ``robot`` covered, the fixed base included, with each ball's primitive
+    index into ``robot.primitives`` (for self-collision: a ball stays unless its own primitive's
+    ball holds it)."""
+    return _ball_cover(robot.primitives, spacing, per_primitive=True)
+
+
+def _ball_cover(primitives, spacing: float, per_primitive: bool = False):
+    """:func:`cover_primitives` plus the index into ``primitives`` of every ball's primitive
+    (``per_primitive``: a ball is dropped only when a ball of its own primitive holds it)."""
     if not (np.isfinite(spacing) and spacing > 0):
         raise InputError(f"ball_spacing: expected a distance > 0 in metres, got {spacing}")
-    balls = []   # (joint, centre in joint frame, radius)
-    for p in primitives:
+    balls = []   # (joint, centre in joint frame, radius, primitive)
+    for gi, p in enumerate(primitives):
         c, R = p.placement[:3, 3], p.placement[:3, :3]
+        if p.shape == "mesh":
+            cover = mesh_ball_cover(p, spacing)
+            for cc, rr in zip(cover.centres, cover.radii):
+                balls.append((p.joint, c + R @ cc, float(rr), gi))
+            continue
         if p.shape == "sphere":
-            balls.append((p.joint, c, p.dims["radius"]))
+            balls.append((p.joint, c, p.dims["radius"], gi))
             continue
         if p.shape in ("cylinder", "capsule"):
             axis, length, r = R[:, 2], p.dims["length"], p.dims["radius"]
@@ -65,17 +98,20 @@ def cover_primitives(primitives, spacing: float):
         gap = length / (n - 1)
         rho = float(np.hypot(r, gap / 2))
         for t in np.linspace(-length / 2, length / 2, n):
-            balls.append((p.joint, c + t * axis, rho))
+            balls.append((p.joint, c + t * axis, rho, gi))
     keep = []
-    for i, (ji, ci, ri) in enumerate(balls):
-        inside = any(j != i and jj == ji and np.linalg.norm(ci - cj) + ri <= rj + 1e-9 and (ri < rj or j < i)
-                     for j, (jj, cj, rj) in enumerate(balls))
+    for i, (ji, ci, ri, pi) in enumerate(balls):
+        # for self-collision a ball stays unless a ball of its own primitive holds it
+        inside = any(j != i and jj == ji and (not per_primitive or pj == pi)
+                     and np.linalg.norm(ci - cj) + ri <= rj + 1e-9 and (ri < rj or j < i)
+                     for j, (jj, cj, rj, pj) in enumerate(balls))
         if not inside:
             keep.append(i)
     joints = np.array([balls[i][0] for i in keep], dtype=np.int64)
     offsets = np.array([balls[i][1] for i in keep], dtype=float).reshape(-1, 3)
     radii = np.array([np.ceil(balls[i][2] / RADIUS_STEP - 1e-6) * RADIUS_STEP for i in keep])
-    return joints, offsets, radii
+    prims = np.array([balls[i][3] for i in keep], dtype=np.int64)
+    return joints, offsets, radii, prims
 
 
 def reach_box(robot, joint: int, offset) -> tuple[np.ndarray, np.ndarray]:
@@ -139,6 +175,7 @@ class WorkspaceFastron(ClassifierAnswers):
         self.base_collides_ = False
         self.threshold_ = None
         self.set_ball_order(np.arange(self.n_balls))
+        self._self_check = SelfCheck(robot, self.ball_spacing)
         # one grid per radius, covering every position its balls can reach
         lo, hi = [], []
         for g in range(len(self.radii_)):
@@ -291,6 +328,8 @@ class WorkspaceFastron(ClassifierAnswers):
         if kernels.fk_grid_max(np.ascontiguousarray(Q), *self.robot._fk_arrays, *self._q_balls, self.grids_,
                                self._grid_ptr, self._grid_lo, self._grid_shape, self.grid_spacing, stop_above, out):
             self.robot.check_q(Q, "Q", check_limits=False)   # raises the error that names the row
+        if self._self_check.n_pairs:
+            out[self._self_check.collides(Q)] = 1.0        # self-collision: exact on the ball covers
         return out
 
     def margin(self, Q) -> np.ndarray:
@@ -307,6 +346,128 @@ class WorkspaceFastron(ClassifierAnswers):
     def _check_fitted(self):
         if not hasattr(self, "grids_"):
             raise InputError("model: not fitted yet (call fit first)")
+
+
+class SelfCheck:
+    """Self-collision of a robot on its ball covers, exact and conservative: primitives ``a``, ``b``
+    of a pair in ``robot.self_pairs`` collide when a ball of ``a`` and a ball of ``b`` overlap.
+
+    Self-collision depends on the configuration only, not on the world, so the models do not learn
+    it: the workspace model ORs this check into its answer (margin 1 where it hits), fused with FK in
+    one compiled call. A pair is first tested on the bounding balls of its two primitives' balls.
+    Base primitives (joint 0) are covered too here, as they can be hit by the arm. Pairs whose
+    covers overlap where their meshes do not, at the reference configuration, are not checked
+    (``unchecked_pairs``; see :meth:`_drop_overlapping`).
+    """
+
+    def __init__(self, robot, spacing: float):
+        self.robot = robot
+        pairs = np.asarray(getattr(robot, "self_pairs", np.zeros((0, 2))), dtype=np.int64).reshape(-1, 2)
+        self.unchecked_pairs = np.zeros((0, 2), dtype=np.int64)
+        self.n_pairs = len(pairs)
+        if not self.n_pairs:
+            return
+        pairs = self._drop_overlapping(robot, pairs, spacing)
+        self.n_pairs = len(pairs)
+        if not self.n_pairs:
+            return
+        j, o, r, prim = _robot_cover(robot, spacing)
+        order = np.argsort(prim, kind="stable")
+        j, o, r, prim = j[order], o[order], r[order], prim[order]
+        n_prim = len(robot.primitives)
+        self.ptr = np.searchsorted(prim, np.arange(n_prim + 1)).astype(np.int64)
+        self.ball_joint, self.ball_offset, self.ball_radius = j, np.ascontiguousarray(o), r
+        # bounding ball of each primitive's balls, in its joint frame
+        bj = np.zeros(n_prim, dtype=np.int64)
+        bo = np.zeros((n_prim, 3))
+        br = np.zeros(n_prim)
+        for k in range(n_prim):
+            a, b = self.ptr[k], self.ptr[k + 1]
+            if b > a:
+                bj[k] = j[a]
+                bo[k] = 0.5 * (o[a:b].min(axis=0) + o[a:b].max(axis=0))
+                br[k] = float((np.linalg.norm(o[a:b] - bo[k], axis=1) + r[a:b]).max())
+        self.bound_joint, self.bound_offset, self.bound_radius = bj, bo, br
+        self.pair_a, self.pair_b = pairs[:, 0].copy(), pairs[:, 1].copy()
+
+    def _drop_overlapping(self, robot, pairs, spacing):
+        """Leave out (``unchecked_pairs``) the pairs whose covers overlap at the robot's reference
+        configuration (0 clipped to the limits) where coal finds their meshes apart: there the covers
+        cannot tell (the Z1's links two joints apart), and the check would call every configuration
+        a collision. An SRDF that disables such pairs is the proper fix."""
+        from .collision import GroundTruthChecker
+
+        q0 = np.clip(np.zeros(robot.nq), robot.lower, robot.upper)
+        saved = robot.self_pairs
+        try:
+            robot.self_pairs = pairs
+            exact = GroundTruthChecker(robot, []).self_pair_collisions(q0)
+        finally:
+            robot.self_pairs = saved
+        j, o, r, prim = _robot_cover(robot, spacing)
+        P = robot.points(q0[None], j, o)[0]
+        keep = []
+        for k, (a, b) in enumerate(pairs):
+            A, B = prim == a, prim == b
+            d = np.linalg.norm(P[A][:, None] - P[B][None], axis=2)
+            overlap = bool(np.any(d < r[A][:, None] + r[B][None]))
+            keep.append(not (overlap and not exact[k]))
+        keep = np.array(keep, dtype=bool)
+        self.unchecked_pairs = pairs[~keep]
+        return pairs[keep]
+
+    def collides(self, Q) -> np.ndarray:
+        """Boolean (N,): some pair's covers overlap (``Q`` validated by the caller)."""
+        out = np.zeros(len(Q), dtype=np.bool_)
+        if self.n_pairs:
+            _fk_self_collide(np.ascontiguousarray(Q, dtype=float), *self.robot._fk_arrays, self.bound_joint,
+                             self.bound_offset, self.bound_radius, self.ptr, self.ball_joint, self.ball_offset,
+                             self.ball_radius, self.pair_a, self.pair_b, out)
+        return out
+
+
+def _point(R, t, j, off):
+    x = t[0, j, 0] + R[0, j, 0, 0] * off[0] + R[0, j, 0, 1] * off[1] + R[0, j, 0, 2] * off[2]
+    y = t[0, j, 1] + R[0, j, 1, 0] * off[0] + R[0, j, 1, 1] * off[1] + R[0, j, 1, 2] * off[2]
+    z = t[0, j, 2] + R[0, j, 2, 0] * off[0] + R[0, j, 2, 1] * off[1] + R[0, j, 2, 2] * off[2]
+    return x, y, z
+
+
+def _fk_self_collide(Q, parents, revolute, axes, M_R, M_t, idx_q, bj, bo, br, ptr, j, o, r, pa, pb, out):
+    nj = parents.shape[0]
+    R = np.empty((1, nj, 3, 3))
+    t = np.empty((1, nj, 3))
+    for s in range(Q.shape[0]):
+        kernels.joint_transforms(Q[s:s + 1], parents, revolute, axes, M_R, M_t, idx_q, R, t)
+        hit = False
+        for p in range(pa.shape[0]):
+            a, b = pa[p], pb[p]
+            xa, ya, za = _point(R, t, bj[a], bo[a])
+            xb, yb, zb = _point(R, t, bj[b], bo[b])
+            rr = br[a] + br[b]
+            if (xa - xb) ** 2 + (ya - yb) ** 2 + (za - zb) ** 2 > rr * rr:
+                continue
+            for i in range(ptr[a], ptr[a + 1]):
+                xi, yi, zi = _point(R, t, j[i], o[i])
+                rb = r[i] + br[b]
+                if (xi - xb) ** 2 + (yi - yb) ** 2 + (zi - zb) ** 2 > rb * rb:
+                    continue
+                for k in range(ptr[b], ptr[b + 1]):
+                    xk, yk, zk = _point(R, t, j[k], o[k])
+                    rk = r[i] + r[k]
+                    if (xi - xk) ** 2 + (yi - yk) ** 2 + (zi - zk) ** 2 < rk * rk:
+                        hit = True
+                        break
+                if hit:
+                    break
+            if hit:
+                break
+        out[s] = hit
+
+
+if kernels._nb is not None:
+    _point = kernels._nb.njit(cache=True, nogil=True, inline="always")(_point)
+    _fk_self_collide = kernels._nb.njit(cache=True, nogil=True)(_fk_self_collide)
 
 
 def collision_first_order(Y) -> np.ndarray:
