@@ -65,7 +65,8 @@ def label_source(settings, checker, robot, source=None):
     ``source`` (else ``settings.labels`` if the settings have it, else ``"auto"``): ``"coal"`` -- the
     given ``checker`` (grown by ``settings.label_margin``); ``"exact-balls"`` -- an
     :class:`~fastron_ompl.exact_balls.ExactBallChecker` of the same obstacles and poses with margin
-    ``label_margin``; ``"auto"`` -- exact balls for the workspace model, coal otherwise. The
+    ``label_margin``; ``"auto"`` -- exact balls for the workspace model of an arm without collision
+    meshes, coal otherwise. The
     workspace model's labels are per-ball questions, which the exact check answers exactly (on
     panda_shelf: the same 1.66 M ball labels as coal, 19x faster); a configuration label from the
     ball cover is conservative by its tolerance, so the other models keep coal by default.
@@ -76,7 +77,11 @@ def label_source(settings, checker, robot, source=None):
     if source not in LABEL_SOURCES:
         raise InputError(f"labels: expected one of {LABEL_SOURCES}, got {source!r}")
     if source == "auto":
-        source = "exact-balls" if settings.features == "workspace" else "coal"
+        # exact balls for the workspace model of an arm made of primitives; a mesh arm's cover
+        # reaches centimetres beyond its meshes, and its fixed base's cover may touch what the base
+        # stands on, so coal labels it
+        meshes = any(p.shape == "mesh" for p in robot.primitives)
+        source = "exact-balls" if settings.features == "workspace" and not meshes else "coal"
     if source == "exact-balls" and settings.per_link and settings.features != "workspace":
         raise InputError("labels: a per-link model trains on primitive-obstacle pair labels, which only coal / fcl "
                          "give; use labels 'coal' (or the workspace model)")

@@ -719,13 +719,27 @@ def cover_tolerance(robot, joints, offsets, radii, n_points: int = 2000) -> np.n
         if not prims:
             out[joints == j] = np.inf   # nothing to cover: the ball is all over-approximation
             continue
-        kind = np.array([PRIMITIVE_SHAPES[p.shape] for p in prims], dtype=np.int64)
-        prm = np.array([primitive_params(p.shape, p.dims, f"robot primitive {p.name}") for p in prims])
-        oR = np.ascontiguousarray(np.array([p.placement[:3, :3] for p in prims]))
-        ot = np.ascontiguousarray(np.array([p.placement[:3, 3] for p in prims]))
+        # meshes: the distance to their nearest vertex (at least the distance to the surface, so
+        # the tolerance is over-stated, never under-stated)
+        meshes = [p for p in prims if p.shape == "mesh"]
+        prims = [p for p in prims if p.shape != "mesh"]
+        tree = None
+        if meshes:
+            from scipy.spatial import cKDTree
+
+            tree = cKDTree(np.vstack([p.dims["vertices"] @ p.placement[:3, :3].T + p.placement[:3, 3] for p in meshes]))
+        if prims:
+            kind = np.array([PRIMITIVE_SHAPES[p.shape] for p in prims], dtype=np.int64)
+            prm = np.array([primitive_params(p.shape, p.dims, f"robot primitive {p.name}") for p in prims])
+            oR = np.ascontiguousarray(np.array([p.placement[:3, :3] for p in prims]))
+            ot = np.ascontiguousarray(np.array([p.placement[:3, 3] for p in prims]))
         for k in np.flatnonzero(joints == j):
             P = np.ascontiguousarray(offsets[k] + radii[k] * U)
-            d = points_signed_distance(P, kind, prm, oR, ot, np.empty(len(P)))
+            d = np.full(len(P), np.inf)
+            if prims:
+                d = points_signed_distance(P, kind, prm, oR, ot, np.empty(len(P)))
+            if tree is not None:
+                d = np.minimum(d, tree.query(P)[0])
             out[k] = max(0.0, float(d.max()))
     return out
 
