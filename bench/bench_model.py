@@ -2,6 +2,7 @@
 checker, coal and fcl; the Monte-Carlo oracle's cost.
 
     .venv/bin/python bench/bench_model.py [--scenes planar_2dof planar_4dof panda_shelf] [--test 20000] [--quick]
+        [--no-growth] [--out bench/results/model.json]
 
 Trains each scene's model with its own settings (seeded), scores it and the exact ball checker
 (``fastron_ompl.exact_balls``, the arm's ``ball_spacing`` cover) on held-out uniform random
@@ -99,9 +100,14 @@ def bench_scene(name, n_test, seed, n_calibration, quick=False):
     row["coal_us"] = per_config_us(coal.collides, Qs, repeat=2)
     row["fcl_us"] = per_config_us(fcl.collides, Qs[:1000], repeat=1)
     # Monte-Carlo oracle: 1000 pose samples (2 cm position std-dev), every obstacle or only the last uncertain
-    n_obs = len(scene.obstacles)
+    # (a point cloud is sensed in the world frame, so it has no pose to be uncertain about: only the
+    # primitives get a pose distribution)
+    prim = [k for k, o in enumerate(scene.obstacles) if o.shape != "points"]
     cov = 0.02 ** 2 * np.eye(3)
-    for key, covs in (("all", [cov] * n_obs), ("one", [None] * (n_obs - 1) + [cov])):
+    every = [cov if k in prim else None for k in range(len(scene.obstacles))]
+    last = [cov if k == prim[-1] else None for k in range(len(scene.obstacles))]
+    row["oracle_uncertain"] = dict(all=len(prim), one=1)
+    for key, covs in (("all", every), ("one", last)):
         oracle = MonteCarloOracle(exact, n_samples=1000, rng=np.random.default_rng(seed + 3))
         oracle.set_pose_distributions(scene.obstacle_poses(0.0), covs)
         oracle.collision_probability(Qs[:2])
@@ -157,6 +163,7 @@ def main():
     ap.add_argument("--calibration", type=int, default=20000, help="held-out configurations for the hybrid band")
     ap.add_argument("--quick", action="store_true",
                     help="reduced run: 5000 test / calibration configurations, training budget / 4, no cost growth")
+    ap.add_argument("--no-growth", action="store_true", help="skip the cost-growth tables (panda_shelf, synthetic)")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "model.json"))
     args = ap.parse_args()
     if args.quick:
@@ -209,7 +216,7 @@ def main():
            "args": vars(args), "date": time.strftime("%Y-%m-%d %H:%M"), "machine": platform.machine(),
            "cpus": os.cpu_count(), "load_average_start": load0, "load_average_end": os.getloadavg(),
            "reduced_run": bool(args.quick), "rows": rows}
-    if not args.quick:
+    if not (args.quick or args.no_growth):
         print("\nWorkspace model (panda_shelf), cost against the number of balls:")
         print("\n| ball_spacing m | balls | model µs/q | coal µs/q | coal/model |")
         print("|---|---|---|---|---|")
