@@ -15,6 +15,7 @@ from .errors import InputError
 from .fastron import Fastron
 from .features import FKFeatures, JointFeatures
 from .per_link import PerLinkFastron
+from .scene import LABEL_SOURCES
 from .workspace import WorkspaceFastron
 
 
@@ -54,9 +55,6 @@ def label_for(model, checker, Q):
     if isinstance(model, (PerLinkFastron, WorkspaceFastron)):
         return model.labels_from_checker(checker, Q)
     return checker.labels(Q)
-
-
-LABEL_SOURCES = ("auto", "coal", "exact-balls")
 
 
 def label_source(settings, checker, robot, source=None):

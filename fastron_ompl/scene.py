@@ -73,6 +73,9 @@ def example_robot_data_dir() -> Path:
     raise SceneError("robot.name: example-robot-data is not installed (pip install example-robot-data)")
 
 
+LABEL_SOURCES = ("auto", "coal", "exact-balls")   # where a model's training labels come from
+
+
 @dataclass
 class ModelSettings:
     """Fastron hyperparameters and active-learning budget (DESIGN.md, 'The model')."""
@@ -98,8 +101,11 @@ class ModelSettings:
     recall: float = 0.0              # > 0: set the operating point for this held-out collision recall
     n_calibration: int = 5000        # labels spent on that held-out set
     posterior_samples: int = 300     # labelled configurations per weight-posterior fit of the replanning loop
+    labels: str = "auto"             # training label source: auto (exact balls for the workspace model, coal
+                                     # otherwise) | coal | exact-balls (fastron_ompl.active_learning.label_source)
 
-    KINDS = {"kernel": {"rbf", "rq"}, "features": {"joint", "fk", "workspace"}, "split": {"link", "joint"}}
+    KINDS = {"kernel": {"rbf", "rq"}, "features": {"joint", "fk", "workspace"}, "split": {"link", "joint"},
+             "labels": set(LABEL_SOURCES)}
 
 
 @dataclass

@@ -106,6 +106,33 @@ def test_bad_model_setting(tmp_path, base):
     _expect(tmp_path, base, "model.conflict_kernel", "(0, 1]")
 
 
+def test_model_labels_setting_is_read_and_used_by_train_model(tmp_path, base):
+    """model.labels picks the training label source; train_model reads it from the settings (the
+    exact ball checker's labels spend no check of the given checker)."""
+    import dataclasses
+
+    from fastron_ompl.active_learning import train_model
+    from fastron_ompl.collision import GroundTruthChecker
+
+    assert load_scene(_write(tmp_path, base)).model.labels == "auto"
+    base["model"]["labels"] = "octree"
+    _expect(tmp_path, base, "model.labels", "octree")
+    base["model"]["labels"] = 3
+    _expect(tmp_path, base, "model.labels")
+    spent = {}
+    for source in ("coal", "exact-balls"):
+        base["model"]["labels"] = source
+        scene = load_scene(_write(tmp_path, base))
+        assert scene.model.labels == source
+        robot = scene.build_robot()
+        gt = GroundTruthChecker.from_scene(scene, robot)
+        settings = dataclasses.replace(scene.model, n_initial=300, rounds=1, allowance=100)
+        model = train_model(settings, robot, gt, np.random.default_rng(0))
+        assert model.label_source_ == source
+        spent[source] = gt.n_checks
+    assert spent["coal"] >= 400 and spent["exact-balls"] == 0
+
+
 def test_unknown_locked_joint(tmp_path):
     data = yaml.safe_load((scenes_dir() / "panda_shelf.yaml").read_text())
     data["robot"]["locked_joints"] = {"panda_finger_joint9": 0.0}
