@@ -30,7 +30,7 @@ from fastron_ompl.active_learning import train_model
 from fastron_ompl.collision import GroundTruthChecker
 from fastron_ompl.exact_balls import ExactBallChecker
 from fastron_ompl.fastron import Fastron
-from fastron_ompl.hybrid import HybridChecker
+from fastron_ompl.hybrid import HybridChecker, band_checker
 from fastron_ompl.oracle import MonteCarloOracle
 from fastron_ompl.scene import load_scene, scenes_dir
 
@@ -83,11 +83,17 @@ def bench_scene(name, n_test, seed, n_calibration, quick=False):
     # hybrid exact mode: band from a separate held-out set
     Qc = robot.sample_uniform(n_calibration, np.random.default_rng(seed + 2))
     yc = coal.labels(Qc)
+    # the band answered by coal, and by the checker "auto" picks (the exact balls where the cover is
+    # tight: conservative by its tolerance in the band)
     hybrids = {}
-    for target in TARGETS:
-        h = HybridChecker(model, GroundTruthChecker.from_scene(scene, robot)).calibrate(Qc, yc, target=target)
-        row[f"hybrid_{target}"] = (np.mean(h.predict(Qt) == yt), h.routed_share)
-        hybrids[target] = h
+    auto = band_checker(scene, robot, "auto", ball_spacing=settings.ball_spacing)
+    row["hybrid_auto_band"] = type(auto).__name__
+    for band, checker in (("coal", GroundTruthChecker.from_scene(scene, robot)), ("auto", auto)):
+        for target in TARGETS:
+            h = HybridChecker(model, checker).calibrate(Qc, yc, target=target)
+            key = f"{target}" if band == "coal" else f"{band}_{target}"
+            row[f"hybrid_{key}"] = (np.mean(h.predict(Qt) == yt), h.routed_share)
+            hybrids[key] = h
     # speed, same configurations, same run
     Qs = Qt[:5000]
     row["model_us"] = per_config_us(model.collides, Qs)
@@ -95,8 +101,8 @@ def bench_scene(name, n_test, seed, n_calibration, quick=False):
     row["model_single_us"] = per_config_us(lambda Z: [model.collides(z[None]) for z in Z], Qs[:500])
     row["exact_single_us"] = per_config_us(lambda Z: [exact.collides(z[None]) for z in Z], Qs[:500])
     row["coal_single_us"] = per_config_us(lambda Z: [coal.collides(z[None]) for z in Z], Qs[:500])
-    for target, h in hybrids.items():
-        row[f"hybrid_us_{target}"] = per_config_us(h.collides, Qs)
+    for key, h in hybrids.items():
+        row[f"hybrid_us_{key}"] = per_config_us(h.collides, Qs)
     row["coal_us"] = per_config_us(coal.collides, Qs, repeat=2)
     row["fcl_us"] = per_config_us(fcl.collides, Qs[:1000], repeat=1)
     # Monte-Carlo oracle: 1000 pose samples (2 cm position std-dev), every obstacle or only the last uncertain
@@ -170,9 +176,15 @@ def main():
         args.test, args.calibration = min(args.test, 5000), min(args.calibration, 5000)
     load0 = os.getloadavg()
     t_start = time.perf_counter()
-    print(f"# bench_model  {time.strftime('%Y-%m-%d')}  {platform.processor() or platform.machine()}, "
-          f"python {platform.python_version()}, load average {load0[0]:.2f}")
-    rows = [bench_scene(s, args.test, args.seed, args.calibration, quick=args.quick) for s in args.scenes]
+    print(f"# bench_model  {time.strftime('%Y-%m-%d %H:%M')}  {platform.processor() or platform.machine()}, "
+          f"python {platform.python_version()}, load average {load0[0]:.2f}", flush=True)
+    rows = []
+    for s in args.scenes:
+        rows.append(bench_scene(s, args.test, args.seed, args.calibration, quick=args.quick))
+        r = rows[-1]
+        print(f"{s}: trained in {r['train_s']:.0f} s, accuracy {r['accuracy']:.4f}, recall {r['recall']:.4f}; "
+              f"model {r['model_us']:.2f} / exact balls {r['exact_us']:.2f} / coal {r['coal_us']:.1f} µs/q "
+              f"(load {os.getloadavg()[0]:.1f})", flush=True)
     print("\n| scene | DOF | colliding | accuracy | recall | specificity | support pts | labels | train s |")
     print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
@@ -191,13 +203,18 @@ def main():
               f"{r['exact_us'] / r['model_us']:.2f}x | {r['coal_us'] / r['model_us']:.1f}x | "
               f"{r['fcl_us'] / r['model_us']:.1f}x |")
     print(f"\nHybrid exact mode, band calibrated on {args.calibration} other held-out configurations per target:")
-    print("\n| scene | band target | agreement | routed to coal | hybrid µs/q | coal/hybrid |")
-    print("|---|---|---|---|---|---|")
+    print("\n| scene | band checker | band target | agreement with coal | routed to the band | hybrid µs/q | "
+          "coal/hybrid |")
+    print("|---|---|---|---|---|---|---|")
     for r in rows:
-        for target in TARGETS:
-            agree, routed = r[f"hybrid_{target}"]
-            us = r[f"hybrid_us_{target}"]
-            print(f"| {r['scene']} | {target} | {agree:.4f} | {routed:.3f} | {us:.2f} | {r['coal_us'] / us:.1f}x |")
+        for band in ("coal", "auto"):
+            for target in TARGETS:
+                key = f"{target}" if band == "coal" else f"{band}_{target}"
+                agree, routed = r[f"hybrid_{key}"]
+                us = r[f"hybrid_us_{key}"]
+                name = "coal" if band == "coal" else f"auto: {r['hybrid_auto_band']}"
+                print(f"| {r['scene']} | {name} | {target} | {agree:.4f} | {routed:.3f} | {us:.2f} | "
+                      f"{r['coal_us'] / us:.1f}x |")
     for r in rows:
         if "support_by_part" in r:
             print(f"\n{r['scene']}: support points by {r['support_by_part'][0]}: {r['support_by_part'][1]}")

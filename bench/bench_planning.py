@@ -5,18 +5,26 @@ Same run, same seeded start/goal pairs, same planner, same interpolation resolut
 * ``fastron``       -- the scene's Fastron model behind ProbabilisticValidityChecker + BatchedMotionValidator;
 * ``coal``          -- the baseline: a Python StateValidityChecker on coal (the ground-truth checker) with
                        OMPL's default DiscreteMotionValidator (one Python call per interpolated state);
-* ``coal_batched``  -- coal behind the batched motion validator (separates batching from the model).
+* ``coal_batched``  -- coal behind the batched motion validator (separates batching from the model);
+* ``exact_balls``   -- the exact check of the arm's ball cover (``fastron_ompl.exact_balls``, no training)
+                       behind the batched motion validator (conservative by its cover tolerance).
+
+Times: ``time`` is the solve (OMPL's planner only); ``end_to_end`` is the wall time of the whole
+``plan`` call -- set-up, solve, simplify, coal verification at 5x the resolution and repair.
 
 Every path returned with the Fastron model is verified by the ground truth at 5x the planning
 resolution and repaired where needed; the repair rate and the verified rate are reported. The
 baseline paths are verified the same way (they were checked at the planning resolution only).
 
     .venv/bin/python bench/bench_planning.py --pairs 50 --planners RRTConnect RRT PRM
+    .venv/bin/python bench/bench_planning.py --planners RRTConnect --variants fastron exact_balls coal \
+        --out bench/results/planning_exact_balls.json
 """
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import sys
 import time
@@ -30,17 +38,21 @@ sys.path.insert(0, str(ROOT))
 from ompl import util as ou  # noqa: E402
 
 from fastron_ompl.collision import GroundTruthChecker  # noqa: E402
+from fastron_ompl.exact_balls import ExactBallChecker  # noqa: E402
 from fastron_ompl.ompl_adapters import GroundTruthModel, segment_states  # noqa: E402
 from fastron_ompl.scene import load_scene, scenes_dir  # noqa: E402
 from planners.plan_cli import get_model, model_size  # noqa: E402
 from planners.setup import DEFAULT_RESOLUTION, max_extent, plan  # noqa: E402
 
 
-def make_pairs(scene, robot, gt, model, p_max, n: int, rng: np.random.Generator):
-    """Start/goal pairs free for the ground truth AND the model (a planner cannot start from a state
-    its checker rejects), whose straight line collides: the scene's own problem first if it
-    qualifies, then random ones. Returns ``(pairs, n_rejected_by_model)``."""
-    free = lambda Q: ~gt.collides(Q) & (model.collision_probability(Q) <= p_max)  # noqa: E731
+def make_pairs(scene, robot, gt, models, p_max, n: int, rng: np.random.Generator):
+    """Start/goal pairs free for the ground truth AND every model in ``models`` (a planner cannot
+    start from a state its checker rejects), whose straight line collides: the scene's own problem
+    first if it qualifies, then random ones. Returns ``(pairs, n_rejected_by_a_model)``."""
+    def model_free(Q):
+        return np.all([m.collision_probability(Q) <= p_max for m in models], axis=0)
+
+    free = lambda Q: ~gt.collides(Q) & model_free(Q)  # noqa: E731
     pairs = []
     if free(np.array([scene.start, scene.goal])).all():
         pairs.append((scene.start.copy(), scene.goal.copy()))
@@ -49,7 +61,7 @@ def make_pairs(scene, robot, gt, model, p_max, n: int, rng: np.random.Generator)
     while len(pairs) < n:
         Q = robot.sample_uniform(64, rng)
         Q = Q[~gt.collides(Q)]
-        ok = model.collision_probability(Q) <= p_max
+        ok = model_free(Q)
         rejected += int((~ok).sum())
         Q = Q[ok]
         for a, b in zip(Q[0::2], Q[1::2]):
@@ -71,7 +83,8 @@ def main(argv=None) -> int:
     ap.add_argument("--scene", default=str(scenes_dir() / "panda_shelf.yaml"))
     ap.add_argument("--pairs", type=int, default=50)
     ap.add_argument("--planners", nargs="+", default=["RRTConnect", "RRT", "PRM"])
-    ap.add_argument("--variants", nargs="+", default=["fastron", "coal", "coal_batched"])
+    ap.add_argument("--variants", nargs="+", default=["fastron", "coal", "coal_batched"],
+                    choices=["fastron", "coal", "coal_batched", "exact_balls"])
     ap.add_argument("--time", type=float, default=10.0, help="per-solve time limit, s (unsolved runs count as this)")
     ap.add_argument("--p-max", type=float, default=0.05, dest="p_max")
     ap.add_argument("--resolution", type=float, default=DEFAULT_RESOLUTION)
@@ -81,6 +94,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     ou.setLogLevel(ou.LOG_ERROR)
+    load0 = os.getloadavg()
     scene = load_scene(args.scene)
     robot = scene.build_robot()
     gt = GroundTruthChecker.from_scene(scene, robot)
@@ -88,24 +102,29 @@ def main(argv=None) -> int:
     model, source, n_train = get_model(scene, robot, gt, args.model_file, args.seed, quiet=False)
     t_model = time.perf_counter() - t0
     print(f"model: {type(model).__name__}, {model_size(model)} support points, {source} ({t_model:.1f} s)", flush=True)
-    pairs, rejected = make_pairs(scene, robot, gt, model, args.p_max, args.pairs, np.random.default_rng(args.seed))
+    exact = ExactBallChecker.from_scene(scene, robot, ball_spacing=scene.model.ball_spacing)
+    # pairs free for every checker planned with (the ball cover is conservative, so it can reject a
+    # start coal calls free); the default variants keep the pairs of earlier runs
+    pair_models = [model] + ([exact] if "exact_balls" in args.variants else [])
+    pairs, rejected = make_pairs(scene, robot, gt, pair_models, args.p_max, args.pairs,
+                                 np.random.default_rng(args.seed))
     scene_pair = bool(np.array_equal(pairs[0][0], scene.start) and np.array_equal(pairs[0][1], scene.goal))
     print(f"pairs: {len(pairs)} (scene problem included: {scene_pair}); {rejected} ground-truth-free candidate "
           f"states rejected because the model predicts a collision", flush=True)
     models = {"fastron": (model, True), "coal": (GroundTruthModel(gt), False),
-              "coal_batched": (GroundTruthModel(gt), True)}
+              "coal_batched": (GroundTruthModel(gt), True), "exact_balls": (exact, True)}
 
     # per-state model cost, same run (batch of 20 ~ one motion)
     Qp = robot.sample_uniform(200, np.random.default_rng(args.seed + 1))
     cost = {}
-    for v in ("fastron", "coal"):
+    for v in dict.fromkeys(("fastron", "coal") + tuple(args.variants)):
         m = models[v][0]
         m.collision_probability(Qp[:20])          # warm-up (JIT-compiled kernels compile on first call)
         t0 = time.perf_counter()
         for k in range(0, 200, 20):
             m.collision_probability(Qp[k:k + 20])
         cost[v] = (time.perf_counter() - t0) / 200
-    print(f"per-state cost in batches of 20: fastron {cost['fastron'] * 1e6:.1f} us, coal {cost['coal'] * 1e6:.1f} us",
+    print("per-state cost in batches of 20: " + ", ".join(f"{v} {c * 1e6:.1f} us" for v, c in cost.items()),
           flush=True)
 
     runs = []
@@ -113,19 +132,22 @@ def main(argv=None) -> int:
         for i, (qa, qb) in enumerate(pairs):
             for v in args.variants:
                 m, batched = models[v]
+                t0 = time.perf_counter()
                 r = plan(robot, m, qa, qb, planner=planner, p_max=args.p_max, time_limit=args.time,
                          seed=args.seed * 100003 + i, resolution=args.resolution, gt_checker=gt,
                          batched_motion=batched)
+                end_to_end = time.perf_counter() - t0
                 fv = r.first_verification
                 runs.append({"planner": planner, "pair": i, "variant": v, "solved": r.solved,
                              "time": r.solve_time if r.solved else args.time, "raw_time": r.solve_time,
                              "status": r.status, "verified_before_repair": bool(fv and fv.valid),
                              "repaired": r.repaired, "verified": r.verified, "model_checks": r.model_checks,
                              "model_calls": r.model_calls, "gt_checks": r.gt_checks, "length": r.path_length,
-                             "repair_time": r.repair_time})
+                             "repair_time": r.repair_time, "simplify_time": r.simplify_time,
+                             "end_to_end": end_to_end})
             done = [x for x in runs if x["planner"] == planner and x["pair"] == i]
             print(f"{planner:<10} pair {i:>2}: " + "  ".join(
-                f"{x['variant']} {x['time'] * 1e3:7.1f} ms{'' if x['solved'] else ' (unsolved)'}"
+                f"{x['variant']} {x['time'] * 1e3:7.1f} / {x['end_to_end'] * 1e3:7.1f} ms{'' if x['solved'] else ' (unsolved)'}"
                 f"{' R' if x['repaired'] else ''}{'' if x['verified'] or not x['solved'] else ' X'}" for x in done),
                 flush=True)
 
@@ -137,6 +159,9 @@ def main(argv=None) -> int:
             solved = [x for x in rs if x["solved"]]
             summary[planner][v] = {
                 "runs": len(rs), "solved": len(solved), "time": stats([x["time"] for x in rs]),
+                "end_to_end": stats([x["end_to_end"] for x in rs]),
+                "simplify_time": stats([x["simplify_time"] for x in rs]),
+                "repair_time": stats([x["repair_time"] for x in rs]),
                 "verified": sum(x["verified"] for x in solved),
                 "verified_before_repair": sum(x["verified_before_repair"] for x in solved),
                 "repaired": sum(x["repaired"] for x in solved),
@@ -152,18 +177,28 @@ def main(argv=None) -> int:
                     and a["variant"] == "fastron" and b["variant"] == "coal"]
             summary[planner]["speedup_median_paired"] = float(np.median([b / a for a, b in both]))
 
-    print("\nplanner    variant       solved  median ms   p95 ms  repaired  verified")
+    for planner in args.planners:
+        for v in args.variants:
+            if v != "coal" and "coal" in args.variants:
+                e2e = lambda w: [x["end_to_end"] for x in runs if x["planner"] == planner and x["variant"] == w]  # noqa: E731
+                summary[planner][v]["coal_over_it_end_to_end_median_paired"] = float(
+                    np.median(np.array(e2e("coal")) / np.array(e2e(v))))
+    print("\nplanner    variant       solved  median ms   p95 ms  end-to-end median / p95 ms  repaired  verified")
     for planner, s in summary.items():
         for v in args.variants:
             x = s[v]
             print(f"{planner:<10} {v:<13} {x['solved']:>3}/{x['runs']:<3} {x['time']['median'] * 1e3:>9.1f} "
-                  f"{x['time']['p95'] * 1e3:>8.1f} {x['repaired']:>9} {x['verified']:>9}")
+                  f"{x['time']['p95'] * 1e3:>8.1f} {x['end_to_end']['median'] * 1e3:>13.1f} / "
+                  f"{x['end_to_end']['p95'] * 1e3:<9.1f} {x['repaired']:>9} {x['verified']:>9}")
         if "speedup_median" in s:
             print(f"{planner:<10} coal/fastron median {s['speedup_median']:.2f}x, p95 {s['speedup_p95']:.2f}x, "
                   f"paired median {s['speedup_median_paired']:.2f}x")
     out = {"scene": scene.name, "pairs": args.pairs, "time_limit": args.time, "p_max": args.p_max,
            "resolution": args.resolution, "seed": args.seed, "machine": platform.platform(),
-           "cpu_count": __import__("os").cpu_count(),
+           "cpu_count": os.cpu_count(), "date": time.strftime("%Y-%m-%d %H:%M"), "variants": args.variants,
+           "command": "bench/bench_planning.py " + " ".join(sys.argv[1:] if argv is None else argv),
+           "load_average_start": load0, "load_average_end": os.getloadavg(),
+           "exact_balls": {"balls": exact.n_balls, "cover_tolerance_m": exact.cover_tolerance_},
            "model": {"type": type(model).__name__, "support_points": model_size(model), "source": source,
                      "train_seconds": t_model, "gt_labels": n_train},
            "per_state_cost_s": cost, "scene_pair_included": scene_pair, "model_rejected_free_states": rejected, "summary": summary, "runs": runs}

@@ -5,10 +5,46 @@ Confidence is a band ``lo < u(q) < hi`` of the model's normalised margin ``u = F
 the fewest queries while leaving at most ``(1 - target)`` of the held-out set misclassified outside
 it. Queries inside the band go to the geometric checker. (A band on ``F`` itself is much wider: with
 the conditional bias, false alarms reach ``F`` values close to ``beta``.)
+
+Which geometric checker answers the band (:func:`band_checker`): where the arm's ball cover is
+tight, the exact check of that cover (:class:`~fastron_ompl.exact_balls.ExactBallChecker`), which
+is faster than coal on every shipped scene (panda_shelf 1.65 vs 44 us per configuration batched,
+BENCHMARKS.md "Model") and answers the very question the workspace model learns (its labels come
+from it). What it gives up: the cover reaches up to its ``cover_tolerance_`` beyond the arm, so in
+the band a configuration closer than that to an obstacle is called colliding where coal says free --
+false alarms only, never a missed collision. On the Panda (capsules) that is 2.0 mm at 2 cm ball
+spacing; the planar arms' box links need balls of their half-diagonal (37-44 mm: the ball checker
+agrees with coal on only 97.2 % of planar_4dof's configurations), so ``"auto"`` takes the balls only
+when the tolerance is at most ``max_tolerance`` (5 mm) and coal otherwise. Coal remains the path
+verifier (``planners.setup.plan`` verifies every returned path on coal).
 """
 from __future__ import annotations
 
 import numpy as np
+
+from .errors import InputError
+
+BANDS = ("auto", "exact-balls", "coal")
+
+
+def band_checker(scene, robot, band: str = "auto", ball_spacing: float | None = None,
+                 max_tolerance: float = 0.005):
+    """The checker for the hybrid's band: ``"exact-balls"`` -- the exact ball check of the arm's
+    cover at ``ball_spacing`` (default the scene's ``model.ball_spacing``), conservative by its
+    tolerance; ``"coal"`` -- the ground-truth checker; ``"auto"`` -- the ball checker if its cover
+    tolerance is at most ``max_tolerance`` (m), else coal."""
+    from .collision import GroundTruthChecker
+    from .exact_balls import ExactBallChecker
+
+    if band not in BANDS:
+        raise InputError(f"band: expected one of {BANDS}, got {band!r}")
+    if band == "coal":
+        return GroundTruthChecker.from_scene(scene, robot)
+    spacing = scene.model.ball_spacing if ball_spacing is None else ball_spacing
+    balls = ExactBallChecker.from_scene(scene, robot, ball_spacing=spacing)
+    if band == "auto" and balls.cover_tolerance_ > max_tolerance:
+        return GroundTruthChecker.from_scene(scene, robot)
+    return balls
 
 
 class HybridChecker:

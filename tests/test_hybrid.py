@@ -3,7 +3,10 @@ import numpy as np
 from fastron_ompl.collision import GroundTruthChecker
 from fastron_ompl.fastron import Fastron
 from fastron_ompl.features import FKFeatures
-from fastron_ompl.hybrid import HybridChecker
+import pytest
+
+from fastron_ompl.errors import InputError
+from fastron_ompl.hybrid import HybridChecker, band_checker
 
 
 def test_hybrid_band_restores_exact_answers(planar4, rng):
@@ -22,3 +25,31 @@ def test_hybrid_band_restores_exact_answers(planar4, rng):
     assert agreement > 0.995 and agreement > model_acc
     # it routed only part of the queries to the exact checker
     assert 0.0 < hybrid.routed_share < 0.7
+
+
+def test_ball_checker_band_is_conservative_and_routes_the_same(planar4, panda, rng):
+    """The band answered by the exact ball checker: the same band and routing as with coal, no
+    collision coal sees is missed in it (its extra 'collisions' are the cover's tolerance: false
+    alarms only). 'auto' takes the balls only where the cover is tight (the Panda's capsules, not
+    the planar arm's boxes)."""
+    scene, robot, checker = planar4
+    assert type(band_checker(scene, robot)).__name__ == "GroundTruthChecker"      # 37 mm cover tolerance
+    assert type(band_checker(*panda[:2])).__name__ == "ExactBallChecker"          # 2 mm
+    Q = robot.sample_uniform(1500, rng)
+    model = Fastron(gamma=30.0, features=FKFeatures(robot)).fit(Q, checker.labels(Q))
+    Qc = robot.sample_uniform(4000, np.random.default_rng(1))
+    yc = checker.labels(Qc)
+    Qt = robot.sample_uniform(4000, np.random.default_rng(2))
+    yt = checker.labels(Qt)
+    hb = HybridChecker(model, band_checker(scene, robot, "exact-balls")).calibrate(Qc, yc, target=0.999)
+    hc = HybridChecker(model, band_checker(scene, robot, "coal")).calibrate(Qc, yc, target=0.999)
+    assert (hb.lo, hb.hi) == (hc.lo, hc.hi)
+    pb, pc = hb.predict(Qt), hc.predict(Qt)
+    assert hb.routed_share == hc.routed_share > 0
+    F = hb._centred_margin(Qt)
+    band = (F > hb.lo) & (F < hb.hi)
+    assert np.all(pb[band & (yt == 1)] == 1)                 # conservative where it answers
+    assert np.array_equal(pb[~band], pc[~band])              # the model answers outside
+    assert np.sum(pb[band] != pc[band]) > 0                  # ...and the tolerance shows in the band
+    with pytest.raises(InputError, match="band"):
+        band_checker(scene, robot, "octree")
