@@ -11,7 +11,10 @@ mean poses and 4x4 covariances of x, y, z, yaw -- the uncertainty the real-time 
 
 * model  -- :class:`fastron_ompl.distance_field.TrackedDistanceModel` (the loop's model: per-obstacle
   signed distance tables posed at the means, closed-form probabilities from the covariance), built
-  once per scene; ``.at(instances)`` per state (its cost is recorded too).
+  once per scene; ``.at(instances)`` per state (its cost is recorded too). Two of them: the loop's
+  (its default ``tolerance``, the table-interpolation bound ``h^2 / (8 r_min) + 0.5 mm`` added to the
+  margin: conservative) and ``tolerance=0`` (the same tables without that pad), which separates the
+  pad's bias from the closed form's error.
 * oracle -- :class:`fastron_ompl.oracle.MonteCarloOracle` with ``--samples`` pose samples, exact
   checks of the same ball cover and margin. The 4x4 covariance becomes its 6x6 position +
   rotation-vector covariance: the position block, and the rotation vector's z variance = the yaw
@@ -61,7 +64,11 @@ def us_per_config(fn, Q, repeat):
 
 def scores(p, f) -> dict:
     return {"n": int(len(p)), "ece": ece(p, f) if len(p) else None, "brier": brier(p, f) if len(p) else None,
-            "mean_abs_diff": float(np.mean(np.abs(p - f))) if len(p) else None}
+            "mean_abs_diff": float(np.mean(np.abs(p - f))) if len(p) else None,
+            "mean_diff": float(np.mean(p - f)) if len(p) else None}        # > 0: the model is conservative
+
+
+VARIANTS = {"loop": None, "unpadded": 0.0}       # TrackedDistanceModel tolerance (None: its default)
 
 
 def bench_scene(name, times, dt, n_configs, n_samples, seed):
@@ -69,21 +76,26 @@ def bench_scene(name, times, dt, n_configs, n_samples, seed):
     robot = scene.build_robot()
     margin = scene.model.label_margin
     t0 = time.perf_counter()
-    field = TrackedDistanceModel(robot, scene.obstacles, margin=margin, ball_spacing=scene.model.ball_spacing)
-    build_s = time.perf_counter() - t0
+    fields = {v: TrackedDistanceModel(robot, scene.obstacles, margin=margin, ball_spacing=scene.model.ball_spacing,
+                                      tolerance=tol) for v, tol in VARIANTS.items()}
+    build_s = (time.perf_counter() - t0) / len(fields)
+    field = fields["loop"]
     cover = (field.ball_joints, field.ball_offsets, field.ball_radii)
     world = make_world(scene, "tracker", np.random.default_rng(seed))
     Q = robot.sample_uniform(n_configs, np.random.default_rng(seed + 1))
-    rows, P, F = [], [], []
+    rows, P, F = [], {v: [] for v in fields}, []
     for k, t in enumerate(times):
         for kind, st in (("estimate", world.state(t)), ("prediction", world.next_state(t, dt))):
             moving = field.moving
             covs4 = [st.covs[j] for j in moving]
-            ta = time.perf_counter()
-            posed = field.at([Instance(j, st.poses[j], st.covs[j]) for j in moving])
-            at_us = (time.perf_counter() - ta) * 1e6
-            posed.collision_probability(Q[:2])                 # compiled (cached) before timing
-            model_us, p = us_per_config(posed.collision_probability, Q, repeat=3)
+            res = {}
+            for v, fl in fields.items():
+                ta = time.perf_counter()
+                posed = fl.at([Instance(j, st.poses[j], st.covs[j]) for j in moving])
+                at_us = (time.perf_counter() - ta) * 1e6
+                posed.collision_probability(Q[:2])                 # compiled (cached) before timing
+                res[v] = (at_us,) + us_per_config(posed.collision_probability, Q, repeat=3)
+            at_us, model_us, p = res["loop"]
             exact = ExactBallChecker(robot, scene.obstacles, poses=st.poses, cover=cover, margin=margin)
             oracle = MonteCarloOracle(exact, n_samples=n_samples, rng=np.random.default_rng(seed + 10 + k))
             oracle.set_pose_distributions(st.poses, [six_from_four(st.covs[j]) if j in moving else None
@@ -96,23 +108,30 @@ def bench_scene(name, times, dt, n_configs, n_samples, seed):
                              yaw_sd_deg=[float(np.degrees(np.sqrt(C[3, 3]))) for C in covs4],
                              model_us=model_us, oracle_us=oracle_us, at_us=at_us, speedup=oracle_us / model_us,
                              all=scores(p, f), uncertain=scores(p[unc], f[unc]),
+                             variants={v: dict(at_us=a, model_us=mu, all=scores(pv, f), uncertain=scores(pv[unc], f[unc]))
+                                       for v, (a, mu, pv) in res.items()},
                              colliding_share=float(np.mean(f == 1)), uncertain_share=float(np.mean(unc))))
-            P.append(p)
+            for v in fields:
+                P[v].append(res[v][2])
             F.append(f)
             r = rows[-1]
             print(f"{name} t={r['t']:.2f} {kind:<10} pos sd {np.round(r['pos_sd_mm'], 1)} mm, yaw sd "
                   f"{np.round(r['yaw_sd_deg'], 1)} deg: model {model_us:.1f} us/q, oracle {oracle_us:.0f} us/q "
                   f"({r['speedup']:.0f}x); ECE {r['all']['ece']:.4f} / uncertain ({unc.sum()}) "
-                  f"{r['uncertain']['ece'] if unc.any() else float('nan'):.4f}", flush=True)
-    P, F = np.concatenate(P), np.concatenate(F)
+                  f"{r['uncertain']['ece'] if unc.any() else float('nan'):.4f} (unpadded "
+                  f"{r['variants']['unpadded']['uncertain']['ece'] if unc.any() else float('nan'):.4f})", flush=True)
+    F = np.concatenate(F)
+    P = {v: np.concatenate(x) for v, x in P.items()}
     unc = (F > 0) & (F < 1)
+    variants = {v: dict(model_us=float(np.mean([r["variants"][v]["model_us"] for r in rows])),
+                        all=scores(P[v], F), uncertain=scores(P[v][unc], F[unc])) for v in fields}
     model_us = float(np.mean([r["model_us"] for r in rows]))
     oracle_us = float(np.mean([r["oracle_us"] for r in rows]))
     return dict(scene=name, moving=len(field.moving), balls=len(field.ball_radii), margin=margin,
                 tolerance=field.tolerance, build_s=build_s, configs_per_state=n_configs, states=rows,
                 model_us=model_us, oracle_us=oracle_us, speedup=oracle_us / model_us,
                 speedup_min=float(min(r["speedup"] for r in rows)),
-                all=scores(P, F), uncertain=scores(P[unc], F[unc]))
+                all=variants["loop"]["all"], uncertain=variants["loop"]["uncertain"], variants=variants)
 
 
 def main():
@@ -130,14 +149,18 @@ def main():
     t_start = time.perf_counter()
     print(f"# bench_probability  {time.strftime('%Y-%m-%d %H:%M')}  load average {load0[0]:.2f}", flush=True)
     rows = [bench_scene(s, args.times, args.dt, args.configs, args.samples, args.seed) for s in args.scenes]
-    print(f"\n| scene | moving | states x configs | model µs/q | oracle ({args.samples} samples) µs/q | "
-          "oracle / model (min) | ECE all | Brier all | uncertain | ECE uncertain | Brier uncertain |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print(f"\n| scene | model | states x configs | model µs/q | oracle ({args.samples} samples) µs/q | "
+          "oracle / model (min over states) | ECE all | Brier all | uncertain | ECE uncertain | Brier uncertain | "
+          "mean p - oracle, uncertain |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        u = r["uncertain"]
-        print(f"| {r['scene']} | {r['moving']} | {len(r['states'])} x {r['configs_per_state']} | {r['model_us']:.1f} | "
-              f"{r['oracle_us']:.0f} | {r['speedup']:.0f}x ({r['speedup_min']:.0f}x) | {r['all']['ece']:.4f} | "
-              f"{r['all']['brier']:.4f} | {u['n']} | {u['ece']:.4f} | {u['brier']:.4f} |")
+        for v, x in r["variants"].items():
+            u = x["uncertain"]
+            sp = r["oracle_us"] / x["model_us"]
+            sp_min = min(s["oracle_us"] / s["variants"][v]["model_us"] for s in r["states"])
+            print(f"| {r['scene']} ({r['moving']} moving) | {v} | {len(r['states'])} x {r['configs_per_state']} | "
+                  f"{x['model_us']:.1f} | {r['oracle_us']:.0f} | {sp:.0f}x ({sp_min:.0f}x) | {x['all']['ece']:.4f} | "
+                  f"{x['all']['brier']:.4f} | {u['n']} | {u['ece']:.4f} | {u['brier']:.4f} | {u['mean_diff']:+.4f} |")
     out = {"command": "bench/bench_probability.py " + " ".join(f"--{k} {v}" for k, v in vars(args).items()),
            "args": vars(args), "date": time.strftime("%Y-%m-%d %H:%M"), "machine": platform.machine(),
            "cpus": os.cpu_count(), "load_average_start": load0, "load_average_end": os.getloadavg(),
