@@ -110,7 +110,7 @@ def main(argv=None) -> int:
                                  np.random.default_rng(args.seed))
     scene_pair = bool(np.array_equal(pairs[0][0], scene.start) and np.array_equal(pairs[0][1], scene.goal))
     print(f"pairs: {len(pairs)} (scene problem included: {scene_pair}); {rejected} ground-truth-free candidate "
-          f"states rejected because the model predicts a collision", flush=True)
+          f"states rejected because a planned-with model predicts a collision", flush=True)
     models = {"fastron": (model, True), "coal": (GroundTruthModel(gt), False),
               "coal_batched": (GroundTruthModel(gt), True), "exact_balls": (exact, True)}
 
