@@ -147,7 +147,8 @@ def main(argv=None) -> int:
                              "end_to_end": end_to_end})
             done = [x for x in runs if x["planner"] == planner and x["pair"] == i]
             print(f"{planner:<10} pair {i:>2}: " + "  ".join(
-                f"{x['variant']} {x['time'] * 1e3:7.1f} / {x['end_to_end'] * 1e3:7.1f} ms{'' if x['solved'] else ' (unsolved)'}"
+                f"{x['variant']} {x['time'] * 1e3:7.1f} / {x['end_to_end'] * 1e3:7.1f} ms"
+                f"{'' if x['solved'] else ' (unsolved)'}"
                 f"{' R' if x['repaired'] else ''}{'' if x['verified'] or not x['solved'] else ' X'}" for x in done),
                 flush=True)
 
@@ -180,9 +181,9 @@ def main(argv=None) -> int:
     for planner in args.planners:
         for v in args.variants:
             if v != "coal" and "coal" in args.variants:
-                e2e = lambda w: [x["end_to_end"] for x in runs if x["planner"] == planner and x["variant"] == w]  # noqa: E731
-                summary[planner][v]["coal_over_it_end_to_end_median_paired"] = float(
-                    np.median(np.array(e2e("coal")) / np.array(e2e(v))))
+                def e2e(w):
+                    return np.array([x["end_to_end"] for x in runs if x["planner"] == planner and x["variant"] == w])
+                summary[planner][v]["coal_over_it_end_to_end_median_paired"] = float(np.median(e2e("coal") / e2e(v)))
     print("\nplanner    variant       solved  median ms   p95 ms  end-to-end median / p95 ms  repaired  verified")
     for planner, s in summary.items():
         for v in args.variants:

@@ -108,7 +108,8 @@ def bench_scene(name, times, dt, n_configs, n_samples, seed):
                              yaw_sd_deg=[float(np.degrees(np.sqrt(C[3, 3]))) for C in covs4],
                              model_us=model_us, oracle_us=oracle_us, at_us=at_us, speedup=oracle_us / model_us,
                              all=scores(p, f), uncertain=scores(p[unc], f[unc]),
-                             variants={v: dict(at_us=a, model_us=mu, all=scores(pv, f), uncertain=scores(pv[unc], f[unc]))
+                             variants={v: dict(at_us=a, model_us=mu, all=scores(pv, f),
+                                               uncertain=scores(pv[unc], f[unc]))
                                        for v, (a, mu, pv) in res.items()},
                              colliding_share=float(np.mean(f == 1)), uncertain_share=float(np.mean(unc))))
             for v in fields:
