@@ -30,7 +30,7 @@ takes the maximum over the horizon (the conservative space-time rule), ``probabi
 instance whose time window holds the query time.
 
 The answer is conservative by construction where it matters: the ball cover contains the arm, and
-trilinear interpolation of a distance function under-estimates it near creases; a ``tolerance``
+trilinear interpolation of a distance function under-estimates it near creases; a per-table ``tolerance``
 (default ``h^2 / (8 r_min) + 0.5 mm``, the interpolation error bound of a distance function whose
 level sets curve no more tightly than the smallest ball) is added to the margin. Outside its grid a
 table answers the signed distance to the obstacle's bounding box (a lower bound).
@@ -244,7 +244,8 @@ def _to_table(inst_int, inst_f, c, half, off, rej_R, rej_f, i, px, py, pz, reach
 
 
 def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offsets, radii,
-                      link_ptr, link_c, link_r, inst_int, inst_f, vals, ptr, lo, shape, h, c, half, off, margin, n_groups,
+                      link_ptr, link_c, link_r, inst_int, inst_f, vals, ptr, lo, shape, h, c, half, off, ttol, margin,
+                      n_groups,
                       timed, times, stop_above, z_skip, out):
     """``out[s]`` = P(configuration ``Q[s]`` collides), eqs. (i)-(iii) of the module notes, with FK
     fused in. Balls are grouped by link (``link_ptr``; they share ``joints``), each group inside the
@@ -297,12 +298,12 @@ def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offse
                 if m[inst_int[i, 0]] >= 1.0:
                     continue
                 # the link's sphere against the table's box, in the table's frame
-                x, y, z, lb = _to_table(inst_int, inst_f, c, half, off, rej_R, rej_f, i, lx, ly, lz,
-                                        link_r[L] + margin)
+                lr = link_r[L] + margin + ttol[inst_int[i, 1]]
+                x, y, z, lb = _to_table(inst_int, inst_f, c, half, off, rej_R, rej_f, i, lx, ly, lz, lr)
                 if lb == np.inf:
                     continue
                 lever = math.sqrt(x * x + y * y + z * z) + link_r[L]
-                if lb - link_r[L] - margin > rej_a[i] + rej_k[i] * lever:
+                if lb - lr > rej_a[i] + rej_k[i] * lever:
                     continue
                 active[n_act] = i
                 n_act += 1
@@ -319,25 +320,26 @@ def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offse
                     g = inst_int[i, 0]
                     if m[g] >= 1.0:
                         continue
-                    x, y, z, lb = _to_table(inst_int, inst_f, c, half, off, rej_R, rej_f, i, px, py, pz, reach)
+                    T = inst_int[i, 1]
+                    rr = reach + ttol[T]                      # the ball's reach with this table's tolerance
+                    x, y, z, lb = _to_table(inst_int, inst_f, c, half, off, rej_R, rej_f, i, px, py, pz, rr)
                     if lb == np.inf:
                         continue
-                    T = inst_int[i, 1]
                     certain = inst_int[i, 2] == 1
                     if certain:
-                        if lb > reach:
+                        if lb > rr:
                             continue
-                        if _sdf_at(vals, ptr, lo, shape, h, c, half, off, T, x, y, z, grad, False) <= reach:
+                        if _sdf_at(vals, ptr, lo, shape, h, c, half, off, T, x, y, z, grad, False) <= rr:
                             m[g] = 1.0
                             hit = True
                         continue
                     # rejection against the largest spread the instance can give: sigma <= sp + sy |x|
                     # (position: root of the covariance's trace and the floor; yaw: its lever arm)
                     lever = math.sqrt(x * x + y * y + z * z)
-                    if lb - reach > rej_a[i] + rej_k[i] * lever:
+                    if lb - rr > rej_a[i] + rej_k[i] * lever:
                         continue
                     d = _sdf_at(vals, ptr, lo, shape, h, c, half, off, T, x, y, z, grad, True)
-                    if reach - d < -(rej_a[i] + rej_k[i] * lever):
+                    if rr - d < -(rej_a[i] + rej_k[i] * lever):
                         continue                     # beyond z_skip sigma of the largest spread
                     gn = math.sqrt(grad[0] * grad[0] + grad[1] * grad[1] + grad[2] * grad[2])
                     var = SIGMA_FLOOR * SIGMA_FLOOR
@@ -349,7 +351,7 @@ def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offse
                         ax, ay, az = inst_f[i, 21], inst_f[i, 22], inst_f[i, 23]
                         rot = gx * (ay * z - az * y) + gy * (az * x - ax * z) + gz * (ax * y - ay * x)
                         var += inst_f[i, 24] * rot * rot
-                    zz = (reach - d) / math.sqrt(var)
+                    zz = (rr - d) / math.sqrt(var)
                     if zz < -z_skip:
                         continue
                     p = 0.5 * math.erfc(-zz * 0.7071067811865476)                       # (i)
@@ -438,7 +440,11 @@ class TrackedDistanceModel:
         # the static map's table covers the robot's whole reach: twice as coarse (8x fewer nodes)
         self.spacing, self.static_spacing = float(spacing), 2.0 * float(spacing)
         h = self.static_spacing
-        self.tolerance = float(h ** 2 / (8 * r_min) + 5e-4) if tolerance is None else float(tolerance)
+
+        def tol(spacing):   # the interpolation error bound of a table (module notes), unless given
+            return float(spacing ** 2 / (8 * r_min) + 5e-4) if tolerance is None else float(tolerance)
+
+        self.tolerance = tol(h)                       # the largest (the static map's)
         self.margin = float(margin)
         reach = r_max + self.margin + self.tolerance + 2 * h
         static = [(k, o) for k, o in enumerate(self.obstacles) if not o.moving]
@@ -464,6 +470,7 @@ class TrackedDistanceModel:
         self._c = np.array([tb.centre for tb in tables]).reshape(-1, 3)
         self._half = np.array([tb.half for tb in tables]).reshape(-1, 3)
         self._off = np.array([tb.offset for tb in tables], dtype=np.float64)
+        self._tol = np.array([tol(tb.h) for tb in tables], dtype=np.float64)
 
     @property
     def moving(self) -> list[int]:
@@ -528,7 +535,7 @@ class PosedDistanceModel:
         b = base
         self._args = (*self.robot._fk_arrays, b.ball_joints, b.ball_offsets, b.ball_radii, b._link_ptr, b._link_c,
                       b._link_r, inst_int, inst_f,
-                      b._vals, b._ptr, b._lo, b._shape, b._h, b._c, b._half, b._off, b.margin + b.tolerance,
+                      b._vals, b._ptr, b._lo, b._shape, b._h, b._c, b._half, b._off, b._tol, b.margin,
                       n_groups)
 
     @property
