@@ -116,6 +116,8 @@ def model_costs(scene_path, n=4000, seed=0):
     gt = GroundTruthChecker(robot, scene.obstacles, poses=poses)
     k = min(n, 2000)
     out["us_per_config"]["coal"] = best(lambda: gt.collides(Q[:k]), reps=2) / k * 1e6
+    fcl = GroundTruthChecker(robot, scene.obstacles, backend="fcl", poses=poses)
+    out["us_per_config"]["python-fcl"] = best(lambda: fcl.collides(Q[:500]), reps=1) / 500 * 1e6
     try:
         from fastron_ompl.exact_balls import ExactBallChecker
         eb = ExactBallChecker(robot, scene.obstacles, poses=poses)

@@ -40,11 +40,13 @@ def loop_table(rt) -> str:
                    f"{e.get('wall_cycle_ms_mean', float('nan')):.0f} | {top} {e['stage_ms_p95'][top]:.1f} ms |")
     out += ["", "Model cost per configuration, same configurations and run (µs, wall time as loaded; ratios are what "
             "to read):", "", "| scene | field, known poses | field, tracker covariance | field, 6-step horizon | "
-            "exact balls | coal | field accuracy vs coal | missed collisions |", "|---|---|---|---|---|---|---|---|"]
+            "exact balls | coal | python-fcl | field accuracy vs coal | missed collisions |",
+            "|---|---|---|---|---|---|---|---|---|"]
     for m in rt["models"]:
         u = m["us_per_config"]
         out.append(f"| {m['scene']} | {u['field, known poses']:.1f} | {u['field, with covariance']:.1f} | "
                    f"{u['field, 6-step horizon']:.1f} | {u.get('exact balls', float('nan')):.1f} | {u['coal']:.1f} | "
+                   f"{u.get('python-fcl', float('nan')):.1f} | "
                    f"{m['field_vs_coal']['accuracy']:.4f} | {m['field_vs_coal']['missed_collisions']} |")
     return "\n".join(out)
 
