@@ -31,6 +31,7 @@ sys.path.insert(0, str(ROOT / "bench"))
 
 from ompl import util as ou  # noqa: E402
 
+from bench_model import per_config_us  # noqa: E402
 from bench_planning import make_pairs, stats  # noqa: E402
 from fastron_ompl.active_learning import train_model  # noqa: E402
 from fastron_ompl.collision import GroundTruthChecker  # noqa: E402
@@ -40,13 +41,6 @@ from fastron_ompl.workspace import ball_chain, mesh_ball_cover  # noqa: E402
 from planners.setup import plan  # noqa: E402
 
 
-def per_config_us(fn, Q, repeat=3):
-    best = np.inf
-    for _ in range(repeat):
-        t = time.perf_counter()
-        fn(Q)
-        best = min(best, time.perf_counter() - t)
-    return best / len(Q) * 1e6
 
 
 def cover_report(robot, gt, spacing, Q, y):

@@ -19,6 +19,7 @@ import numpy as np
 import pinocchio as pin
 
 from .errors import InputError
+from .validation import check_balls
 
 BACKENDS = ("coal", "fcl")
 
@@ -456,14 +457,7 @@ class GroundTruthChecker:
         """Boolean (N, K): does the ball of radius ``radii[k]`` centred at ``P[i, k]`` (world, metres)
         touch an obstacle (for coal: come closer than ``margin``). Labels of the workspace model's
         ball chains; a row counts as one labelled configuration."""
-        P = np.asarray(P, dtype=float)
-        radii = np.asarray(radii, dtype=float)
-        if P.ndim != 3 or P.shape[2] != 3:
-            raise InputError(f"P: expected ball centres of shape (N, K, 3), got {P.shape}")
-        if radii.shape != (P.shape[1],) or not np.all(radii > 0):
-            raise InputError(f"radii: expected {P.shape[1]} radii > 0, got shape {radii.shape}")
-        if not (np.all(np.isfinite(P)) and np.all(np.isfinite(radii))):
-            raise InputError("P: non-finite ball centre or radius")
+        P, radii = check_balls(P, radii)
         self.n_checks += len(P)
         out = np.zeros(P.shape[:2], dtype=bool)
         flat, hit = P.reshape(-1, 3), out.reshape(-1)

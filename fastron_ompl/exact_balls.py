@@ -47,6 +47,7 @@ import numpy as np
 
 from . import kernels
 from .errors import InputError
+from .validation import check_balls
 from .workspace import ball_chain, cover_primitives, reach_box
 
 try:
@@ -1090,14 +1091,7 @@ class ExactBallChecker:
         """Boolean (N, K): does the ball of radius ``radii[k]`` centred at ``P[i, k]`` (world, metres)
         come within ``margin`` of an obstacle -- :meth:`GroundTruthChecker.ball_collisions`'s
         question, answered exactly; a row counts as one labelled configuration."""
-        P = np.asarray(P, dtype=float)
-        radii = np.asarray(radii, dtype=float)
-        if P.ndim != 3 or P.shape[2] != 3:
-            raise InputError(f"P: expected ball centres of shape (N, K, 3), got {P.shape}")
-        if radii.shape != (P.shape[1],) or not np.all(radii > 0):
-            raise InputError(f"radii: expected {P.shape[1]} radii > 0, got shape {radii.shape}")
-        if not (np.all(np.isfinite(P)) and np.all(np.isfinite(radii))):
-            raise InputError("P: non-finite ball centre or radius")
+        P, radii = check_balls(P, radii)
         self.n_checks += len(P)
         return self._world_hits(P, radii)
 

@@ -56,6 +56,20 @@ def _raise_nonfinite(A, name, item="value"):
     raise InputError(f"{name}[{row}]: non-finite {item}")
 
 
+def check_balls(P, radii) -> tuple[np.ndarray, np.ndarray]:
+    """Ball centres ``P`` (N, K, 3) and radii (K,) > 0, all finite: the ball-label question of the
+    ground-truth and exact ball checkers."""
+    P = np.asarray(P, dtype=float)
+    radii = np.asarray(radii, dtype=float)
+    if P.ndim != 3 or P.shape[2] != 3:
+        raise InputError(f"P: expected ball centres of shape (N, K, 3), got {P.shape}")
+    if radii.shape != (P.shape[1],) or not np.all(radii > 0):
+        raise InputError(f"radii: expected {P.shape[1]} radii > 0, got shape {radii.shape}")
+    if not (np.all(np.isfinite(P)) and np.all(np.isfinite(radii))):
+        raise InputError("P: non-finite ball centre or radius")
+    return P, radii
+
+
 def check_width(X, ncols: int, name: str = "X") -> np.ndarray:
     """Feature rows passed in directly (``X=`` of the models): the same check as :func:`as_batch`."""
     return as_batch(X, ncols, name, what="features", item="feature")
