@@ -242,6 +242,22 @@ def fk_ball_check(Q, lower, upper, parents, revolute, axes, M_R, M_t, idx_q, cov
     return bad
 
 
+def _unpack_robot(ib, fb, nj, nq):
+    """The robot's arrays from the packed buffers (after the 5-int header): ``(parents, revolute,
+    idx_q, lower, upper, axes, M_R, M_t)`` and the positions after them."""
+    i = 5
+    parents = ib[i:i + nj]; i += nj
+    revolute = ib[i:i + nj]; i += nj
+    idx_q = ib[i:i + nj]; i += nj
+    f = 0
+    lower = fb[f:f + nq]; f += nq
+    upper = fb[f:f + nq]; f += nq
+    axes = fb[f:f + 3 * nj].reshape((nj, 3)); f += 3 * nj
+    M_R = fb[f:f + 9 * nj].reshape((nj, 3, 3)); f += 9 * nj
+    M_t = fb[f:f + 3 * nj].reshape((nj, 3)); f += 3 * nj
+    return (parents, revolute, idx_q, lower, upper, axes, M_R, M_t), i, f
+
+
 def _unpack_cover(ib, fb, i, f, nb, ng, nu):
     """The cover's arrays from the packed buffers, from positions ``i`` (ints) and ``f`` (floats):
     ``(joints, offsets, radii, grp_ptr, grp_joint, grp_offset, grp_radius, sup_ptr, sup_joint,
@@ -280,16 +296,7 @@ def fk_ball_check_packed(Q, ib, fb, ci, cf, gi, margin, mode, hit, balls, dist):
     in ``fb``, then the obstacle grid's (lo, cell); its lists in ``gi``): numba's per-argument dispatch cost (~0.25 us per array on this machine) was most of a
     one-state call with 23 arguments."""
     nj, nb, ng, nu, no, nq = ib[0], ib[1], ib[2], ib[3], ib[4], Q.shape[1]
-    i = 5
-    parents = ib[i:i + nj]; i += nj
-    revolute = ib[i:i + nj]; i += nj
-    idx_q = ib[i:i + nj]; i += nj
-    f = 0
-    lower = fb[f:f + nq]; f += nq
-    upper = fb[f:f + nq]; f += nq
-    axes = fb[f:f + 3 * nj].reshape((nj, 3)); f += 3 * nj
-    M_R = fb[f:f + 9 * nj].reshape((nj, 3, 3)); f += 9 * nj
-    M_t = fb[f:f + 3 * nj].reshape((nj, 3)); f += 3 * nj
+    (parents, revolute, idx_q, lower, upper, axes, M_R, M_t), i, f = _unpack_robot(ib, fb, nj, nq)
     cov, i, f = _unpack_cover(ib, fb, i, f, nb, ng, nu)
     kind = ib[i:i + no]
     prm = fb[f:f + 3 * no].reshape((no, 3)); f += 3 * no
@@ -336,16 +343,7 @@ def fk_ball_mc(Q, ib, fb, kind_s, prm_s, oR_s, ot_s, kind_m, prm_m, oR_m, ot_m, 
     once (a hit counts every sample). ``ib``, ``fb``: the checker's packed buffers (robot and cover).
     Rows with ``skip[s]`` are left alone. Returns the number of bad rows (as above)."""
     nj, nb, ng, nu, nq = ib[0], ib[1], ib[2], ib[3], Q.shape[1]
-    i = 5
-    parents = ib[i:i + nj]; i += nj
-    revolute = ib[i:i + nj]; i += nj
-    idx_q = ib[i:i + nj]; i += nj
-    f = 0
-    lower = fb[f:f + nq]; f += nq
-    upper = fb[f:f + nq]; f += nq
-    axes = fb[f:f + 3 * nj].reshape((nj, 3)); f += 3 * nj
-    M_R = fb[f:f + 9 * nj].reshape((nj, 3, 3)); f += 9 * nj
-    M_t = fb[f:f + 3 * nj].reshape((nj, 3)); f += 3 * nj
+    (parents, revolute, idx_q, lower, upper, axes, M_R, M_t), i, f = _unpack_robot(ib, fb, nj, nq)
     cov, i, f = _unpack_cover(ib, fb, i, f, nb, ng, nu)
     n_samples = oR_m.shape[0]
     R = np.empty((1, nj, 3, 3))
@@ -528,6 +526,7 @@ if _nb is not None:
     _sd = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_sd)
     _row_ok = _nb.njit(fastmath=False, cache=True, nogil=True)(_row_ok)
     _place = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_place)
+    _unpack_robot = _nb.njit(cache=True, nogil=True)(_unpack_robot)
     _unpack_cover = _nb.njit(cache=True, nogil=True)(_unpack_cover)
     _unpack_clouds = _nb.njit(cache=True, nogil=True)(_unpack_clouds)
     _scan = _nb.njit(fastmath=True, cache=True, nogil=True)(_scan)
