@@ -178,11 +178,7 @@ def _scan(R, t, cov, kind, prm, oR, ot, margin, mode, balls_row, best, Cb, Cg, C
             elif du > margin:
                 continue
             for g in range(sup_ptr[u], sup_ptr[u + 1]):
-                if not gdone[g]:
-                    _place(R, t, grp_joint[g], grp_offset, g, Cg, g)
-                    for k in range(grp_ptr[g], grp_ptr[g + 1]):
-                        _place(R, t, joints[k], offsets, k, Cb, k)
-                    gdone[g] = True
+                _place_group(R, t, g, grp_joint, grp_offset, grp_ptr, joints, offsets, Cg, Cb, gdone)
                 dg = _sd(kind, prm, oR, ot, o, Cg[g, 0], Cg[g, 1], Cg[g, 2]) - grp_radius[g]
                 if mode == MODE_DISTANCE:
                     if dg >= best[0]:
@@ -240,6 +236,15 @@ def fk_ball_check(Q, lower, upper, parents, revolute, axes, M_R, M_t, idx_q, cov
         if mode == MODE_DISTANCE:
             dist[s] = best[0]
     return bad
+
+
+def _place_group(R, t, g, grp_joint, grp_offset, grp_ptr, joints, offsets, Cg, Cb, gdone):
+    """Place group ``g``'s bounding ball and its balls (world) the first time the group is reached."""
+    if not gdone[g]:
+        _place(R, t, grp_joint[g], grp_offset, g, Cg, g)
+        for k in range(grp_ptr[g], grp_ptr[g + 1]):
+            _place(R, t, joints[k], offsets, k, Cb, k)
+        gdone[g] = True
 
 
 def _unpack_robot(ib, fb, nj, nq):
@@ -455,11 +460,7 @@ def _scan_clouds(R, t, cov, mi, mf, D, start, pts, cR, ct, margin, mode, balls_r
             if _cloud_bounds(c, mi, mf, D, lx, ly, lz)[0] > sup_radius[u] + extra:
                 continue
             for g in range(sup_ptr[u], sup_ptr[u + 1]):
-                if not gdone[g]:
-                    _place(R, t, grp_joint[g], grp_offset, g, Cg, g)
-                    for k in range(grp_ptr[g], grp_ptr[g + 1]):
-                        _place(R, t, joints[k], offsets, k, Cb, k)
-                    gdone[g] = True
+                _place_group(R, t, g, grp_joint, grp_offset, grp_ptr, joints, offsets, Cg, Cb, gdone)
                 lx, ly, lz = _cloud_local(cR, ct, c, Cg[g, 0], Cg[g, 1], Cg[g, 2])
                 if _cloud_bounds(c, mi, mf, D, lx, ly, lz)[0] > grp_radius[g] + extra:
                     continue
@@ -527,6 +528,7 @@ if _nb is not None:
     _row_ok = _nb.njit(fastmath=False, cache=True, nogil=True)(_row_ok)
     _place = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_place)
     _unpack_robot = _nb.njit(cache=True, nogil=True)(_unpack_robot)
+    _place_group = _nb.njit(cache=True, nogil=True, inline="always")(_place_group)
     _unpack_cover = _nb.njit(cache=True, nogil=True)(_unpack_cover)
     _unpack_clouds = _nb.njit(cache=True, nogil=True)(_unpack_clouds)
     _scan = _nb.njit(fastmath=True, cache=True, nogil=True)(_scan)
