@@ -42,7 +42,8 @@ def make_model(settings, robot, memory: int = 0) -> Fastron | PerLinkFastron | W
               max_updates=settings.max_updates, max_support_points=settings.max_support_points,
               conflict_kernel=settings.conflict_kernel)
     if settings.features == "workspace":
-        return WorkspaceFastron(robot, ball_spacing=settings.ball_spacing, grid_spacing=settings.grid_spacing, **kw)
+        return WorkspaceFastron(robot, ball_spacing=settings.ball_spacing, grid_spacing=settings.grid_spacing,
+                                mesh_tolerance=settings.mesh_tolerance, **kw)
     if settings.per_link:
         return PerLinkFastron(robot, features=settings.features, split=settings.split, **kw)
     features = FKFeatures(robot) if settings.features == "fk" else JointFeatures(robot)
@@ -64,7 +65,7 @@ def label_source(settings, checker, robot, source=None):
     given ``checker`` (grown by ``settings.label_margin``); ``"exact-balls"`` -- an
     :class:`~fastron_ompl.exact_balls.ExactBallChecker` of the same obstacles and poses with margin
     ``label_margin``; ``"auto"`` -- exact balls for the workspace model of an arm without collision
-    meshes, coal otherwise. The
+    meshes or with a tight mesh cover (``mesh_tolerance > 0``; the base's status from coal), coal otherwise. The
     workspace model's labels are per-ball questions, which the exact check answers exactly (on
     panda_shelf: the same 1.66 M ball labels as coal, 19x faster); a configuration label from the
     ball cover is conservative by its tolerance, so the other models keep coal by default.
@@ -74,21 +75,45 @@ def label_source(settings, checker, robot, source=None):
     source = source if source is not None else getattr(settings, "labels", "auto")
     if source not in LABEL_SOURCES:
         raise InputError(f"labels: expected one of {LABEL_SOURCES}, got {source!r}")
+    meshes = any(p.shape == "mesh" for p in robot.primitives)
     if source == "auto":
-        # exact balls for the workspace model of an arm made of primitives; a mesh arm's cover
-        # reaches centimetres beyond its meshes, and its fixed base's cover may touch what the base
-        # stands on, so coal labels it
-        meshes = any(p.shape == "mesh" for p in robot.primitives)
-        source = "exact-balls" if settings.features == "workspace" and not meshes else "coal"
+        # exact balls for the workspace model: its labels are ball questions, answered exactly
+        # (a mesh arm's tight cover has thousands of balls, too many for coal one by one). Without
+        # a tight cover (mesh_tolerance 0) a mesh arm keeps coal, as before.
+        tight = getattr(settings, "mesh_tolerance", 0.0) > 0
+        source = "exact-balls" if settings.features == "workspace" and (not meshes or tight) else "coal"
     if source == "exact-balls" and settings.per_link and settings.features != "workspace":
         raise InputError("labels: a per-link model trains on primitive-obstacle pair labels, which only coal / fcl "
                          "give; use labels 'coal' (or the workspace model)")
     if source == "exact-balls" and not isinstance(checker, ExactBallChecker):
-        return source, ExactBallChecker(robot, checker.obstacles, poses=checker.poses, margin=settings.label_margin,
-                                        ball_spacing=settings.ball_spacing)
+        exact = ExactBallChecker(robot, checker.obstacles, poses=checker.poses, margin=settings.label_margin,
+                                 ball_spacing=settings.ball_spacing)
+        if any(p.shape == "mesh" and p.joint == 0 for p in robot.primitives):
+            # the fixed base's status from its meshes: its ball cover may touch what it stands on
+            base = checker.with_margin(settings.label_margin) if settings.label_margin > 0 else checker
+            return source, BallLabels(exact, base)
+        return source, exact
     if settings.label_margin > 0:
         return source, checker.with_margin(settings.label_margin)
     return source, checker
+
+
+class BallLabels:
+    """The workspace model's label questions split between two checkers: the balls' from
+    ``balls`` (the exact ball checker), the fixed base's from ``base`` (coal on the base's meshes)."""
+
+    def __init__(self, balls, base):
+        self.balls, self.base = balls, base
+
+    @property
+    def n_checks(self) -> int:
+        return self.balls.n_checks
+
+    def ball_collisions(self, P, radii) -> np.ndarray:
+        return self.balls.ball_collisions(P, radii)
+
+    def base_collides(self) -> bool:
+        return self.base.base_collides()
 
 
 def support_configurations(model) -> np.ndarray:

@@ -282,11 +282,14 @@ def _row_finite(Q, s):
     return True
 
 
-def fk_grid_max(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offsets, group, grids, ptr, lo, shape, h,
-                stop_above, out):
-    """:func:`grid_max` at points fixed on links (``offsets[k]`` in frame ``joints[k]``), from the
-    configurations themselves: :func:`joint_transforms`, then each point's position only when it is
-    reached (a row that stops early skips the rest), in one compiled call per batch.
+def fk_grid_max(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offsets, group, child_ptr, c_joints,
+                c_offsets, c_group, grids, ptr, lo, shape, h, descend_above, stop_above, out):
+    """:func:`grid_max` over a two-level tree of points fixed on links (``offsets[k]`` in frame
+    ``joints[k]``), from the configurations themselves: :func:`joint_transforms`, then each point's
+    position only when it is reached (a row that stops early skips the rest), in one compiled call
+    per batch. Top point ``k`` has children ``child_ptr[k]:child_ptr[k + 1]`` (``c_*`` arrays; none:
+    a leaf). A parent whose value is at most ``descend_above`` answers for its children (they lie in
+    it); otherwise its children's values count instead of its own.
     Returns the number of rows with a non-finite joint value (their ``out`` is NaN)."""
     nj = parents.shape[0]
     R = np.empty((1, nj, 3, 3))
@@ -300,17 +303,29 @@ def fk_grid_max(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offsets, gr
         joint_transforms(Q[s:s + 1], parents, revolute, axes, M_R, M_t, idx_q, R, t)
         best = -np.inf
         for k in range(joints.shape[0]):
-            j = joints[k]
-            x = t[0, j, 0] + R[0, j, 0, 0] * offsets[k, 0] + R[0, j, 0, 1] * offsets[k, 1] + R[0, j, 0, 2] * offsets[k, 2]
-            y = t[0, j, 1] + R[0, j, 1, 0] * offsets[k, 0] + R[0, j, 1, 1] * offsets[k, 1] + R[0, j, 1, 2] * offsets[k, 2]
-            z = t[0, j, 2] + R[0, j, 2, 0] * offsets[k, 0] + R[0, j, 2, 1] * offsets[k, 1] + R[0, j, 2, 2] * offsets[k, 2]
-            v = _grid_value(grids, ptr, lo, shape, h, group[k], x, y, z)
-            if v > best:
+            v = _tree_point_value(R, t, joints[k], offsets[k], group[k], grids, ptr, lo, shape, h)
+            a, b = child_ptr[k], child_ptr[k + 1]
+            if b > a and v > descend_above:
+                for i in range(a, b):
+                    vc = _tree_point_value(R, t, c_joints[i], c_offsets[i], c_group[i], grids, ptr, lo, shape, h)
+                    if vc > best:
+                        best = vc
+                        if best > stop_above:
+                            break
+            elif v > best:
                 best = v
-                if best > stop_above:
-                    break
+            if best > stop_above:
+                break
         out[s] = best
     return bad
+
+
+def _tree_point_value(R, t, j, off, g, grids, ptr, lo, shape, h):
+    x = t[0, j, 0] + R[0, j, 0, 0] * off[0] + R[0, j, 0, 1] * off[1] + R[0, j, 0, 2] * off[2]
+    y = t[0, j, 1] + R[0, j, 1, 0] * off[0] + R[0, j, 1, 1] * off[1] + R[0, j, 1, 2] * off[2]
+    z = t[0, j, 2] + R[0, j, 2, 0] * off[0] + R[0, j, 2, 1] * off[1] + R[0, j, 2, 2] * off[2]
+    return _grid_value(grids, ptr, lo, shape, h, g, x, y, z)
+
 
 if _nb is not None:
     parts_collide = _nb.njit(fastmath=True, cache=True, nogil=True)(parts_collide)
@@ -323,6 +338,7 @@ if _nb is not None:
     _decision_rbf = _nb.njit(fastmath=True, cache=True, nogil=True)(_decision_rbf)
     _decision_rq = _nb.njit(fastmath=True, cache=True, nogil=True)(_decision_rq)
     _row_finite = _nb.njit(fastmath=False, cache=True, nogil=True)(_row_finite)
+    _tree_point_value = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_tree_point_value)
     fk_grid_max = _nb.njit(fastmath=True, cache=True, nogil=True)(fk_grid_max)
     COMPILED = True
 else:  # pragma: no cover

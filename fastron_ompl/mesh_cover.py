@@ -23,6 +23,14 @@ Construction (per mesh, in its geometry frame; DESIGN.md "Any arm"):
 The depth ``d`` comes from a voxel inside test (surface voxels from dense samples, enclosed voxels
 filled) and the distance to the nearest surface sample less the sampling bound. Covers are cached
 under :func:`cache_dir`, keyed by a hash of the mesh file, its loaded vertices and the settings.
+
+:func:`tight_cover` is the other construction, with the over-approximation bounded by a chosen
+``tolerance`` ``e`` instead of a ball budget: a greedy set cover of dense surface samples by
+candidate balls ``B(c, rho)`` whose radius is at most the centre's depth plus ``e`` (centres: the
+enclosed voxels, and the samples themselves with ``rho <= e``), so every ball lies within ``e`` of
+the solid. It takes hundreds of balls per link at ``e`` = 8 mm (flat faces with sharp rims need
+small balls); the workspace model queries such a cover through a two-level tree
+(:func:`group_cover`: a few parent balls per link, each holding its children).
 Bulky links with sharp rims (the UR joint housings) get bounds of several centimetres at 24 balls;
 the numbers per robot are in BENCHMARKS.md.
 """
@@ -92,6 +100,129 @@ def mesh_cover(vertices, triangles, tolerance: float, slab: float, max_balls: in
                  overapprox=cover.overapprox, n_triangles=cover.n_triangles)
         os.replace(tmp, f)
     return cover
+
+
+def tight_cover(vertices, triangles, tolerance: float, radii, max_edge: float = 0.002, path: str | None = None,
+                use_cache: bool = True) -> MeshCover:
+    """A conservative cover whose balls all lie within ``tolerance`` of the mesh's solid.
+
+    The faces are bisected to pieces of edge at most ``max_edge``; their corners ``S`` are the
+    samples (every surface point within ``h = max_edge / sqrt(3)`` of one). A candidate ball
+    ``B(c, rho)`` covers a sample ``s`` when ``|s - c| <= rho - h``, so a ball that covers the sample
+    nearest to a surface point holds that point: every face lies in the union. Candidates: centres of
+    enclosed voxels with ``rho`` the largest of ``radii`` (ascending, shared by every mesh so that the
+    workspace model trains one model per radius) not above ``depth + tolerance`` -- ``depth`` is a
+    lower bound, the distance to the nearest sample less ``h`` --, and every sample with ``radii[0]``
+    (``<= tolerance``), so a cover always exists. Greedy set cover (lazy gains) picks the balls.
+    ``bound`` = ``tolerance`` (each ball within it of the solid, by construction)."""
+    V = np.ascontiguousarray(vertices, dtype=float)
+    if V.ndim != 2 or V.shape[1] != 3 or len(V) == 0 or not np.all(np.isfinite(V)):
+        raise InputError(f"vertices: expected finite points (V, 3), got shape {V.shape}")
+    lad = np.sort(np.asarray(radii, dtype=float).reshape(-1))
+    h = float(max_edge) / np.sqrt(3.0)
+    if not (np.isfinite(tolerance) and tolerance > 0):
+        raise InputError(f"tolerance: expected a distance > 0 in metres, got {tolerance}")
+    if len(lad) == 0 or not np.all(np.isfinite(lad)) or not (h < lad[0] <= tolerance):
+        raise InputError(f"radii: expected ascending radii, the smallest in ({h:.4g}, tolerance={tolerance:.4g}] m")
+    key = hashlib.sha256()
+    key.update(f"tight v{VERSION} tol={tolerance:.9g} edge={max_edge:.9g} radii={lad.tolist()}".encode())
+    key.update(V.tobytes())
+    if path is not None and Path(path).is_file():
+        key.update(Path(path).read_bytes())
+    f = cache_dir() / f"{key.hexdigest()[:32]}.npz"
+    if use_cache and f.is_file():
+        z = np.load(f)
+        return MeshCover(z["centres"], z["radii"], float(z["tolerance"]), float(z["bound"]), float(z["overapprox"]),
+                         int(z["n_triangles"]))
+    T = np.asarray(triangles() if callable(triangles) else triangles, dtype=np.int64)
+    if T.ndim != 2 or T.shape[1] != 3 or len(T) == 0 or T.min() < 0 or T.max() >= len(V):
+        raise InputError(f"triangles: expected vertex indices (T, 3) below {len(V)}")
+    cover = _build_tight(V, T, float(tolerance), lad, float(max_edge), h)
+    if use_cache:
+        f.parent.mkdir(parents=True, exist_ok=True)
+        tmp = f.with_suffix(f".{os.getpid()}.tmp.npz")
+        np.savez(tmp, centres=cover.centres, radii=cover.radii, tolerance=cover.tolerance, bound=cover.bound,
+                 overapprox=cover.overapprox, n_triangles=cover.n_triangles)
+        os.replace(tmp, f)
+    return cover
+
+
+def _build_tight(V, T, tol, lad, max_edge, h) -> MeshCover:
+    import heapq
+
+    from scipy import ndimage
+    from scipy.spatial import cKDTree
+
+    P = subdivide(V[T], max_edge)
+    S = np.unique(np.round(P.reshape(-1, 3) / 1e-6).astype(np.int64), axis=0) * 1e-6
+    h = h + 1e-6 * np.sqrt(3.0)                     # the rounding moves a sample by at most this
+    tree = cKDTree(S)
+    extent = float(np.max(V.max(axis=0) - V.min(axis=0)))
+    g = max(min(VOXEL, extent / 40.0), 1e-4)
+    lo = V.min(axis=0) - 2 * g
+    shape = np.ceil((V.max(axis=0) + 2 * g - lo) / g).astype(int) + 1
+    surf = np.zeros(shape, dtype=bool)
+    k = np.floor((S - lo) / g).astype(int)
+    surf[k[:, 0], k[:, 1], k[:, 2]] = True         # samples <= max_edge < g apart: a closed shell
+    inside = ndimage.binary_fill_holes(surf) & ~surf
+    C = lo + (np.argwhere(inside) + 0.5) * g
+    depth = np.maximum(tree.query(C)[0] - h, 0.0) if len(C) else np.zeros(0)
+    li = np.searchsorted(lad, depth + tol + 1e-12, side="right") - 1
+    C, li = C[li >= 0], li[li >= 0]
+    C = np.vstack([C, S])
+    li = np.concatenate([li, np.zeros(len(S), dtype=int)])
+    sets = [None] * len(C)
+    for L in np.unique(li):
+        m = np.flatnonzero(li == L)
+        for a, s in zip(m, tree.query_ball_point(C[m], lad[L] - h)):
+            sets[a] = np.asarray(s, dtype=np.int64)
+    covered = np.zeros(len(S), dtype=bool)
+    heap = [(-len(s), i) for i, s in enumerate(sets)]
+    heapq.heapify(heap)
+    chosen = []
+    while heap:
+        _, i = heapq.heappop(heap)
+        gain = int(np.count_nonzero(~covered[sets[i]]))
+        if gain == 0:
+            continue
+        if heap and gain < -heap[0][0]:            # lazy greedy: gains only shrink
+            heapq.heappush(heap, (-gain, i))
+            continue
+        chosen.append(i)
+        covered[sets[i]] = True
+    if not covered.all():
+        raise RuntimeError("tight cover: a sample is outside every ball (a bug)")
+    Cc, rc = C[chosen], lad[li[chosen]]
+    over = _overapprox(Cc, rc, tree, inside, lo, g, h)
+    return MeshCover(np.ascontiguousarray(Cc), rc.astype(float), tol, tol, over, int(len(T)))
+
+
+def group_cover(centres, radii, n_groups: int, radius_step: float, rng_seed: int = 0):
+    """Parents of a two-level cover: the balls ``(centres, radii)`` clustered by k-means on their
+    centres into at most ``n_groups`` groups; each parent is a ball holding all its children's balls
+    (radius rounded up to ``radius_step``). Returns ``(parent centres (G, 3), parent radii (G,),
+    group of each child (K,))``."""
+    from scipy.cluster.vq import kmeans2
+
+    C = np.asarray(centres, dtype=float)
+    r = np.asarray(radii, dtype=float)
+    n = int(min(n_groups, len(C)))
+    if n <= 1:
+        lab = np.zeros(len(C), dtype=int)
+    else:
+        _, lab = kmeans2(C, n, minit="++", seed=np.random.default_rng(rng_seed))
+    groups = [np.flatnonzero(lab == k) for k in range(n) if np.any(lab == k)]
+    pc, pr, out = [], [], np.empty(len(C), dtype=int)
+    for k, ids in enumerate(groups):
+        c = _enclosing_ball(np.vstack([C[ids] + r[ids, None] * s for s in _DIRS]))[0]
+        rad = float(np.max(np.linalg.norm(C[ids] - c, axis=1) + r[ids]))
+        pc.append(c)
+        pr.append(np.ceil(rad / radius_step - 1e-9) * radius_step)
+        out[ids] = k
+    return np.array(pc).reshape(-1, 3), np.array(pr), out
+
+
+_DIRS = np.vstack([np.eye(3), -np.eye(3)])
 
 
 def subdivide(P: np.ndarray, max_edge: float) -> np.ndarray:
@@ -243,15 +374,12 @@ def _overapprox(C, r, tree, inside, lo, g, h_sample, n=128) -> float:
     S = np.stack([np.cos(theta) * np.sin(phi), np.sin(theta) * np.sin(phi), np.cos(phi)], axis=1)
     X = (C[:, None] + r[:, None, None] * S[None]).reshape(-1, 3)
     own = np.repeat(np.arange(len(C)), n)
-    from scipy.spatial import cKDTree
-    ct = cKDTree(C)
-    rmax = float(r.max())
     covered = np.zeros(len(X), dtype=bool)
-    for i, nb in enumerate(ct.query_ball_point(X, rmax)):
-        for j in nb:
-            if j != own[i] and np.linalg.norm(X[i] - C[j]) < r[j] - 1e-9:
-                covered[i] = True
-                break
+    step = max(1, int(2e6 // len(C)))          # bounded memory: a chunk of points against every ball
+    for a in range(0, len(X), step):
+        d = np.linalg.norm(X[a:a + step, None] - C[None], axis=2) - r[None]
+        d[np.arange(len(d)), own[a:a + step]] = np.inf
+        covered[a:a + step] = d.min(axis=1) < -1e-9
     X = X[~covered]
     cell = np.floor((X - lo) / g).astype(int)
     ok = np.all((cell >= 0) & (cell < np.array(inside.shape)), axis=1)

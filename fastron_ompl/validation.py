@@ -97,6 +97,7 @@ SETTING_BOUNDS = {
     "ball_spacing": (1e-3, 1.0, "num"),        # m
     "grid_spacing": (5e-3, 1.0, "num"),        # m
     "label_margin": (0.0, 1.0, "num"),         # m
+    "mesh_tolerance": (0.0, 0.1, "num"),       # m
     "recall": (0.0, 1.0, "num"),
     "n_calibration": (0, 2_000_000, "int"),
     "posterior_samples": (10, 1_000_000, "int"),

@@ -30,6 +30,8 @@ _EPS = 1e-3          # the margin's eps (as in Fastron.margin)
 MAX_GRID_CELLS = 2e8  # all radii's grids together (float32: 0.8 GB)
 MESH_MAX_BALLS = 24       # balls per collision mesh at most (query cost grows with the ball count)
 MESH_RADIUS_STEP = 0.005  # m: mesh balls' radii rounded up to this (fewer radii, fewer models)
+# radii of a tight mesh cover, in units of its tolerance: one ladder for every link (one model per radius)
+TIGHT_RADII = (1.0, 1.5, 2.25, 3.4, 5.0, 7.6, 11.4)
 
 
 def ball_chain(robot, spacing: float):
@@ -62,6 +64,52 @@ def mesh_ball_cover(p, spacing: float):
 
     return mesh_cover(p.dims["vertices"], lambda: mesh_triangles(p), tolerance=0.5 * spacing, slab=1.5 * spacing,
                       max_balls=MESH_MAX_BALLS, radius_step=MESH_RADIUS_STEP, path=p.dims.get("path"))
+
+
+def mesh_tight_cover(p, tolerance: float):
+    """The :func:`~fastron_ompl.mesh_cover.tight_cover` of mesh primitive ``p``: every ball within
+    ``tolerance`` of the mesh's solid, radii from :data:`TIGHT_RADII` x ``tolerance``."""
+    from .mesh_cover import tight_cover
+    from .robot import mesh_triangles
+
+    return tight_cover(p.dims["vertices"], lambda: mesh_triangles(p), tolerance, tolerance * np.array(TIGHT_RADII),
+                       max_edge=min(0.002, 0.5 * tolerance), path=p.dims.get("path"))
+
+
+def ball_tree(robot, spacing: float, mesh_tolerance: float, n_parents: int = MESH_MAX_BALLS):
+    """A two-level ball cover of the robot's moving primitives: ``(joints, offsets, radii, parent)``.
+
+    Primitives (boxes, cylinders, spheres): their chains (:func:`cover_primitives`), leaves. Meshes:
+    their tight cover (:func:`mesh_tight_cover`, every ball within ``mesh_tolerance`` of the mesh)
+    as children, grouped in at most ``n_parents`` parent balls per mesh, each holding its children
+    (:func:`~fastron_ompl.mesh_cover.group_cover`). Top balls (``parent == -1``) come first, then the
+    children, grouped by parent. A query visits a parent's children only where the parent is
+    predicted to collide, so the tight cover costs little more than the coarse one far from obstacles."""
+    from .mesh_cover import group_cover
+
+    if not (np.isfinite(mesh_tolerance) and mesh_tolerance > 0):
+        raise InputError(f"mesh_tolerance: expected a distance > 0 in metres, got {mesh_tolerance}")
+    moving = [p for p in robot.primitives if p.joint != 0]
+    j, o, r, _ = _ball_cover([p for p in moving if p.shape != "mesh"], spacing)
+    top = [(int(a), b, float(c)) for a, b, c in zip(j, o, r)]
+    kids = []    # (joint, offset, radius, top index)
+    for p in moving:
+        if p.shape != "mesh":
+            continue
+        cov = mesh_tight_cover(p, mesh_tolerance)
+        c, R = p.placement[:3, 3], p.placement[:3, :3]
+        C = cov.centres @ R.T + c
+        pc, pr, grp = group_cover(C, cov.radii, n_parents, MESH_RADIUS_STEP)
+        base = len(top)
+        top += [(p.joint, pc[k], float(pr[k])) for k in range(len(pr))]
+        kids += [(p.joint, C[i], float(cov.radii[i]), base + int(grp[i])) for i in range(len(C))]
+    kids.sort(key=lambda b: b[3])
+    balls = top + [b[:3] for b in kids]
+    joints = np.array([b[0] for b in balls], dtype=np.int64)
+    offsets = np.array([b[1] for b in balls], dtype=float).reshape(-1, 3)
+    radii = np.array([np.ceil(b[2] / RADIUS_STEP - 1e-6) * RADIUS_STEP for b in balls])
+    parent = np.array([-1] * len(top) + [b[3] for b in kids], dtype=np.int64)
+    return joints, offsets, radii, parent
 
 
 def _robot_cover(robot, spacing: float):
@@ -148,7 +196,7 @@ class WorkspaceFastron(ClassifierAnswers):
     def __init__(self, robot, gamma: float = 300.0, beta: float = 100.0, kernel: str = "rbf",
                  max_updates: int = 20000, max_support_points: int = 5000, memory: int = 0,
                  conflict_kernel: float = 1.0, ball_spacing: float = 0.02, grid_spacing: float = 0.02,
-                 max_points: int = 40000, random_state: int = 0):
+                 max_points: int = 40000, random_state: int = 0, mesh_tolerance: float = 0.0):
         if kernel != "rbf":
             raise InputError(f"kernel: the workspace model tabulates RBF terms within their cutoff; "
                              f"expected 'rbf', got {kernel!r}")
@@ -162,8 +210,16 @@ class WorkspaceFastron(ClassifierAnswers):
         self.memory, self.conflict_kernel = int(memory), float(conflict_kernel)
         self.ball_spacing, self.grid_spacing = float(ball_spacing), float(grid_spacing)
         self.max_points, self.random_state = int(max_points), int(random_state)
+        self.mesh_tolerance = float(mesh_tolerance)
         self._rng = np.random.default_rng(self.random_state)
-        self.ball_joints, self.ball_offsets, self.ball_radii = ball_chain(robot, self.ball_spacing)
+        if self.mesh_tolerance > 0 and any(p.shape == "mesh" and p.joint != 0 for p in robot.primitives):
+            self.ball_joints, self.ball_offsets, self.ball_radii, self.ball_parent = ball_tree(
+                robot, self.ball_spacing, self.mesh_tolerance)
+        else:
+            if not (np.isfinite(self.mesh_tolerance) and self.mesh_tolerance >= 0):
+                raise InputError(f"mesh_tolerance: expected a distance >= 0 in metres, got {mesh_tolerance}")
+            self.ball_joints, self.ball_offsets, self.ball_radii = ball_chain(robot, self.ball_spacing)
+            self.ball_parent = np.full(len(self.ball_radii), -1, dtype=np.int64)
         if len(self.ball_radii) == 0:
             raise InputError("robot: no moving collision primitive to cover with balls")
         self.radii_, self.ball_group = np.unique(self.ball_radii, return_inverse=True)
@@ -196,7 +252,7 @@ class WorkspaceFastron(ClassifierAnswers):
                 "max_support_points": self.max_support_points, "memory": self.memory,
                 "conflict_kernel": self.conflict_kernel, "ball_spacing": self.ball_spacing,
                 "grid_spacing": self.grid_spacing, "max_points": self.max_points,
-                "random_state": self.random_state}
+                "random_state": self.random_state, "mesh_tolerance": self.mesh_tolerance}
 
     @property
     def n_balls(self) -> int:
@@ -214,13 +270,40 @@ class WorkspaceFastron(ClassifierAnswers):
         ground-truth checker (coal / fcl) or the :class:`~fastron_ompl.exact_balls.ExactBallChecker`."""
         Q = self.robot.check_q(Q, "Q")
         self.base_collides_ = bool(checker.base_collides())
-        hit = checker.ball_collisions(self.robot.points(Q, self.ball_joints, self.ball_offsets), self.ball_radii)
-        return np.where(hit, 1, -1).astype(np.int8)
+        out = np.empty((len(Q), self.n_balls), dtype=np.int8)
+        step = max(1, int(4e6 // max(self.n_balls, 1)))     # bounded memory for the centres of a tight cover
+        for a in range(0, len(Q), step):
+            P = self.robot.points(Q[a:a + step], self.ball_joints, self.ball_offsets)
+            out[a:a + step] = np.where(checker.ball_collisions(P, self.ball_radii), 1, -1)
+        return out
 
-    def _rows(self, Q, P, Y, g):
-        """(configuration, centre, label) rows of radius ``g``'s balls; ``P``: all ball centres of ``Q``."""
+    def _rows(self, Q, Y, g, first=None):
+        """(configuration, centre, label) rows of radius ``g``'s balls, at most ``max_points``: every
+        ``first`` row (a callable of the candidate rows' centres and labels), then a uniform draw.
+        A child ball's rows are those whose parent collides: elsewhere the parent answers for it."""
         cols = np.flatnonzero(self.ball_group == g)
-        return (np.repeat(Q, len(cols), axis=0), P[:, cols].reshape(-1, 3), Y[:, cols].reshape(-1))
+        par = self.ball_parent[cols]
+        valid = np.ones((len(Q), len(cols)), dtype=bool)
+        kid = par >= 0
+        if kid.any():
+            valid[:, kid] = Y[:, par[kid]] > 0
+        i, c = np.nonzero(valid)
+        R, t = self.robot.joint_transforms(Q)
+        k = cols[c]
+        j = self.ball_joints[k]
+
+        def centres(sel):
+            return t[i[sel], j[sel]] + np.einsum("nab,nb->na", R[i[sel], j[sel]], self.ball_offsets[k[sel]])
+
+        y = Y[i, k]
+        if first is None:
+            pick = self._sample(len(y), np.zeros(len(y), dtype=bool))
+            X = centres(pick)
+        else:
+            X = centres(slice(None))
+            pick = self._sample(len(y), first(X, y))
+            X = X[pick]
+        return Q[i[pick]], X, y[pick]
 
     def _check_Y(self, Q, Y):
         Q = self.robot.check_q(Q, "Q")
@@ -233,11 +316,9 @@ class WorkspaceFastron(ClassifierAnswers):
     def fit(self, Q, Y) -> "WorkspaceFastron":
         Q, Y = self._check_Y(Q, Y)
         self.set_ball_order(collision_first_order(Y > 0))
-        P = self.ball_centres(Q)
         for g, m in self.models_.items():
-            Qg, Xg, yg = self._rows(Q, P, Y, g)
-            pick = self._sample(len(yg), np.zeros(len(yg), dtype=bool))
-            m.fit(Qg[pick], yg[pick], X=Xg[pick])
+            Qg, Xg, yg = self._rows(Q, Y, g)
+            m.fit(Qg, yg, X=Xg)
         self._tabulate()
         return self
 
@@ -246,13 +327,10 @@ class WorkspaceFastron(ClassifierAnswers):
         if not hasattr(self, "grids_"):
             return self.fit(Q, Y)
         Q, Y = self._check_Y(Q, Y)
-        P = self.ball_centres(Q)
         for g, m in self.models_.items():
-            Qg, Xg, yg = self._rows(Q, P, Y, g)
-            wrong = (self._group_margin(g, Xg) > 0) != (yg > 0)
-            pick = self._sample(len(yg), wrong)
+            Qg, Xg, yg = self._rows(Q, Y, g, first=lambda X, y, g=g: (self._group_margin(g, X) > 0) != (y > 0))
             sl = None if support_labels is None else support_labels[g]
-            m.update(Qg[pick], yg[pick], support_labels=sl, X=Xg[pick])
+            m.update(Qg, yg, support_labels=sl, X=Xg)
         self._tabulate()
         return self
 
@@ -263,8 +341,18 @@ class WorkspaceFastron(ClassifierAnswers):
         if sorted(order.tolist()) != list(range(self.n_balls)):
             raise InputError(f"ball_order: expected a permutation of the {self.n_balls} balls")
         self.ball_order_ = order
-        self._q_balls = (self.ball_joints[order], np.ascontiguousarray(self.ball_offsets[order]),
-                         self.ball_group[order])
+        # the tree in that order: top balls, each with its children (in the same order) after it
+        rank = np.empty(self.n_balls, dtype=np.int64)
+        rank[order] = np.arange(self.n_balls)
+        top = order[self.ball_parent[order] < 0]
+        kids = np.flatnonzero(self.ball_parent >= 0)
+        pos = np.empty(self.n_balls, dtype=np.int64)
+        pos[top] = np.arange(len(top))
+        kids = kids[np.lexsort((rank[kids], pos[self.ball_parent[kids]]))]
+        ptr = np.searchsorted(pos[self.ball_parent[kids]], np.arange(len(top) + 1)).astype(np.int64)
+        self._q_balls = (self.ball_joints[top], np.ascontiguousarray(self.ball_offsets[top]), self.ball_group[top],
+                         ptr, self.ball_joints[kids], np.ascontiguousarray(self.ball_offsets[kids]),
+                         self.ball_group[kids])
 
     def _sample(self, n, first) -> np.ndarray:
         """At most ``max_points`` row indices: every ``first`` row, then a uniform draw of the rest."""
@@ -321,12 +409,14 @@ class WorkspaceFastron(ClassifierAnswers):
         if self.base_collides_:
             return np.ones(len(Q))
         if not kernels.COMPILED:  # pragma: no cover
-            return self._lookup(self.ball_centres(Q), self.ball_group, stop_above, np.empty(len(Q)))
+            leaf = np.flatnonzero(~np.isin(np.arange(self.n_balls), self.ball_parent))   # every child, no parent
+            return self._lookup(self.ball_centres(Q)[:, leaf], self.ball_group[leaf], stop_above, np.empty(len(Q)))
         # FK and look-ups in one compiled call (it also spots non-finite rows): for one state the
-        # call overhead is most of the cost
+        # call overhead is most of the cost. A parent at most min(0, stop) answers for its children.
         out = np.empty(len(Q))
         if kernels.fk_grid_max(np.ascontiguousarray(Q), *self.robot._fk_arrays, *self._q_balls, self.grids_,
-                               self._grid_ptr, self._grid_lo, self._grid_shape, self.grid_spacing, stop_above, out):
+                               self._grid_ptr, self._grid_lo, self._grid_shape, self.grid_spacing,
+                               min(0.0, stop_above), stop_above, out):
             self.robot.check_q(Q, "Q", check_limits=False)   # raises the error that names the row
         if self._self_check.n_pairs:
             out[self._self_check.collides(Q)] = 1.0        # self-collision: exact on the ball covers

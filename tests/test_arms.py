@@ -215,3 +215,44 @@ def test_viewer_draws_the_ur5_visual_meshes(tmp_path):
     blobs = re.findall(r'fetch\("data:application/octet-binary;base64,([A-Za-z0-9+/=]+)"\)', page)
     paths = {c["path"] for c in (umsgpack.unpackb(base64.b64decode(b)) for b in blobs) if c["type"] == "set_object"}
     assert all(f"/meshcat/robot/visuals/{o.name}" in paths for o in visual.geometryObjects)
+
+
+def _box_mesh(half):
+    """A closed triangle mesh of the box [-half, half]."""
+    V = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float) * half
+    quads = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
+    T = np.array([t for a, b, c, d in quads for t in ((a, b, c), (a, c, d))])
+    return V, T
+
+
+def _box_sdf(X, half):
+    q = np.abs(X) - half
+    return np.linalg.norm(np.maximum(q, 0), axis=1) + np.minimum(q.max(axis=1), 0)
+
+
+def test_tight_cover_holds_every_face_and_stays_within_its_tolerance():
+    from fastron_ompl.mesh_cover import group_cover, tight_cover
+
+    half = np.array([0.05, 0.03, 0.02])
+    V, T = _box_mesh(half)
+    tol = 0.006
+    cov = tight_cover(V, T, tol, tol * np.array([1.0, 1.5, 2.25, 3.4]), max_edge=0.002, use_cache=False)
+    C, r = cov.centres, cov.radii
+    # every ball lies within the tolerance of the solid: r + signed distance of its centre <= tol
+    assert np.all(r + _box_sdf(C, half) <= tol + 1e-9)
+    assert cov.bound == tol and cov.overapprox <= tol + 1e-9
+    # every vertex and every point of every face is inside some ball (faces sampled densely)
+    rng = np.random.default_rng(0)
+    u = rng.random((20000, 2))
+    u = np.where(u.sum(axis=1, keepdims=True) > 1, 1 - u, u)
+    t = rng.integers(len(T), size=len(u))
+    X = V[T[t, 0]] + u[:, :1] * (V[T[t, 1]] - V[T[t, 0]]) + u[:, 1:] * (V[T[t, 2]] - V[T[t, 0]])
+    X = np.vstack([X, V])
+    d = np.linalg.norm(X[:, None] - C[None], axis=2) <= r[None] + 1e-12
+    assert d.any(axis=1).all()
+    # a tighter tolerance: more balls, still within it
+    cov2 = tight_cover(V, T, 0.004, 0.004 * np.array([1.0, 1.5, 2.25, 3.4, 5.0]), max_edge=0.002, use_cache=False)
+    assert len(cov2.radii) > len(r) and np.all(cov2.radii + _box_sdf(cov2.centres, half) <= 0.004 + 1e-9)
+    # parents of the two-level tree hold their children's balls
+    pc, pr, grp = group_cover(C, r, 6, 0.005)
+    assert len(pr) <= 6 and np.all(np.linalg.norm(C - pc[grp], axis=1) + r <= pr[grp] + 1e-12)
