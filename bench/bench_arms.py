@@ -2,6 +2,7 @@
 
     .venv/bin/python bench/bench_arms.py [--scenes ur5_bins xarm7_bins z1_bins] [--test 5000] [--pairs 10]
         [--n-initial N --rounds R --allowance A]   # a smaller training budget than the scenes'
+        [--mesh-tolerance M]                       # the meshes' tight cover (0: the coarse one)
 
 Per scene, in one run: the robot's ball cover (balls, radii, the largest per-ball bound and the
 measured over-approximation of its mesh covers, and the cover's own labels against coal on the
@@ -37,22 +38,34 @@ from fastron_ompl.active_learning import train_model  # noqa: E402
 from fastron_ompl.collision import GroundTruthChecker  # noqa: E402
 from fastron_ompl.ompl_adapters import GroundTruthModel  # noqa: E402
 from fastron_ompl.scene import load_scene, scenes_dir  # noqa: E402
-from fastron_ompl.workspace import ball_chain, mesh_ball_cover  # noqa: E402
+from fastron_ompl.exact_balls import ExactBallChecker  # noqa: E402
+from fastron_ompl.workspace import ball_chain, ball_tree, mesh_ball_cover, mesh_tight_cover  # noqa: E402
 from planners.setup import plan  # noqa: E402
 
 
 
 
-def cover_report(robot, gt, spacing, Q, y):
-    """Balls of the robot's cover and the cover's own labels against coal (``y``) on ``Q``."""
-    j, o, r = ball_chain(robot, spacing)
+def cover_report(robot, gt, settings, Q, y):
+    """Balls of the robot's cover and the cover's own labels against coal (``y``) on ``Q``. With
+    ``settings.mesh_tolerance > 0`` the cover is the two-level tree (:func:`ball_tree`): its leaves
+    (primitive chains and the meshes' tight covers) decide, the parents only prune."""
+    spacing, tol = settings.ball_spacing, settings.mesh_tolerance
     meshes = [p for p in robot.primitives if p.shape == "mesh" and p.joint > 0]
-    covers = [mesh_ball_cover(p, spacing) for p in meshes]
+    if tol > 0:
+        j, o, r, par = ball_tree(robot, spacing, tol)
+        leaf = ~np.isin(np.arange(len(r)), par)
+        covers = [mesh_tight_cover(p, tol) for p in meshes]
+    else:
+        j, o, r = ball_chain(robot, spacing)
+        par, leaf = np.full(len(r), -1), np.ones(len(r), dtype=bool)
+        covers = [mesh_ball_cover(p, spacing) for p in meshes]
     base = gt.prim_joint == 0
     base_hit = bool(gt.pair_collisions(Q[:1])[:, base].any()) if base.any() else False
-    hit = gt.ball_collisions(robot.points(Q, j, o), r).any(axis=1) | base_hit
+    exact = ExactBallChecker(robot, gt.obstacles, poses=gt.poses, cover=(j[leaf], o[leaf], r[leaf]))
+    hit = exact.ball_hits(Q).any(axis=1) | base_hit       # exact ball questions; the base from coal
     coll = y == 1
-    return {"balls": int(len(r)), "radii": int(len(np.unique(r))), "mesh_links": len(meshes),
+    return {"balls": int(len(r)), "leaf_balls": int(leaf.sum()), "parents": int(np.sum(np.isin(np.arange(len(r)), par))),
+            "radii": int(len(np.unique(r))), "mesh_links": len(meshes), "mesh_tolerance_mm": 1e3 * tol,
             "max_bound_mm": 1e3 * max((c.bound for c in covers), default=0.0),
             "max_overapprox_mm": 1e3 * max((c.overapprox for c in covers), default=0.0),
             "per_mesh": [{"name": p.name, "balls": int(len(c.radii)), "bound_mm": 1e3 * c.bound,
@@ -96,9 +109,9 @@ def bench_scene(name, n_test, n_pairs, time_limit, seed, budget=None):
     Qt = robot.sample_uniform(n_test, np.random.default_rng(seed + 1))
     yt = gt.labels(Qt)
     t = time.perf_counter()
-    cover = cover_report(robot, gt, scene.model.ball_spacing, Qt, yt)
+    cover = cover_report(robot, gt, scene.model, Qt, yt)
     cover["seconds"] = time.perf_counter() - t
-    print(f"{name}: cover {cover['balls']} balls ({cover['radii']} radii), bound {cover['max_bound_mm']:.1f} mm, "
+    print(f"{name}: cover {cover['balls']} balls ({cover['leaf_balls']} leaves, {cover['radii']} radii), bound {cover['max_bound_mm']:.1f} mm, "
           f"measured {cover['max_overapprox_mm']:.1f} mm; cover labels acc {cover['accuracy']:.4f} "
           f"recall {cover['recall']:.4f}", flush=True)
     t = time.perf_counter()
@@ -110,7 +123,8 @@ def bench_scene(name, n_test, n_pairs, time_limit, seed, budget=None):
     row = {"scene": name, "robot": scene.robot.name, "dof": robot.nq, "colliding": float(coll.mean()),
            "accuracy": float(np.mean(p == yt)), "recall": float(np.mean(p[coll] == 1)),
            "specificity": float(np.mean(p[~coll] == -1)), "support": int(model.n_support_),
-           "train_s": train_s, "labels": int(model.n_labels_), "cover": cover}
+           "train_s": train_s, "labels": int(model.n_labels_), "label_source": model.label_source_,
+           "n_balls": int(model.n_balls), "cover": cover}
     Qs = Qt[:2000]
     model.collides(Qs[:10])
     row["model_us"] = per_config_us(model.collides, Qs)
@@ -164,6 +178,8 @@ def main(argv=None) -> int:
     ap.add_argument("--n-initial", type=int, dest="n_initial", help="override the scenes' model.n_initial")
     ap.add_argument("--rounds", type=int, help="override the scenes' model.rounds")
     ap.add_argument("--allowance", type=int, help="override the scenes' model.allowance")
+    ap.add_argument("--mesh-tolerance", type=float, dest="mesh_tolerance",
+                    help="override the scenes' model.mesh_tolerance (m; 0: the coarse cover of 24 balls per mesh)")
     ap.add_argument("--self-collision", nargs="*", dest="self_robots",
                     help="only the self-collision report for these robots (default ur5 xarm7 z1), to "
                          "bench/results/arms_self.json")
@@ -179,7 +195,8 @@ def main(argv=None) -> int:
         f.write_text(json.dumps(out, indent=1))
         print(f"wrote {f}")
         return 0
-    budget = {k: getattr(args, k) for k in ("n_initial", "rounds", "allowance") if getattr(args, k) is not None}
+    budget = {k: getattr(args, k) for k in ("n_initial", "rounds", "allowance", "mesh_tolerance")
+              if getattr(args, k) is not None}
     t0 = time.time()
     load0 = os.getloadavg()
     rows = []

@@ -107,7 +107,9 @@ def ball_tree(robot, spacing: float, mesh_tolerance: float, n_parents: int = MES
     balls = top + [b[:3] for b in kids]
     joints = np.array([b[0] for b in balls], dtype=np.int64)
     offsets = np.array([b[1] for b in balls], dtype=float).reshape(-1, 3)
-    radii = np.array([np.ceil(b[2] / RADIUS_STEP - 1e-6) * RADIUS_STEP for b in balls])
+    # children keep their ladder radii (shared by every mesh already; rounding up would break both
+    # the tolerance and the parents' hold on them)
+    radii = np.array([np.ceil(b[2] / RADIUS_STEP - 1e-6) * RADIUS_STEP for b in top] + [b[2] for b in kids])
     parent = np.array([-1] * len(top) + [b[3] for b in kids], dtype=np.int64)
     return joints, offsets, radii, parent
 

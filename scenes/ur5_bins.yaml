@@ -30,6 +30,7 @@ model:
   beta: 100.0
   ball_spacing: 0.02
   grid_spacing: 0.02
+  mesh_tolerance: 0.008        # m: tight cover of the meshes (every ball within 8 mm), a two-level ball tree
   n_initial: 20000
   allowance: 2000
   rounds: 10

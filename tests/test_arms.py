@@ -143,23 +143,34 @@ def test_workspace_model_reports_self_collision():
 @pytest.mark.slow
 def test_ur5_reduced_budget_against_coal_on_the_meshes():
     import dataclasses
+    import time
 
     from fastron_ompl.active_learning import train_model
 
     sc = load_scene(scenes_dir() / "ur5_bins.yaml")
+    assert sc.model.mesh_tolerance > 0          # the tight cover of the meshes, queried as a ball tree
     robot = sc.build_robot()
     gt = GroundTruthChecker.from_scene(sc, robot)
-    settings = dataclasses.replace(sc.model, n_initial=8000, rounds=4, allowance=1500)
+    settings = dataclasses.replace(sc.model, n_initial=5000, rounds=3, allowance=1000)
     model = train_model(settings, robot, gt, np.random.default_rng(0))
     Q = robot.sample_uniform(3000, np.random.default_rng(7))
     y = gt.labels(Q)
     p = model.predict(Q)
     coll = y == 1
-    assert np.mean(p[coll] == 1) > 0.99
-    # the issue asks > 97 %; the model learns the ball cover, whose own labels reach 97.5-97.6 %
-    # against coal on the UR5's meshes (its bulky joint housings: BENCHMARKS.md, "Any arm"), so
-    # this checks the model is within 2.5 points of that ceiling
-    assert np.mean(p == y) > 0.95
+    assert 0.3 < coll.mean() < 0.9
+    assert np.mean(p[coll] == 1) > 0.99          # collision recall against coal on the meshes
+    assert np.mean(p == y) > 0.97                # accuracy against coal on the meshes
+    # speed as a ratio in the same run: batched queries of the model against coal on the meshes
+    Z = Q[:1000]
+    model.collides(Z[:5])
+
+    def cost(f, Z):
+        t = time.perf_counter()
+        f(Z)
+        return time.perf_counter() - t
+
+    ratio = min(cost(gt.collides, Z) for _ in range(2)) / min(cost(model.collides, Z) for _ in range(3))
+    assert ratio > 3.0
 
 
 def _scene_file(tmp_path, robot_block, n=6):
@@ -256,3 +267,39 @@ def test_tight_cover_holds_every_face_and_stays_within_its_tolerance():
     # parents of the two-level tree hold their children's balls
     pc, pr, grp = group_cover(C, r, 6, 0.005)
     assert len(pr) <= 6 and np.all(np.linalg.norm(C - pc[grp], axis=1) + r <= pr[grp] + 1e-12)
+
+
+@pytest.mark.slow
+def test_ball_tree_query_and_round_trip(tmp_path):
+    """The compiled two-level query answers as its definition says, and survives save / load."""
+    from fastron_ompl.active_learning import load_model, save_model
+    from fastron_ompl.workspace import WorkspaceFastron
+
+    sc = load_scene(scenes_dir() / "ur5_bins.yaml")
+    robot = sc.build_robot()
+    gt = GroundTruthChecker.from_scene(sc, robot)
+    Q = robot.sample_uniform(400, np.random.default_rng(4))
+    model = WorkspaceFastron(robot, max_updates=300, max_support_points=500, max_points=4000, mesh_tolerance=0.008)
+    par = model.ball_parent
+    assert (par >= 0).sum() > 5 * (par < 0).sum()          # many children under few parents
+    # each parent holds its children
+    kid = np.flatnonzero(par >= 0)
+    gap = np.linalg.norm(model.ball_offsets[kid] - model.ball_offsets[par[kid]], axis=1) + model.ball_radii[kid]
+    assert np.all(gap <= model.ball_radii[par[kid]] + 1e-9) and np.all(model.ball_joints[kid] == model.ball_joints[par[kid]])
+    model.fit(Q, model.labels_from_checker(gt, Q))
+    # reference: a parent at most 0 answers for its children, else its children's maximum counts
+    Z = robot.sample_uniform(200, np.random.default_rng(5))
+    P = model.ball_centres(Z)
+    v = np.stack([model._group_margin(int(model.ball_group[k]), P[:, k]) for k in range(model.n_balls)], axis=1)
+    ref = np.full(len(Z), -np.inf)
+    for k in np.flatnonzero(par < 0):
+        mine = np.flatnonzero(par == k)
+        top = v[:, k]
+        if len(mine):
+            top = np.where(top > 0, v[:, mine].max(axis=1), top)
+        ref = np.maximum(ref, top)
+    assert np.allclose(model.margin(Z), ref, atol=1e-5)
+    assert np.array_equal(model.collides(Z), ref > 0)
+    save_model(model, tmp_path / "m.npz")
+    again = load_model(tmp_path / "m.npz", robot)
+    assert again.n_balls == model.n_balls and np.allclose(again.margin(Z), model.margin(Z))
