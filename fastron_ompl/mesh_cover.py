@@ -46,6 +46,7 @@ import numpy as np
 from .errors import InputError
 
 VERSION = 3
+TIGHT_VERSION = 6    # of tight_cover's construction (part of its cache key)
 VOXEL = 0.004        # m: largest voxel of the inside test (thinner walls need a finer one)
 
 
@@ -112,8 +113,9 @@ def tight_cover(vertices, triangles, tolerance: float, radii, max_edge: float = 
     nearest to a surface point holds that point: every face lies in the union. Candidates: centres of
     enclosed voxels with ``rho`` the largest of ``radii`` (ascending, shared by every mesh so that the
     workspace model trains one model per radius) not above ``depth + tolerance`` -- ``depth`` is a
-    lower bound, the distance to the nearest sample less ``h`` --, and every sample with ``radii[0]``
-    (``<= tolerance``), so a cover always exists. Greedy set cover (lazy gains) picks the balls.
+    lower bound, the distance to the nearest sample less ``h``; deep ones thinned --, and samples with
+    ``radii[0]`` (``<= tolerance``), one per cell small enough that every sample is covered by its
+    cell's, so a cover always exists. Greedy set cover (lazy gains) picks the balls.
     ``bound`` = ``tolerance`` (each ball within it of the solid, by construction)."""
     V = np.ascontiguousarray(vertices, dtype=float)
     if V.ndim != 2 or V.shape[1] != 3 or len(V) == 0 or not np.all(np.isfinite(V)):
@@ -125,7 +127,7 @@ def tight_cover(vertices, triangles, tolerance: float, radii, max_edge: float = 
     if len(lad) == 0 or not np.all(np.isfinite(lad)) or not (h < lad[0] <= tolerance):
         raise InputError(f"radii: expected ascending radii, the smallest in ({h:.4g}, tolerance={tolerance:.4g}] m")
     key = hashlib.sha256()
-    key.update(f"tight v{VERSION} tol={tolerance:.9g} edge={max_edge:.9g} radii={lad.tolist()}".encode())
+    key.update(f"tight v{TIGHT_VERSION} tol={tolerance:.9g} edge={max_edge:.9g} radii={lad.tolist()}".encode())
     key.update(V.tobytes())
     if path is not None and Path(path).is_file():
         key.update(Path(path).read_bytes())
@@ -167,15 +169,25 @@ def _build_tight(V, T, tol, lad, max_edge, h) -> MeshCover:
     inside = ndimage.binary_fill_holes(surf) & ~surf
     C = lo + (np.argwhere(inside) + 0.5) * g
     depth = np.maximum(tree.query(C)[0] - h, 0.0) if len(C) else np.zeros(0)
+    # deep centres thinned (lattice stride ~ depth / 4 voxels): a deep ball's neighbours cover
+    # nearly the same samples, and their sets would fill the memory on a bulky solid (the Z1's gripper)
+    ijk = np.argwhere(inside)
+    stride = np.maximum(1, (depth / (4 * g)).astype(np.int64))
+    keep = np.all(ijk % stride[:, None] == 0, axis=1)
+    C, depth = C[keep], depth[keep]
     li = np.searchsorted(lad, depth + tol + 1e-12, side="right") - 1
     C, li = C[li >= 0], li[li >= 0]
-    C = np.vstack([C, S])
-    li = np.concatenate([li, np.zeros(len(S), dtype=int)])
+    # surface centres: one sample per cell of side (radii[0] - h) / sqrt(3), so every sample has one
+    # within radii[0] - h (a cover always exists) without a candidate per sample
+    cell = 0.999 * (lad[0] - h) / np.sqrt(3.0)
+    _, first = np.unique(np.floor((S - lo) / cell).astype(np.int64), axis=0, return_index=True)
+    C = np.vstack([C, S[np.sort(first)]])
+    li = np.concatenate([li, np.zeros(len(first), dtype=int)])
     sets = [None] * len(C)
     for L in np.unique(li):
         m = np.flatnonzero(li == L)
         for a, s in zip(m, tree.query_ball_point(C[m], lad[L] - h)):
-            sets[a] = np.asarray(s, dtype=np.int64)
+            sets[a] = np.asarray(s, dtype=np.int32)
     covered = np.zeros(len(S), dtype=bool)
     heap = [(-len(s), i) for i, s in enumerate(sets)]
     heapq.heapify(heap)
