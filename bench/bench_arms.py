@@ -11,7 +11,9 @@ uniform configurations against coal on the meshes (accuracy, collision recall); 
 single-state query cost of the model and of coal on the same configurations (the ratio is what
 counts; the machine is shared); RRTConnect on seeded start/goal pairs with the model behind the
 OMPL adapters, every returned path verified on the meshes (and repaired where needed), against
-RRTConnect on coal. Writes bench/results/arms.json.
+RRTConnect on coal. Writes bench/results/arms.json (``--out``). ``--inflation``: the ceiling of any
+cover that reaches ``delta`` beyond the meshes (coal distances), ``--self-collision``: the covers'
+self-collision check against coal.
 """
 from __future__ import annotations
 
@@ -72,6 +74,29 @@ def cover_report(robot, gt, settings, Q, y):
                           "overapprox_mm": 1e3 * c.overapprox} for p, c in zip(meshes, covers)],
             "accuracy": float(np.mean(hit == coll)), "recall": float(np.mean(hit[coll])) if coll.any() else None,
             "false_positive_rate": float(np.mean(hit[~coll])) if (~coll).any() else None}
+
+
+def inflation_report(name, n, seed, deltas_mm=(0, 1, 2, 3, 5, 8, 10, 15, 20, 30)):
+    """What a cover's over-approximation costs at best: the labels of the arm's meshes grown
+    uniformly by ``delta`` (coal's distance of the moving links to the obstacles below ``delta``)
+    against coal's labels on ``n`` uniform configurations -- the ceiling of any cover that reaches
+    ``delta`` beyond the meshes everywhere."""
+    import pinocchio as pin
+
+    scene = load_scene(scenes_dir() / f"{name}.yaml")
+    robot = scene.build_robot()
+    gt = GroundTruthChecker.from_scene(scene, robot)
+    Q = robot.sample_uniform(n, np.random.default_rng(seed + 1))
+    y = gt.labels(Q) == 1
+    moving = np.repeat(gt.prim_joint > 0, gt.n_obs)
+    D = np.empty(n)
+    for i, q in enumerate(Q):
+        pin.computeDistances(gt._model, gt._data, gt._gm, gt._gd, q)
+        D[i] = min(r.min_distance for r, m in zip(gt._gd.distanceResults[:gt.n_prim * gt.n_obs], moving) if m)
+    rows = [{"delta_mm": d, "accuracy": float(np.mean((D < 1e-3 * d) == y)),
+             "false_positive_rate": float(np.mean((D < 1e-3 * d) & ~y))} for d in deltas_mm]
+    print(f"{name} inflation: " + ", ".join(f"{r['delta_mm']} mm {r['accuracy']:.4f}" for r in rows), flush=True)
+    return {"scene": name, "n": n, "colliding": float(y.mean()), "rows": rows}
 
 
 def self_collision_report(names, n, seed, spacing=0.02):
@@ -183,6 +208,9 @@ def main(argv=None) -> int:
     ap.add_argument("--self-collision", nargs="*", dest="self_robots",
                     help="only the self-collision report for these robots (default ur5 xarm7 z1), to "
                          "bench/results/arms_self.json")
+    ap.add_argument("--inflation", nargs="*", dest="inflation",
+                    help="only the uniform-inflation ceiling for these scenes (default the three), to "
+                         "bench/results/arms_inflation.json")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "arms.json"))
     args = ap.parse_args(argv)
     ou.setLogLevel(ou.LOG_ERROR)
@@ -192,6 +220,15 @@ def main(argv=None) -> int:
         out = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "machine": platform.platform(),
                "load_before": load0, "load_after": os.getloadavg(), "n": 2000, "robots": rows}
         f = Path(args.out).with_name("arms_self.json")
+        f.write_text(json.dumps(out, indent=1))
+        print(f"wrote {f}")
+        return 0
+    if args.inflation is not None:
+        load0 = os.getloadavg()
+        rows = [inflation_report(s, min(args.test, 2000), args.seed) for s in (args.inflation or args.scenes)]
+        out = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "machine": platform.platform(),
+               "load_before": load0, "load_after": os.getloadavg(), "scenes": rows}
+        f = Path(args.out).with_name("arms_inflation.json")
         f.write_text(json.dumps(out, indent=1))
         print(f"wrote {f}")
         return 0

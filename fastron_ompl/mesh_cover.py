@@ -209,6 +209,29 @@ def _build_tight(V, T, tol, lad, max_edge, h) -> MeshCover:
     return MeshCover(np.ascontiguousarray(Cc), rc.astype(float), tol, tol, over, int(len(T)))
 
 
+def primitive_mesh(shape: str, dims: dict, n: int = 64):
+    """A closed triangle mesh ``(vertices, triangles)`` holding a box (``size``) or a cylinder
+    (``radius``, ``length`` along z): the cylinder as the prism on the ``n``-gon circumscribing its
+    section (reaching ``radius (1 / cos(pi / n) - 1)`` beyond it: 0.12 % at n = 64)."""
+    if shape == "box":
+        h = 0.5 * np.asarray(dims["size"], dtype=float)
+        V = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float) * h
+        quads = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
+        return V, np.array([t for a, b, c, d in quads for t in ((a, b, c), (a, c, d))], dtype=np.int64)
+    if shape == "cylinder":
+        rho = float(dims["radius"]) / np.cos(np.pi / n)
+        z = 0.5 * float(dims["length"])
+        a = 2 * np.pi * np.arange(n) / n
+        ring = np.stack([rho * np.cos(a), rho * np.sin(a)], axis=1)
+        V = np.vstack([np.c_[ring, np.full(n, -z)], np.c_[ring, np.full(n, z)], [[0, 0, -z], [0, 0, z]]])
+        k = np.arange(n)
+        k1 = (k + 1) % n
+        T = np.vstack([np.stack([k, k1, n + k1], 1), np.stack([k, n + k1, n + k], 1),
+                       np.stack([np.full(n, 2 * n), k1, k], 1), np.stack([np.full(n, 2 * n + 1), n + k, n + k1], 1)])
+        return V, T.astype(np.int64)
+    raise InputError(f"shape: expected 'box' or 'cylinder' for a primitive mesh, got {shape!r}")
+
+
 def group_cover(centres, radii, n_groups: int, radius_step: float, rng_seed: int = 0):
     """Parents of a two-level cover: the balls ``(centres, radii)`` clustered by k-means on their
     centres into at most ``n_groups`` groups; each parent is a ball holding all its children's balls

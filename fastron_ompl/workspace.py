@@ -67,13 +67,18 @@ def mesh_ball_cover(p, spacing: float):
 
 
 def mesh_tight_cover(p, tolerance: float):
-    """The :func:`~fastron_ompl.mesh_cover.tight_cover` of mesh primitive ``p``: every ball within
-    ``tolerance`` of the mesh's solid, radii from :data:`TIGHT_RADII` x ``tolerance``."""
-    from .mesh_cover import tight_cover
+    """The :func:`~fastron_ompl.mesh_cover.tight_cover` of primitive ``p`` (a mesh, or a box or
+    cylinder as its enclosing triangle mesh): every ball within ``tolerance`` of the solid, radii
+    from :data:`TIGHT_RADII` x ``tolerance``."""
+    from .mesh_cover import primitive_mesh, tight_cover
     from .robot import mesh_triangles
 
-    return tight_cover(p.dims["vertices"], lambda: mesh_triangles(p), tolerance, tolerance * np.array(TIGHT_RADII),
-                       max_edge=min(0.002, 0.5 * tolerance), path=p.dims.get("path"))
+    if p.shape == "mesh":
+        V, T, path = p.dims["vertices"], (lambda: mesh_triangles(p)), p.dims.get("path")
+    else:
+        (V, T), path = primitive_mesh(p.shape, p.dims), None
+    return tight_cover(V, T, tolerance, tolerance * np.array(TIGHT_RADII), max_edge=min(0.002, 0.5 * tolerance),
+                       path=path)
 
 
 def ball_tree(robot, spacing: float, mesh_tolerance: float, n_parents: int = MESH_MAX_BALLS):
@@ -90,12 +95,13 @@ def ball_tree(robot, spacing: float, mesh_tolerance: float, n_parents: int = MES
     if not (np.isfinite(mesh_tolerance) and mesh_tolerance > 0):
         raise InputError(f"mesh_tolerance: expected a distance > 0 in metres, got {mesh_tolerance}")
     moving = [p for p in robot.primitives if p.joint != 0]
-    j, o, r, _ = _ball_cover([p for p in moving if p.shape != "mesh"], spacing)
+    # boxes and cylinders too (their chains' end balls reach a radius beyond the end faces):
+    # tight covers of their triangle meshes; spheres and capsules keep their chains
+    tight = [p for p in moving if p.shape in ("mesh", "box", "cylinder")]
+    j, o, r, _ = _ball_cover([p for p in moving if p.shape not in ("mesh", "box", "cylinder")], spacing)
     top = [(int(a), b, float(c)) for a, b, c in zip(j, o, r)]
     kids = []    # (joint, offset, radius, top index)
-    for p in moving:
-        if p.shape != "mesh":
-            continue
+    for p in tight:
         cov = mesh_tight_cover(p, mesh_tolerance)
         c, R = p.placement[:3, 3], p.placement[:3, :3]
         C = cov.centres @ R.T + c
