@@ -164,7 +164,7 @@ def bench_scene(name, n_test, n_pairs, time_limit, seed, budget=None):
           flush=True)
     # RRTConnect with the model (verified on the meshes, repaired where needed) and on coal
     p_max = 0.05
-    pairs, rejected = make_pairs(scene, robot, gt, model, p_max, n_pairs, np.random.default_rng(seed))
+    pairs, rejected = make_pairs(scene, robot, gt, [model], p_max, n_pairs, np.random.default_rng(seed))
     runs = []
     for i, (qa, qb) in enumerate(pairs):
         for variant, m, batched in (("fastron", model, True), ("coal", GroundTruthModel(gt), False)):

@@ -88,8 +88,9 @@ def label_source(settings, checker, robot, source=None):
     if source == "exact-balls" and not isinstance(checker, ExactBallChecker):
         exact = ExactBallChecker(robot, checker.obstacles, poses=checker.poses, margin=settings.label_margin,
                                  ball_spacing=settings.ball_spacing)
-        if any(p.shape == "mesh" and p.joint == 0 for p in robot.primitives):
-            # the fixed base's status from its meshes: its ball cover may touch what it stands on
+        if meshes and any(p.joint == 0 for p in robot.primitives):
+            # a mesh arm's fixed base: its status from coal (the Z1's base cylinder and the UR5's base
+            # mesh stand on the table: their ball covers touch it, the solids do not)
             base = checker.with_margin(settings.label_margin) if settings.label_margin > 0 else checker
             return source, BallLabels(exact, base)
         return source, exact

@@ -116,8 +116,9 @@ class ModelSettings:
     split: str = "link"              # per_link parts: one per URDF link, or one per moving joint
     ball_spacing: float = 0.02       # m; workspace model: largest gap between the balls covering a primitive
     grid_spacing: float = 0.02       # m; workspace model: spacing of the grid its decision function is tabulated on
-    mesh_tolerance: float = 0.0      # m; > 0: workspace model on mesh links: a tight cover (every ball within
-                                     # this of the mesh) queried as a two-level tree (workspace.ball_tree)
+    mesh_tolerance: float = 0.0      # m; > 0 and the arm has collision meshes: the workspace model covers its
+                                     # meshes, boxes and cylinders tightly (every ball within this of the solid),
+                                     # queried as a two-level ball tree (workspace.ball_tree)
     label_margin: float = 0.0        # m; training labels call "collision" closer than this (conservative)
     recall: float = 0.0              # > 0: set the operating point for this held-out collision recall
     n_calibration: int = 5000        # labels spent on that held-out set

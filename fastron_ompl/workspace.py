@@ -84,9 +84,9 @@ def mesh_tight_cover(p, tolerance: float):
 def ball_tree(robot, spacing: float, mesh_tolerance: float, n_parents: int = MESH_MAX_BALLS):
     """A two-level ball cover of the robot's moving primitives: ``(joints, offsets, radii, parent)``.
 
-    Primitives (boxes, cylinders, spheres): their chains (:func:`cover_primitives`), leaves. Meshes:
-    their tight cover (:func:`mesh_tight_cover`, every ball within ``mesh_tolerance`` of the mesh)
-    as children, grouped in at most ``n_parents`` parent balls per mesh, each holding its children
+    Spheres and capsules: their chains (:func:`cover_primitives`), leaves. Meshes, boxes and
+    cylinders: their tight cover (:func:`mesh_tight_cover`, every ball within ``mesh_tolerance`` of
+    the solid) as children, grouped in at most ``n_parents`` parent balls each, each holding its children
     (:func:`~fastron_ompl.mesh_cover.group_cover`). Top balls (``parent == -1``) come first, then the
     children, grouped by parent. A query visits a parent's children only where the parent is
     predicted to collide, so the tight cover costs little more than the coarse one far from obstacles."""

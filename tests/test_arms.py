@@ -303,3 +303,16 @@ def test_ball_tree_query_and_round_trip(tmp_path):
     save_model(model, tmp_path / "m.npz")
     again = load_model(tmp_path / "m.npz", robot)
     assert again.n_balls == model.n_balls and np.allclose(again.margin(Z), model.margin(Z))
+
+
+def test_mesh_arm_ball_labels_take_the_base_from_coal():
+    """The Z1's base cylinder stands on the table: its ball chain touches it, the cylinder does not.
+    The tight cover's exact ball labels must not call every configuration a collision for that."""
+    from fastron_ompl.active_learning import BallLabels, label_source
+
+    sc = load_scene(scenes_dir() / "z1_bins.yaml")
+    robot = sc.build_robot()
+    gt = GroundTruthChecker.from_scene(sc, robot)
+    name, chk = label_source(sc.model, gt, robot)
+    assert name == "exact-balls" and isinstance(chk, BallLabels)
+    assert not gt.base_collides() and not chk.base_collides()
