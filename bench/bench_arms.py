@@ -33,12 +33,12 @@ from ompl import util as ou  # noqa: E402
 
 from bench_model import per_config_us  # noqa: E402
 from bench_planning import make_pairs, stats  # noqa: E402
-from fastron_ompl.active_learning import train_model  # noqa: E402
-from fastron_ompl.collision import GroundTruthChecker  # noqa: E402
+from fastron_ompl.models.training import train_model  # noqa: E402
+from fastron_ompl.geometry.collision import GroundTruthChecker  # noqa: E402
 from fastron_ompl.ompl_adapters import GroundTruthModel  # noqa: E402
-from fastron_ompl.scene import load_scene, scenes_dir  # noqa: E402
-from fastron_ompl.workspace import ball_chain, mesh_ball_cover  # noqa: E402
-from planners.setup import plan  # noqa: E402
+from fastron_ompl.world.scene import load_scene, scenes_dir  # noqa: E402
+from fastron_ompl.geometry.balls import ball_chain, mesh_ball_cover  # noqa: E402
+from fastron_ompl.planners.setup import plan  # noqa: E402
 
 
 
@@ -64,9 +64,9 @@ def cover_report(robot, gt, spacing, Q, y):
 def self_collision_report(names, n, seed, spacing=0.02):
     """Per robot: share of uniform configurations that self-collide on coal (meshes), and the
     ball-cover check's recall, agreement and cost on the same configurations."""
-    from fastron_ompl.robot import Robot
-    from fastron_ompl.scene import scene_from_dict
-    from fastron_ompl.workspace import SelfCheck
+    from fastron_ompl.geometry.robot import Robot
+    from fastron_ompl.world.scene import scene_from_dict
+    from fastron_ompl.models.workspace import SelfCheck
 
     rows = []
     for name in names:

@@ -36,15 +36,15 @@ from pathlib import Path
 
 import numpy as np
 
-from fastron_ompl.active_learning import active_samples, train_model
-from fastron_ompl.calibration import brier, ece, reliability
-from fastron_ompl.collision import GroundTruthChecker
-from fastron_ompl.gp import SignedDistanceGP
-from fastron_ompl.mc_labels import PoseDistribution, collision_frequencies, distances_under_poses
-from fastron_ompl.probabilistic import ProbabilisticFastron
-from fastron_ompl.scene import load_scene, scenes_dir
-from fastron_ompl.sensor import SimulatedSensor, sensor_rng
-from fastron_ompl.tracking import SceneTracker
+from fastron_ompl.models.training import active_samples, train_model
+from fastron_ompl.probabilistic.calibration import brier, ece, reliability
+from fastron_ompl.geometry.collision import GroundTruthChecker
+from fastron_ompl.probabilistic.gp import SignedDistanceGP
+from fastron_ompl.probabilistic.mc_labels import PoseDistribution, collision_frequencies, distances_under_poses
+from fastron_ompl.probabilistic.laplace import ProbabilisticFastron
+from fastron_ompl.world.scene import load_scene, scenes_dir
+from fastron_ompl.world.sensor import SimulatedSensor, sensor_rng
+from fastron_ompl.tracking.ukf import SceneTracker
 
 P_MAX = (0.01, 0.05, 0.1)
 

@@ -27,8 +27,8 @@ import coal
 import numpy as np
 import pinocchio as pin
 
-from fastron_ompl.collision import GroundTruthChecker
-from fastron_ompl.scene import load_scene, scenes_dir
+from fastron_ompl.geometry.collision import GroundTruthChecker
+from fastron_ompl.world.scene import load_scene, scenes_dir
 
 
 def timed(f, *args):

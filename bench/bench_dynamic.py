@@ -5,7 +5,7 @@ For each scene, obstacle motion (translating, translating + rotating), speed, la
 dropped), then run ``--cycles`` update cycles at ``--dt`` and score the model after every cycle
 against ground truth on a fixed uniform test set (the same configurations for every run; labels at
 every cycle time computed once per scene/motion/speed). The moving obstacles get an
-:class:`~fastron_ompl.world.OrbitMotion`: a circle about the robot's base through their scene
+:class:`~fastron_ompl.tracking.worlds.OrbitMotion`: a circle about the robot's base through their scene
 position at the given tangential speed (so they stay within reach at every speed; without spin a
 pure translation), spinning about their own vertical axis at ``--omega`` rad/s in the rotating case. Truth-driven world (the tracker-driven switch is exercised in the tests).
 
@@ -30,10 +30,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from fastron_ompl.collision import GroundTruthChecker  # noqa: E402
-from fastron_ompl.dynamic import COST_KEYS, CycleSettings, DynamicUpdater, gt_check_seconds, initial_model  # noqa: E402
-from fastron_ompl.scene import load_scene, scenes_dir  # noqa: E402
-from fastron_ompl.world import OrbitMotion, TruthWorld  # noqa: E402
+from fastron_ompl.geometry.collision import GroundTruthChecker  # noqa: E402
+from fastron_ompl.dynamic.updater import COST_KEYS, CycleSettings, DynamicUpdater, gt_check_seconds, initial_model  # noqa: E402
+from fastron_ompl.world.scene import load_scene, scenes_dir  # noqa: E402
+from fastron_ompl.tracking.worlds import OrbitMotion, TruthWorld  # noqa: E402
 
 RESULTS = ROOT / "bench" / "results"
 DEFAULTS = {   # scene -> (budgets, test-set size, target accuracy or None = accuracy at t0)

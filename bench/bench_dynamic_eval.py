@@ -44,10 +44,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_dynamic import DEFAULTS, RESULTS, scene_with_motion  # noqa: E402
 from bench_dynamic_sigma import boundary_test_set  # noqa: E402
 
-from fastron_ompl.collision import GroundTruthChecker  # noqa: E402
-from fastron_ompl.dynamic import COST_KEYS, CycleSettings, DynamicUpdater, gt_check_seconds, initial_model  # noqa: E402
-from fastron_ompl.exploitation import GaussianExploitation, IKShiftExploitation, NearestPairs  # noqa: E402
-from fastron_ompl.world import TruthWorld  # noqa: E402
+from fastron_ompl.geometry.collision import GroundTruthChecker  # noqa: E402
+from fastron_ompl.dynamic.updater import COST_KEYS, CycleSettings, DynamicUpdater, gt_check_seconds, initial_model  # noqa: E402
+from fastron_ompl.dynamic.exploitation import GaussianExploitation, IKShiftExploitation, NearestPairs  # noqa: E402
+from fastron_ompl.tracking.worlds import TruthWorld  # noqa: E402
 
 TESTS = ("uniform", "boundary")
 NAMES = {"gaussian": "Gaussian", "ik": "IK", "oracle": "oracle boundary"}
@@ -70,7 +70,7 @@ class OracleBoundary:
         self.rng, self.band = rng, band
 
     def centres(self, robot, support, allowed, world_state, motion, nearest):
-        from fastron_ompl.exploitation import Shift
+        from fastron_ompl.dynamic.exploitation import Shift
         poses = [D @ T for D, T in zip(motion.transforms, world_state.poses)]      # T(t + dt)
         Q, _ = boundary_test_set(robot, self.nearest, poses, len(support), self.band, self.rng,
                                  chunk=max(1000, 20 * len(support)))

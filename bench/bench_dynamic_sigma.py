@@ -46,10 +46,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_dynamic import DEFAULTS, RESULTS, scene_with_motion  # noqa: E402
 
-from fastron_ompl.collision import GroundTruthChecker  # noqa: E402
-from fastron_ompl.dynamic import CycleSettings, DynamicUpdater, gt_check_seconds, initial_model  # noqa: E402
-from fastron_ompl.exploitation import GaussianExploitation, IKShiftExploitation, NearestPairs  # noqa: E402
-from fastron_ompl.world import TruthWorld  # noqa: E402
+from fastron_ompl.geometry.collision import GroundTruthChecker  # noqa: E402
+from fastron_ompl.dynamic.updater import CycleSettings, DynamicUpdater, gt_check_seconds, initial_model  # noqa: E402
+from fastron_ompl.dynamic.exploitation import GaussianExploitation, IKShiftExploitation, NearestPairs  # noqa: E402
+from fastron_ompl.tracking.worlds import TruthWorld  # noqa: E402
 
 VARIANTS = ("gaussian", "ik", "ik_half", "ik_exact")
 TESTS = ("uniform", "boundary")
@@ -148,7 +148,7 @@ def diagnose(name, speed, omega=0.0, seed=0, cycles=20, dt=0.1, budget=100, sigm
     obstacle at ``t`` (|signed distance| < ``near``, per-link parts restricted to their link), the
     signed distance at ``t + dt`` of the unshifted and of the IK-shifted support point (the
     Gaussian and the IK centre). Returns per-quantity medians of |d| (m) and the share within 2 cm."""
-    from fastron_ompl.dynamic import support_set
+    from fastron_ompl.dynamic.updater import support_set
     scene = scene_with_motion(name, speed, omega)
     robot = scene.build_robot()
     checker = GroundTruthChecker.from_scene(scene, robot, t=0.0)

@@ -4,15 +4,15 @@ Gaussian exploitation.
 
 What is compared:
 
-- **Distance field** (:class:`~fastron_ompl.distance_field.TrackedDistanceModel`): one signed
+- **Distance field** (:class:`~fastron_ompl.probabilistic.distance_field.TrackedDistanceModel`): one signed
   distance table per moving obstacle in its own frame, posed every cycle at the obstacle's pose (the
   report's IK shift with ``J = I``). It spends **0 labels per cycle**: nothing is relabelled while an
   obstacle keeps its shape. Scored posed at the true poses, and at the UKF-tracked poses of
-  :class:`~fastron_ompl.world.TrackedWorld` (the mean pose; and with the tracker's covariance,
+  :class:`~fastron_ompl.tracking.worlds.TrackedWorld` (the mean pose; and with the tracker's covariance,
   ``P > 0.5``), one tracker seed per C-space seed.
-- **C-space Fastron, Gaussian exploitation** (:class:`~fastron_ompl.dynamic.DynamicUpdater`, the
+- **C-space Fastron, Gaussian exploitation** (:class:`~fastron_ompl.dynamic.updater.DynamicUpdater`, the
   report's baseline heuristic): trained at t = 0 by the scene's static active learning
-  (:func:`~fastron_ompl.dynamic.initial_model`, one model per seed shared by every speed and
+  (:func:`~fastron_ompl.dynamic.updater.initial_model`, one model per seed shared by every speed and
   budget: the world at t = 0 is the same at every speed), then one cycle per ``dt`` against the
   true world, on a ladder of budgets (new labels per cycle; the support set is re-labelled on top,
   counted in the labels spent).
@@ -46,10 +46,10 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
 from bench_dynamic import scene_with_motion  # noqa: E402
-from fastron_ompl.collision import GroundTruthChecker  # noqa: E402
-from fastron_ompl.distance_field import Instance, TrackedDistanceModel  # noqa: E402
-from fastron_ompl.dynamic import CycleSettings, DynamicUpdater, initial_model, make_world, score  # noqa: E402
-from fastron_ompl.world import TruthWorld  # noqa: E402
+from fastron_ompl.geometry.collision import GroundTruthChecker  # noqa: E402
+from fastron_ompl.probabilistic.distance_field import Instance, TrackedDistanceModel  # noqa: E402
+from fastron_ompl.dynamic.updater import CycleSettings, DynamicUpdater, initial_model, make_world, score  # noqa: E402
+from fastron_ompl.tracking.worlds import TruthWorld  # noqa: E402
 
 RESULTS = ROOT / "bench" / "results"
 DEFAULTS = {   # scene -> (budget ladder, test-set size); sized for <= 25 min on the shared 2-core machine

@@ -1,6 +1,6 @@
 """Replanning-loop rate (issue 7): cycles per second and the share of time per stage.
 
-Lock-step: ``--cycles`` cycles of :class:`planners.replanning.ReplanningLoop` as fast as they run,
+Lock-step: ``--cycles`` cycles of :class:`fastron_ompl.planners.replanning.ReplanningLoop` as fast as they run,
 the robot at the scene's start with the straight line to the goal as its remaining path (checked
 every cycle; replanning when it is unsafe, and every second). Threaded: the loop in its background
 thread at the scene's f_P for ``--wall`` seconds of wall clock; achieved cycles per second.
@@ -27,8 +27,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from fastron_ompl.scene import load_scene  # noqa: E402
-from planners.replanning import STAGES, LoopSettings, ReplanningLoop, RobotState  # noqa: E402
+from fastron_ompl.world.scene import load_scene  # noqa: E402
+from fastron_ompl.planners.replanning import STAGES, LoopSettings, ReplanningLoop, RobotState  # noqa: E402
 
 
 def main(argv=None) -> int:

@@ -5,7 +5,7 @@ checker, coal and fcl; the Monte-Carlo oracle's cost.
         [--no-growth] [--out bench/results/model.json]
 
 Trains each scene's model with its own settings (seeded), scores it and the exact ball checker
-(``fastron_ompl.exact_balls``, the arm's ``ball_spacing`` cover) on held-out uniform random
+(``fastron_ompl.geometry.exact_balls``, the arm's ``ball_spacing`` cover) on held-out uniform random
 configurations against the coal checker, calibrates the hybrid band on a separate held-out set,
 and times batched and one-state-per-call queries of the model, the exact ball checker, coal and
 python-fcl on the same configurations in the same run; then the Monte-Carlo oracle (1000 pose
@@ -26,13 +26,13 @@ from pathlib import Path
 
 import numpy as np
 
-from fastron_ompl.active_learning import train_model
-from fastron_ompl.collision import GroundTruthChecker
-from fastron_ompl.exact_balls import ExactBallChecker
-from fastron_ompl.fastron import Fastron
-from fastron_ompl.hybrid import HybridChecker, band_checker
-from fastron_ompl.oracle import MonteCarloOracle
-from fastron_ompl.scene import load_scene, scenes_dir
+from fastron_ompl.models.training import train_model
+from fastron_ompl.geometry.collision import GroundTruthChecker
+from fastron_ompl.geometry.exact_balls import ExactBallChecker
+from fastron_ompl.models.fastron import Fastron
+from fastron_ompl.models.hybrid import HybridChecker, band_checker
+from fastron_ompl.probabilistic.oracle import MonteCarloOracle
+from fastron_ompl.world.scene import load_scene, scenes_dir
 
 
 def per_config_us(fn, Q, repeat=3):
@@ -145,7 +145,7 @@ def workspace_cost_growth(n_fit: int = 3000):
     """µs per Panda configuration of the workspace model against the number of balls (ball_spacing),
     each fitted on ``n_fit`` uniform labelled configurations (query cost does not depend on the
     support set, so a small fit shows it), with coal on the same configurations."""
-    from fastron_ompl.workspace import WorkspaceFastron
+    from fastron_ompl.models.workspace import WorkspaceFastron
 
     scene = load_scene(scenes_dir() / "panda_shelf.yaml")
     robot = scene.build_robot()

@@ -45,13 +45,13 @@ sys.path.insert(0, str(ROOT))
 
 from ompl import util as ou  # noqa: E402
 
-from fastron_ompl.distance_field import Instance, TrackedDistanceModel  # noqa: E402
-from fastron_ompl.dynamic import make_world  # noqa: E402
+from fastron_ompl.probabilistic.distance_field import Instance, TrackedDistanceModel  # noqa: E402
+from fastron_ompl.dynamic.updater import make_world  # noqa: E402
 from fastron_ompl.path_risk import (confidence_limits, group_probabilities, path_monte_carlo,  # noqa: E402
                                     path_risk_bound)
-from fastron_ompl.scene import load_scene, scenes_dir  # noqa: E402
-from planners.setup import max_extent, path_length, plan  # noqa: E402
-from planners.spacetime import timed_dense_path  # noqa: E402
+from fastron_ompl.world.scene import load_scene, scenes_dir  # noqa: E402
+from fastron_ompl.planners.setup import max_extent, path_length, plan  # noqa: E402
+from fastron_ompl.planners.spacetime import timed_dense_path  # noqa: E402
 
 PERIOD, HORIZON, STEPS = 0.1, 1.0, 5          # the loop's defaults on panda_moving (10 Hz, 1 s, 5 steps)
 START_SHIFT = 0.3       # rad on joint 1: the start turned away from box_a (P = 0 there), the straight way blocked
@@ -209,8 +209,8 @@ def bench_chance(scene, robot, field, deltas, seeds, time_limit):
 
 def bench_loop(scene_path, seeds, seconds, p_max, path_risk):
     """Real-time episodes (compute charged, one at a time) with the per-state rule and the path rule."""
-    from planners.execution import simulate_episode
-    from planners.replanning import LoopSettings
+    from fastron_ompl.planners.execution import simulate_episode
+    from fastron_ompl.planners.replanning import LoopSettings
 
     scene = load_scene(scene_path)
     robot = scene.build_robot()

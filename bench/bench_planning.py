@@ -6,7 +6,7 @@ Same run, same seeded start/goal pairs, same planner, same interpolation resolut
 * ``coal``          -- the baseline: a Python StateValidityChecker on coal (the ground-truth checker) with
                        OMPL's default DiscreteMotionValidator (one Python call per interpolated state);
 * ``coal_batched``  -- coal behind the batched motion validator (separates batching from the model);
-* ``exact_balls``   -- the exact check of the arm's ball cover (``fastron_ompl.exact_balls``, no training)
+* ``exact_balls``   -- the exact check of the arm's ball cover (``fastron_ompl.geometry.exact_balls``, no training)
                        behind the batched motion validator (conservative by its cover tolerance).
 
 Times: ``time`` is the solve (OMPL's planner only); ``end_to_end`` is the wall time of the whole
@@ -37,12 +37,12 @@ sys.path.insert(0, str(ROOT))
 
 from ompl import util as ou  # noqa: E402
 
-from fastron_ompl.collision import GroundTruthChecker  # noqa: E402
-from fastron_ompl.exact_balls import ExactBallChecker  # noqa: E402
+from fastron_ompl.geometry.collision import GroundTruthChecker  # noqa: E402
+from fastron_ompl.geometry.exact_balls import ExactBallChecker  # noqa: E402
 from fastron_ompl.ompl_adapters import GroundTruthModel, segment_states  # noqa: E402
-from fastron_ompl.scene import load_scene, scenes_dir  # noqa: E402
-from planners.plan_cli import get_model, model_size  # noqa: E402
-from planners.setup import DEFAULT_RESOLUTION, max_extent, plan  # noqa: E402
+from fastron_ompl.world.scene import load_scene, scenes_dir  # noqa: E402
+from fastron_ompl.models.training import get_model, model_size  # noqa: E402
+from fastron_ompl.planners.setup import DEFAULT_RESOLUTION, max_extent, plan  # noqa: E402
 
 
 def make_pairs(scene, robot, gt, models, p_max, n: int, rng: np.random.Generator):

@@ -1,6 +1,6 @@
 """Weight-posterior fit of the replanning loop (issue 7): warm against cold Newton starts.
 
-Runs ``--cycles`` lock-step cycles of :class:`planners.replanning.ReplanningLoop` (robot held at
+Runs ``--cycles`` lock-step cycles of :class:`fastron_ompl.planners.replanning.ReplanningLoop` (robot held at
 the start, the straight line to the goal as its path). Every cycle's fit starts Newton from the last
 cycle's weights (the loop's warm start); the same fit is then repeated from zero on the same data
 in the same process, and the two are compared: Newton steps, seconds, and the largest difference in
@@ -24,9 +24,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from fastron_ompl.probabilistic import ProbabilisticFastron  # noqa: E402
-from fastron_ompl.scene import load_scene  # noqa: E402
-from planners.replanning import LoopSettings, ReplanningLoop, RobotState  # noqa: E402
+from fastron_ompl.probabilistic.laplace import ProbabilisticFastron  # noqa: E402
+from fastron_ompl.world.scene import load_scene  # noqa: E402
+from fastron_ompl.planners.replanning import LoopSettings, ReplanningLoop, RobotState  # noqa: E402
 
 
 def main(argv=None) -> int:

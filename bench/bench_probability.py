@@ -4,24 +4,24 @@ against the Monte-Carlo oracle, same configurations, same poses and covariances,
     .venv/bin/python bench/bench_probability.py [--scenes panda_moving panda_multi] [--configs 3000]
         [--samples 1000] [--out bench/results/probability.json]
 
-Per scene: the tracker-driven world (``fastron_ompl.dynamic.make_world(scene, "tracker", rng)``: the
+Per scene: the tracker-driven world (``fastron_ompl.dynamic.updater.make_world(scene, "tracker", rng)``: the
 simulated sensor and one UKF per moving obstacle) is advanced to a few times ``t``; at each, the
 filtered estimate ``state(t)`` and the prediction ``next_state(t, dt)`` give the moving obstacles'
 mean poses and 4x4 covariances of x, y, z, yaw -- the uncertainty the real-time loop plans with.
 
-* model  -- :class:`fastron_ompl.distance_field.TrackedDistanceModel` (the loop's model: per-obstacle
+* model  -- :class:`fastron_ompl.probabilistic.distance_field.TrackedDistanceModel` (the loop's model: per-obstacle
   signed distance tables posed at the means, closed-form probabilities from the covariance), built
   once per scene; ``.at(instances)`` per state (its cost is recorded too). Two of them: the loop's
   (its default ``tolerance``, the table-interpolation bound ``h^2 / (8 r_min) + 0.5 mm`` added to the
   margin: conservative) and ``tolerance=0`` (the same tables without that pad), which separates the
   pad's bias from the closed form's error.
-* oracle -- :class:`fastron_ompl.oracle.MonteCarloOracle` with ``--samples`` pose samples, exact
+* oracle -- :class:`fastron_ompl.probabilistic.oracle.MonteCarloOracle` with ``--samples`` pose samples, exact
   checks of the same ball cover and margin. The 4x4 covariance becomes its 6x6 position +
   rotation-vector covariance: the position block, and the rotation vector's z variance = the yaw
   variance (yaw is a rotation about world z; x/y rotations are not tracked).
 
 Scores over all configurations and over the "uncertain" ones (oracle ``0 < p < 1``): ECE (10
-bins) and Brier (:mod:`fastron_ompl.calibration`, the oracle's frequency as the reference), mean
+bins) and Brier (:mod:`fastron_ompl.probabilistic.calibration`, the oracle's frequency as the reference), mean
 absolute difference. Speed: microseconds per configuration, model batched (best of 3) and oracle
 (one call over the same configurations), and their ratio.
 """
@@ -36,12 +36,12 @@ from pathlib import Path
 
 import numpy as np
 
-from fastron_ompl.calibration import brier, ece
-from fastron_ompl.distance_field import Instance, TrackedDistanceModel
-from fastron_ompl.dynamic import make_world
-from fastron_ompl.exact_balls import ExactBallChecker
-from fastron_ompl.oracle import MonteCarloOracle
-from fastron_ompl.scene import load_scene, scenes_dir
+from fastron_ompl.probabilistic.calibration import brier, ece
+from fastron_ompl.probabilistic.distance_field import Instance, TrackedDistanceModel
+from fastron_ompl.dynamic.updater import make_world
+from fastron_ompl.geometry.exact_balls import ExactBallChecker
+from fastron_ompl.probabilistic.oracle import MonteCarloOracle
+from fastron_ompl.world.scene import load_scene, scenes_dir
 
 
 def six_from_four(C4) -> np.ndarray:

@@ -28,9 +28,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from fastron_ompl.scene import load_scene  # noqa: E402
-from planners.execution import simulate_episode  # noqa: E402
-from planners.replanning import STAGES, LoopSettings  # noqa: E402
+from fastron_ompl.world.scene import load_scene  # noqa: E402
+from fastron_ompl.planners.execution import simulate_episode  # noqa: E402
+from fastron_ompl.planners.replanning import STAGES, LoopSettings  # noqa: E402
 
 PANDA_SCENES = ("panda_moving", "panda_conveyor", "panda_hand", "panda_multi")
 
@@ -79,8 +79,8 @@ def episodes(scene_path, variant, seeds, seconds, p_max):
 
 def model_costs(scene_path, n=4000, seed=0):
     """Per-configuration cost of the published models against coal, same configurations, same run."""
-    from fastron_ompl.collision import GroundTruthChecker
-    from fastron_ompl.distance_field import Instance, TrackedDistanceModel
+    from fastron_ompl.geometry.collision import GroundTruthChecker
+    from fastron_ompl.probabilistic.distance_field import Instance, TrackedDistanceModel
 
     scene = load_scene(scene_path)
     robot = scene.build_robot()
@@ -119,7 +119,7 @@ def model_costs(scene_path, n=4000, seed=0):
     fcl = GroundTruthChecker(robot, scene.obstacles, backend="fcl", poses=poses)
     out["us_per_config"]["python-fcl"] = best(lambda: fcl.collides(Q[:500]), reps=1) / 500 * 1e6
     try:
-        from fastron_ompl.exact_balls import ExactBallChecker
+        from fastron_ompl.geometry.exact_balls import ExactBallChecker
         eb = ExactBallChecker(robot, scene.obstacles, poses=poses)
         out["us_per_config"]["exact balls"] = best(lambda: eb.collides(Q)) / n * 1e6
     except ImportError:

@@ -49,10 +49,10 @@ def main(argv=None) -> int:
     sys.path.insert(0, str(Path(a.src).resolve()))
     import numpy as np
 
-    from fastron_ompl.active_learning import active_samples
-    from fastron_ompl.probabilistic import ProbabilisticFastron
-    from fastron_ompl.scene import load_scene
-    from planners.replanning import LoopSettings, ReplanningLoop, RobotState, freeze
+    from fastron_ompl.models.training import active_samples
+    from fastron_ompl.probabilistic.laplace import ProbabilisticFastron
+    from fastron_ompl.world.scene import load_scene
+    from fastron_ompl.planners.replanning import LoopSettings, ReplanningLoop, RobotState, freeze
 
     res = {"src": a.src, "date": time.strftime("%Y-%m-%d %H:%M"), "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS", "default"),
            "load_before": os.getloadavg()[0]}
@@ -83,7 +83,7 @@ def main(argv=None) -> int:
               f"{len(hz.models)} models: 1 state {res['panda_horizon_1_states_ms']:.2f} ms, 8 states "
               f"{res['panda_horizon_8_states_ms']:.2f} ms, 300 states {res['panda_horizon_300_states_ms']:.1f} ms", flush=True)
     if not a.skip_episodes:
-        from planners.execution import simulate_episode
+        from fastron_ompl.planners.execution import simulate_episode
 
         scene = load_scene(scenes / "planar_2dof_crossing.yaml")
         eps, total = [], 0.0

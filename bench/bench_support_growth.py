@@ -1,6 +1,6 @@
 """Support-set growth of the replanning loop's Fastron, with and without ``conflict_kernel``.
 
-Runs ``--cycles`` lock-step cycles of :class:`planners.replanning.ReplanningLoop` with the 0/1
+Runs ``--cycles`` lock-step cycles of :class:`fastron_ompl.planners.replanning.ReplanningLoop` with the 0/1
 model (no posterior, so only the Fastron's own update is measured; robot held at the start, the
 straight line to the goal as its path), once per ``--conflict`` value (the scene's other model
 settings unchanged; 1 = off, what ships), and prints per run: support points at the end, the
@@ -26,9 +26,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from fastron_ompl.collision import GroundTruthChecker  # noqa: E402
-from fastron_ompl.scene import load_scene  # noqa: E402
-from planners.replanning import LoopSettings, ReplanningLoop, RobotState  # noqa: E402
+from fastron_ompl.geometry.collision import GroundTruthChecker  # noqa: E402
+from fastron_ompl.world.scene import load_scene  # noqa: E402
+from fastron_ompl.planners.replanning import LoopSettings, ReplanningLoop, RobotState  # noqa: E402
 
 
 def run(scene, robot, conflict: float, seed: int, cycles: int, n_test: int) -> dict:

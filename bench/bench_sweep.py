@@ -25,7 +25,7 @@ for _k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from fastron_ompl.cli import main  # noqa: E402
+from fastron_ompl.cli.main import main  # noqa: E402
 
 
 def cli(argv=None) -> int:

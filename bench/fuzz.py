@@ -57,14 +57,14 @@ def _yaml_dump(data) -> bytes:
 
 
 def _scene_texts() -> dict:
-    from fastron_ompl.scene import scenes_dir
+    from fastron_ompl.world.scene import scenes_dir
 
     return {n: (scenes_dir() / f"{n}.yaml").read_bytes() for n in SCENE_NAMES}
 
 
 def _fields(data):
     """Paths to mutate: (path tuple, kind, bounds key or None) for the fields present or addable."""
-    from fastron_ompl.scene import ModelSettings, SensorSettings, TrackerSettings
+    from fastron_ompl.world.scene import ModelSettings, SensorSettings, TrackerSettings
 
     out = []
     for sec, cls in (("model", ModelSettings), ("sensor", SensorSettings), ("tracker", TrackerSettings)):
@@ -106,7 +106,7 @@ def _fields(data):
 
 def _bounds_for(path):
     """(lo, hi, kind) of a field path, from the loader's own tables (None when unbounded)."""
-    from fastron_ompl.scene import MAX_SEED, MOTION_BOUNDS, OBSTACLE_BOUNDS
+    from fastron_ompl.world.scene import MAX_SEED, MOTION_BOUNDS, OBSTACLE_BOUNDS
     from fastron_ompl.validation import SETTING_BOUNDS
 
     if path[0] in ("model", "sensor", "tracker"):
@@ -682,18 +682,18 @@ class Context:
     scene and a directory with the URDFs (scene files are written next to them)."""
 
     def __init__(self):
-        from fastron_ompl.active_learning import save_model
-        from fastron_ompl.collision import GroundTruthChecker
-        from fastron_ompl.fastron import Fastron
-        from fastron_ompl.features import FKFeatures, JointFeatures
-        from fastron_ompl.gp import SignedDistanceGP
-        from fastron_ompl.hybrid import HybridChecker
-        from fastron_ompl.per_link import PerLinkFastron
-        from fastron_ompl.probabilistic import ProbabilisticFastron
-        from fastron_ompl.scene import load_scene, scenes_dir
-        from fastron_ompl.workspace import WorkspaceFastron
-        from planners.replanning import ModelHandle
-        from planners.spacetime import HorizonModel
+        from fastron_ompl.models.io import save_model
+        from fastron_ompl.geometry.collision import GroundTruthChecker
+        from fastron_ompl.models.fastron import Fastron
+        from fastron_ompl.models.features import FKFeatures, JointFeatures
+        from fastron_ompl.probabilistic.gp import SignedDistanceGP
+        from fastron_ompl.models.hybrid import HybridChecker
+        from fastron_ompl.models.per_link import PerLinkFastron
+        from fastron_ompl.probabilistic.laplace import ProbabilisticFastron
+        from fastron_ompl.world.scene import load_scene, scenes_dir
+        from fastron_ompl.models.workspace import WorkspaceFastron
+        from fastron_ompl.planners.replanning import ModelHandle
+        from fastron_ompl.planners.spacetime import HorizonModel
 
         self.dir = Path(tempfile.mkdtemp(prefix="fuzz_"))
         for urdf in scenes_dir().glob("*.urdf"):
@@ -728,9 +728,9 @@ class Context:
         self.Qcheck = r.sample_uniform(50, np.random.default_rng(2))
 
     def tracker(self, method, heading, seed):
-        from fastron_ompl.scene import scene_from_dict, scenes_dir
-        from fastron_ompl.sensor import SimulatedSensor, sensor_rng
-        from fastron_ompl.tracking import SceneTracker
+        from fastron_ompl.world.scene import scene_from_dict, scenes_dir
+        from fastron_ompl.world.sensor import SimulatedSensor, sensor_rng
+        from fastron_ompl.tracking.ukf import SceneTracker
 
         sensor = {"rate": 10, "position_noise": 0.02, "dropout": 0.05, "outlier": 0.02}
         if heading:
@@ -761,11 +761,11 @@ def _answer_ok(out, n, method) -> bool:
 
 
 def run_scene(case, ctx) -> bool:
-    from fastron_ompl.active_learning import make_model
-    from fastron_ompl.collision import GroundTruthChecker
-    from fastron_ompl.scene import load_scene
-    from fastron_ompl.sensor import SimulatedSensor, sensor_rng
-    from fastron_ompl.tracking import SceneTracker
+    from fastron_ompl.models.training import make_model
+    from fastron_ompl.geometry.collision import GroundTruthChecker
+    from fastron_ompl.world.scene import load_scene
+    from fastron_ompl.world.sensor import SimulatedSensor, sensor_rng
+    from fastron_ompl.tracking.ukf import SceneTracker
 
     path = ctx.dir / f"{case['id']}.yaml"
     raw = base64.b64decode(case["data"])
@@ -809,7 +809,7 @@ def _run_ompl(case, ctx, rng):
     from ompl import base as ob
 
     from fastron_ompl.ompl_adapters import BatchedMotionValidator, ProbabilisticValidityChecker, array_to_state
-    from planners.setup import make_space
+    from fastron_ompl.planners.setup import make_space
 
     r = ctx.robot
     cls = case["class"]
@@ -861,7 +861,7 @@ def _run_ompl(case, ctx, rng):
 
 
 def run_file(case, ctx) -> bool:
-    from fastron_ompl.active_learning import load_model
+    from fastron_ompl.models.io import load_model
 
     rng = np.random.default_rng(case["seed"])
     raw, which = mutate_file(case, ctx.files[case["model"]], rng)

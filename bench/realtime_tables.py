@@ -13,7 +13,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from planners.sweep import read_rows, summarise  # noqa: E402
+from fastron_ompl.planners.sweep import read_rows, summarise  # noqa: E402
 
 RESULTS = ROOT / "bench" / "results"
 SWEEPS = {   # file -> what it is

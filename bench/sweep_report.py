@@ -16,7 +16,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from planners.sweep import format_table, plot_summary, read_rows, summarise  # noqa: E402
+from fastron_ompl.planners.sweep import format_table, plot_summary, read_rows, summarise  # noqa: E402
 
 
 def checks_table(summary) -> str:

@@ -44,12 +44,12 @@ Notes on the ompl 2.0.1 nanobind bindings (measured):
 from __future__ import annotations
 
 import math
-from typing import Protocol, runtime_checkable
 
 import numpy as np
 from ompl import base as ob
 
-from .errors import InputError
+from fastron_ompl.errors import InputError
+from fastron_ompl.models.base import CollisionModel
 
 __all__ = [
     "CollisionModel",
@@ -68,16 +68,6 @@ __all__ = [
 
 MAX_MOTION_STATES = 1_000_000   # a longer motion (a tiny resolution) is rejected, not checked for minutes
 _BOUNDS_TOL = 1e-9              # the tolerance of Robot.check_q
-
-
-@runtime_checkable
-class CollisionModel(Protocol):
-    """What the adapters need from a collision model. A model may also offer
-    ``exceeds(Q, p_max) -> (N,) bool`` (P(collision) > p_max): the validity decision alone, which it
-    can reach with early exits; the adapters use it when present."""
-
-    def collision_probability(self, Q) -> np.ndarray:  # (N, nq) -> (N,) in [0, 1]
-        ...
 
 
 def _exceeds_fn(model, p_max: float):
@@ -372,7 +362,7 @@ def path_risk(model, Q_path: np.ndarray, resolution: float, extent: float) -> fl
 
 def dense_path(Q_path, step: float) -> np.ndarray:
     """Waypoints (M, nq) interpolated so no two consecutive states are more than ``step`` apart."""
-    from .validation import as_batch
+    from fastron_ompl.validation import as_batch
 
     Q_path = as_batch(Q_path, None, "Q_path")
     if not (math.isfinite(step) and step > 0):

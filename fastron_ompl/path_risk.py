@@ -16,9 +16,9 @@ algebra: ``U_s A_s`` is contained in it), so ``P(U_s A_s) <= P(A_1) + sum_s P(A_
 distribution (Hunter's bound on a path-shaped tree). Per obstacle ``k`` the events of two states a
 resolution step apart are, in this model, driven by one pose error: the per-state probability
 already treats the balls of one configuration that way (eq. ii of
-:mod:`fastron_ompl.distance_field`: one pose moves them all, the largest ball stands for them).
+:mod:`fastron_ompl.probabilistic.distance_field`: one pose moves them all, the largest ball stands for them).
 **Correlation model (stated assumption):** per obstacle and per time window of its prediction (one
-:class:`~fastron_ompl.distance_field.Instance`: one pose random variable), the events of two
+:class:`~fastron_ompl.probabilistic.distance_field.Instance`: one pose random variable), the events of two
 consecutive states are nested -- the one with the smaller probability lies inside the other -- so
 ``P(A_{k,s} \\ A_{k,s-1}) = max(0, P_{k,s} - P_{k,s-1})``. Where the window (the pose variable)
 changes, nothing is assumed and the full ``P_{k,s}`` is counted. Obstacles are independent (one
@@ -58,8 +58,8 @@ from dataclasses import dataclass
 import numpy as np
 from ompl import base as ob
 
-from .errors import InputError
-from .ompl_adapters import _check_model, dense_path, segment_states
+from fastron_ompl.errors import InputError
+from fastron_ompl.ompl_adapters import _check_model, dense_path, segment_states
 
 __all__ = ["PathRisk", "group_probabilities", "union_bound", "chain_bound", "path_risk_bound",
            "path_monte_carlo", "confidence_limits", "RiskAwareObjective", "check_risk"]
@@ -150,7 +150,7 @@ def path_risk_bound(model, Q, times=None, *, step: float | None = None) -> PathR
     """Bounds on the risk of the states ``Q`` (N, nq), judged at ``times`` (N,) if given (see
     :func:`group_probabilities`). With ``step``, ``Q`` are waypoints and the states are those the
     motion validator checks at that interpolation step (``times`` must then be None: use
-    :func:`planners.spacetime.timed_dense_path` for timed states)."""
+    :func:`fastron_ompl.planners.spacetime.timed_dense_path` for timed states)."""
     if step is not None:
         if times is not None:
             raise InputError("times: give dense states with their times, or waypoints with step, not both")
@@ -195,13 +195,13 @@ def path_monte_carlo(field, instances, Q, times=None, n_samples: int = 1000, rng
                      batch: int = 250) -> tuple[int, int]:
     """``(collisions, n_samples)``: how many sampled obstacle-pose trajectories make any state of
     ``Q`` (N, nq) collide (see the module notes for the correlation model). ``field``: the
-    :class:`~fastron_ompl.distance_field.TrackedDistanceModel`, ``instances``: the
-    :class:`~fastron_ompl.distance_field.Instance` list its posed model was built from; ``times``
+    :class:`~fastron_ompl.probabilistic.distance_field.TrackedDistanceModel`, ``instances``: the
+    :class:`~fastron_ompl.probabilistic.distance_field.Instance` list its posed model was built from; ``times``
     (N,): when each state is reached (None: every instance judges every state, as
     ``collision_probability`` does). Exact signed distances of the shapes at the sampled poses,
     margin ``field.margin`` (the model's interpolation tolerance is left out: this is the reference)."""
-    from .distance_field import shape_sdf
-    from .transforms import yaw_of
+    from fastron_ompl.probabilistic.distance_field import shape_sdf
+    from fastron_ompl.geometry.transforms import yaw_of
 
     if not isinstance(rng, np.random.Generator):
         raise InputError(f"rng: expected a numpy.random.Generator, got {type(rng).__name__}")

@@ -2,7 +2,7 @@
 
 Every public query or fit of a model (Fastron, its feature maps, the per-link, workspace,
 probabilistic and GP models, the handles of the replanning loop) passes its input through
-:func:`as_batch` -- through :meth:`fastron_ompl.robot.Robot.check_q` when the width is a robot's
+:func:`as_batch` -- through :meth:`fastron_ompl.geometry.robot.Robot.check_q` when the width is a robot's
 joint count -- before any compiled call, so the compiled kernels only ever see 2-D, C-contiguous
 float64 arrays whose column count is the one they index.
 """
@@ -10,9 +10,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import InputError
+from fastron_ompl.errors import InputError
 
 __all__ = ["as_batch", "check_width"]
+
+LABEL_SOURCES = ("auto", "coal", "exact-balls")   # where a model's training labels come from
 
 
 def as_batch(Q, ncols: int | None, name: str = "Q", what: str = "values", rows: str = "rows",
@@ -82,7 +84,7 @@ def check_width(X, ncols: int, name: str = "X") -> np.ndarray:
 # (the same hyperparameters, InputError). The ranges are generous around every shipped scene; a
 # value outside them cannot give a usable model or a run that ends in reasonable time.
 SETTING_BOUNDS = {
-    # model (fastron_ompl.scene.ModelSettings, Fastron / PerLinkFastron / WorkspaceFastron params)
+    # model (fastron_ompl.world.scene.ModelSettings, Fastron / PerLinkFastron / WorkspaceFastron params)
     "gamma": (1e-4, 1e5, "num"),               # kernel width (joint units^-2, or 1/m^2)
     "beta": (1.0, 1e6, "num"),                 # conditional bias: the collision target
     "max_updates": (1, 10_000_000, "int"),
@@ -104,14 +106,14 @@ SETTING_BOUNDS = {
     "random_state": (0, 2**32 - 1, "int"),
     "chunk": (1, 10_000_000, "int"),
     "cache_mb": (0.0, 1e6, "num"),
-    # sensor (fastron_ompl.scene.SensorSettings)
+    # sensor (fastron_ompl.world.scene.SensorSettings)
     "sensor.rate": (1e-3, 1e4, "num"),         # Hz
     "sensor.position_noise": (0.0, 10.0, "num"),   # m
     "sensor.heading_noise": (0.0, 10.0, "num"),    # rad
     "sensor.dropout": (0.0, 1.0, "num"),
     "sensor.outlier": (0.0, 1.0, "num"),
     "sensor.outlier_scale": (0.0, 1e3, "num"),     # m
-    # tracker (fastron_ompl.scene.TrackerSettings)
+    # tracker (fastron_ompl.world.scene.TrackerSettings)
     "tracker.rate": (1e-3, 1e4, "num"),        # Hz
     "tracker.time_constant": (1e-3, 1e3, "num"),   # s
     "tracker.speed_noise": (0.0, 1e3, "num"),

@@ -11,7 +11,7 @@ Writes two files:
 
 Usage::
 
-    python -m planners.benchmark planar_4dof --planners RRT RRTConnect PRM --runs 20 --time 2 \\
+    python -m fastron_ompl.planners.benchmark planar_4dof --planners RRT RRTConnect PRM --runs 20 --time 2 \\
         --model-file planar_4dof.npz --log bench.log --csv bench.csv --db bench.db
 """
 from __future__ import annotations
@@ -27,7 +27,7 @@ from ompl import util as ou
 
 from fastron_ompl.errors import InputError
 
-from .setup import (DEFAULT_RESOLUTION, DEFAULT_VERIFY_FACTOR, make_planner, make_setup, max_extent, path_length,
+from fastron_ompl.planners.setup import (DEFAULT_RESOLUTION, DEFAULT_VERIFY_FACTOR, make_planner, make_setup, max_extent, path_length,
                     path_to_array, planner_name, repair_path, seed_ompl, verify_path)
 
 CSV_FIELDS = ["experiment", "scene", "planner", "run", "solved", "exact", "time", "status", "length",
@@ -52,7 +52,7 @@ def run_benchmark(scene, robot, model, gt, planners=("RRT", "RRTConnect", "PRM")
         raise InputError("planners: give at least one planner")
     experiment = name or f"{scene.name}-fastron"
     if model_size is None:
-        from .plan_cli import model_size as _size
+        from fastron_ompl.models.training import model_size as _size
         model_size = _size(model)
     rows: list[dict] = []
 
@@ -186,15 +186,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args) -> int:
-    from fastron_ompl.collision import GroundTruthChecker
-    from fastron_ompl.scene import load_scene
+    from fastron_ompl.geometry.collision import GroundTruthChecker
+    from fastron_ompl.world.scene import load_scene
 
-    from .plan_cli import get_model, resolve_scene
+    from fastron_ompl.models.training import get_model
+
 
     ou.setLogLevel(ou.LOG_WARN)
     for p in args.planners:
         planner_name(p)
-    scene = load_scene(resolve_scene(args.scene))
+    scene = load_scene(args.scene)
     robot = scene.build_robot()
     gt = GroundTruthChecker.from_scene(scene, robot)
     model, source, _ = get_model(scene, robot, gt, args.model_file, args.seed, quiet=args.quiet)
@@ -215,7 +216,7 @@ def main(argv=None) -> int:
 
     from fastron_ompl.errors import SceneError
 
-    parser = argparse.ArgumentParser(prog="python -m planners.benchmark", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m fastron_ompl.planners.benchmark", description=__doc__.split("\n")[0])
     add_arguments(parser)
     args = parser.parse_args(argv)
     try:

@@ -32,7 +32,7 @@ from threadpoolctl import threadpool_limits
 
 from fastron_ompl.errors import InputError
 
-from .replanning import LoopSettings, ReplanningLoop, RobotState
+from fastron_ompl.planners.replanning import LoopSettings, ReplanningLoop, RobotState
 
 SUMMARY_FIELDS = ("scene", "seed", "p_max", "variant", "model", "mode", "reached_goal", "collision", "success",
                   "time_to_goal", "path_length", "n_replans", "n_cycles", "failed_cycles", "stale_cycles",
@@ -96,8 +96,8 @@ class EpisodeResult:
     stage_seconds: dict = field(default_factory=dict)
 
     def to_episode(self, p_max: float, title: str = ""):
-        """The :class:`viz.episode.Episode` of this run (for ``write_episode_html``)."""
-        from viz.episode import Episode, Replan
+        """The :class:`fastron_ompl.viz.episode.Episode` of this run (for ``write_episode_html``)."""
+        from fastron_ompl.viz.episode import Episode, Replan
 
         replans = [Replan(t=t, path=P, probabilities=p, label=reason) for t, P, p, reason in self.plans if len(P) >= 1]
         s = self.summary
@@ -172,8 +172,8 @@ def simulate_episode(scene, robot=None, settings: LoopSettings | None = None, se
     'wall', its wall-clock time on this machine as it is (other processes' load included). Both are
     recorded per episode (``cycle_ms_*`` is the charged one, ``cycle_wall_ms_mean`` the wall one).
     """
-    from fastron_ompl.collision import GroundTruthChecker
-    from fastron_ompl.scene import Scene, load_scene
+    from fastron_ompl.geometry.collision import GroundTruthChecker
+    from fastron_ompl.world.scene import Scene, load_scene
 
     if mode not in MODES:
         raise InputError(f"mode: expected one of {MODES}, got {mode!r}")

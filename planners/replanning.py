@@ -7,7 +7,7 @@ One cycle at time ``t`` (:meth:`ReplanningLoop.tick`), each stage timed:
 3. ``sample`` / ``label`` -- active set, labelled against the predicted world at ``t + 1/f_P``;
 4. ``update``   -- warm-start Fastron update on a private working copy;
 5. ``posterior`` -- weight posterior on a frozen copy (``ProbabilisticFastron``; skipped for 0/1
-   models) and ``horizon`` -- predicted models over the next seconds (:mod:`planners.spacetime`);
+   models) and ``horizon`` -- predicted models over the next seconds (:mod:`fastron_ompl.planners.spacetime`);
 6. ``publish``  -- :meth:`ModelHandle.publish`: one reference assignment of an immutable snapshot
    (**atomic swap**): a query holds either the old or the new snapshot, never a mixture;
 7. ``check``    -- the remaining path (from the robot's reported state) against the new model:
@@ -37,6 +37,7 @@ import queue
 import threading
 import time
 from dataclasses import dataclass, field
+from enum import Enum
 
 import numpy as np
 
@@ -44,7 +45,7 @@ from fastron_ompl.errors import InputError
 from fastron_ompl.ompl_adapters import check_p_max
 from fastron_ompl.validation import as_batch
 
-from .spacetime import HorizonModel, path_times, predict_horizon, relative_motion, timed_dense_path
+from fastron_ompl.planners.spacetime import HorizonModel, path_times, predict_horizon, relative_motion, timed_dense_path
 
 log = logging.getLogger("fastron_ompl.replanning")
 
@@ -62,6 +63,43 @@ EVADE_MAX_STATES = 2048       # states per evasion move set at the full count; p
 EVADE_COARSE_STATES = 8       # states per move when ranking every candidate
 EVADE_REFINE = 4              # best-ranked candidates judged at the full count
 STAGES = ("observe", "shift", "sample", "label", "update", "posterior", "horizon", "publish", "check", "replan")
+# Escape by a relaxed plan: tried only while the robot's own P(collision) is below RELAX_CEILING
+# (above it the model calls the state a collision: leaving it is the evasion's job), with the
+# threshold just above that P (RELAX_FACTOR), so the start passes and no state on the path is
+# riskier than standing still.
+RELAX_CEILING = 0.5
+RELAX_FACTOR = 1.05
+
+
+class Trigger(str, Enum):
+    """Why a cycle plans."""
+
+    NO_PLAN = "no plan"        # the robot holds or its path is used up
+    RISK = "risk"              # the remaining path's risk is above risk_limit
+    PERIODIC = "periodic"      # replan_period elapsed: look for a faster path
+
+
+class Outcome(str, Enum):
+    """What a replanning call did."""
+
+    ADOPTED = "adopted"        # a new path to the goal takes effect
+    EVADED = "evaded"          # the robot's own state is above p_max: an evasive move takes effect
+    NOT_FASTER = "not faster"  # periodic: a path was found but reaches the goal no sooner; kept the old
+    KEPT = "kept"              # no new path; the current one stays (periodic, or holding is riskier)
+    NO_PATH_EVADED = "no path, evaded"   # no path to the goal; an evasive move instead
+    HELD = "held"              # no path and no evasion: the robot holds where it is
+
+
+@dataclass(frozen=True)
+class Replan:
+    """A replanning call's trigger and outcome (``str``: "risk: adopted")."""
+
+    trigger: Trigger
+    outcome: Outcome
+
+    def __str__(self) -> str:
+        return f"{self.trigger.value}: {self.outcome.value}"
+
 
 
 # ---------------------------------------------------------------------------- atomic swap
@@ -69,7 +107,7 @@ STAGES = ("observe", "shift", "sample", "label", "update", "posterior", "horizon
 @dataclass(frozen=True)
 class ModelSnapshot:
     """An immutable published model: ``model`` answers ``collision_probability`` (a
-    :class:`~planners.spacetime.HorizonModel`); ``t`` the world time it stands for."""
+    :class:`~fastron_ompl.planners.spacetime.HorizonModel`); ``t`` the world time it stands for."""
 
     version: int
     t: float
@@ -182,14 +220,14 @@ class LoopSettings:
 
     ``rate``: f_P (Hz; None: the scene's ``tracker.rate``); ``variant``: 'ik' | 'gaussian'
     exploitation, or 'frozen' (the model trained at the start, never updated) -- the report's
-    C-space Fastron -- or 'workspace' (:class:`~fastron_ompl.distance_field.TrackedDistanceModel`:
+    C-space Fastron -- or 'workspace' (:class:`~fastron_ompl.probabilistic.distance_field.TrackedDistanceModel`:
     per-obstacle distance fields moved with the tracked poses, probabilities from the trackers'
     covariances; nothing to train or label) or 'exact' (the same at the tracked means, covariances
     ignored: true collision knowledge at the tracked poses, the best a 0/1 model can do with these
     trackers); ``model``:
     'probabilistic' (weight posterior, real probabilities; single Fastron only), 'fastron' (0/1),
     'auto' (probabilistic when possible), or 'exact-balls' with the field variants (the exact ball
-    checker of :mod:`fastron_ompl.exact_balls` at the tracked means, 0/1); ``horizon`` (s) and ``horizon_steps``: predicted models
+    checker of :mod:`fastron_ompl.geometry.exact_balls` at the tracked means, 0/1); ``horizon`` (s) and ``horizon_steps``: predicted models
     (probabilistic only); ``spacetime``: 'max' | 'timed' path checks; ``stale_after`` (s; None:
     never stale; default 3 cycles); ``replan_period`` (s; 0: only when unsafe); ``planner``,
     ``plan_time`` (s of planning per cycle, shared by its attempts; None: half the period); ``speed``: fraction of the joint velocity limits; ``queue_size``:
@@ -284,7 +322,7 @@ class CycleRecord:
     version: int = -1                 # published model version (-1: none published)
     risk: float = float("nan")        # risk of the remaining path after the update
     stale: bool = False
-    replanned: str = ""               # '' | 'risk' | 'periodic' | 'no plan'; + ' failed'
+    replanned: Replan | None = None   # the cycle's replanning call, if it made one
 
 
 # ---------------------------------------------------------------------------- the loop
@@ -298,23 +336,19 @@ def freeze(model, robot):
 class ReplanningLoop:
     """The replanning loop of one robot among the scene's moving obstacles (see the module notes).
 
-    ``world``: a :class:`~fastron_ompl.world.TrackedWorld` (default, seeded from ``seed``) or
-    :class:`~fastron_ompl.world.TruthWorld`; ``clock``: the time base of the stale rule (the
+    ``world``: a :class:`~fastron_ompl.tracking.worlds.TrackedWorld` (default, seeded from ``seed``) or
+    :class:`~fastron_ompl.tracking.worlds.TruthWorld`; ``clock``: the time base of the stale rule (the
     simulation passes its simulated time).
     """
 
     def __init__(self, scene, robot, settings: LoopSettings | None = None, seed: int = 0, world=None,
                  clock=None, model=None, goal=None):
-        from fastron_ompl.collision import GroundTruthChecker
-        from fastron_ompl.dynamic import CycleSettings, make_world
-        from fastron_ompl.per_link import PerLinkFastron
+        from fastron_ompl.geometry.collision import GroundTruthChecker
+        from fastron_ompl.dynamic.updater import CycleSettings, make_world
+        from fastron_ompl.models.per_link import PerLinkFastron
 
-        from ompl import util as ou
+        from fastron_ompl.planners.setup import check_config, max_extent
 
-        from .setup import check_config, max_extent
-
-        if ou.getLogLevel() in (ou.LOG_DEBUG, ou.LOG_INFO):
-            ou.setLogLevel(ou.LOG_WARN)             # one planner call per cycle: no Info lines
         self.scene, self.robot = scene, robot
         self.s = s = settings if settings is not None else LoopSettings()
         self.seed = int(seed)
@@ -378,10 +412,10 @@ class ReplanningLoop:
     def initialise(self, t0: float, q0=None) -> "ReplanningLoop":
         """Train the model at ``t0`` against the estimated world (or take the given one), publish
         it with its horizon, and plan from ``q0`` (default: the scene's start)."""
-        from fastron_ompl.dynamic import DynamicUpdater, initial_model
-        from fastron_ompl.exploitation import NearestPairs
+        from fastron_ompl.dynamic.updater import DynamicUpdater, initial_model
+        from fastron_ompl.dynamic.exploitation import NearestPairs
 
-        from .setup import check_config
+        from fastron_ompl.planners.setup import check_config
 
         self._sim_now = float(t0)
         q0 = check_config(self.robot, self.scene.start if q0 is None else q0, "start")
@@ -415,12 +449,12 @@ class ReplanningLoop:
         # the first cycle, 1/f_P later, publishes the first horizon and checks the plan against it
         self._publish(freeze(model, self.robot), t0, t0, 0.0, sec)
         # before the robot moves there is time: the first plan gets INITIAL_PLAN_TIME at least
-        self.tick_replan(RobotState(t0, q0, q0[None, :]), reason="no plan", sec=sec,
+        self.tick_replan(RobotState(t0, q0, q0[None, :]), reason=Trigger.NO_PLAN, sec=sec,
                          budget=max(self.plan_time, INITIAL_PLAN_TIME))
         return self
 
     def _initialise_field(self, t0: float, q0) -> "ReplanningLoop":
-        from fastron_ompl.distance_field import TrackedDistanceModel
+        from fastron_ompl.probabilistic.distance_field import TrackedDistanceModel
 
         t_start = time.perf_counter()
         margin = self.scene.model.label_margin
@@ -428,7 +462,7 @@ class ReplanningLoop:
             TrackedDistanceModel(self.robot, self.scene.obstacles, margin=margin)
         self.model, self.kind = self.field, "field"
         if self.s.model == "exact-balls":
-            from fastron_ompl.exact_balls import ExactBallChecker
+            from fastron_ompl.geometry.exact_balls import ExactBallChecker
 
             # the exact ball check of the same cover at the tracked means (0/1), one per instant
             self._exact = ExactBallChecker(self.robot, self.scene.obstacles, margin=margin,
@@ -439,7 +473,7 @@ class ReplanningLoop:
         sec = dict.fromkeys(STAGES, 0.0)
         self._publish_field(t0, sec)
         # before the robot moves there is time: the first plan gets INITIAL_PLAN_TIME at least
-        self.tick_replan(RobotState(t0, q0, q0[None, :]), reason="no plan", sec=sec,
+        self.tick_replan(RobotState(t0, q0, q0[None, :]), reason=Trigger.NO_PLAN, sec=sec,
                          budget=max(self.plan_time, INITIAL_PLAN_TIME))
         return self
 
@@ -447,7 +481,7 @@ class ReplanningLoop:
         """One cycle of the field variants: the trackers' belief at ``t`` about ``t .. t + 1/f_P +
         horizon`` (``horizon_steps`` + 1 instants) becomes one instance per moving obstacle and
         instant, each valid for the half-steps around it; published for ``t + 1/f_P``."""
-        from fastron_ompl.distance_field import Instance
+        from fastron_ompl.probabilistic.distance_field import Instance
 
         t0 = self._cost_clock()
         self.world.advance(t)
@@ -497,8 +531,8 @@ class ReplanningLoop:
         support points, half uniform) labelled against the world the labeller is set to (the
         predicted world of the cycle). The first fit re-estimates the prior precision (evidence);
         later cycles keep it (a few Newton steps, no evidence loop)."""
-        from fastron_ompl.active_learning import active_samples
-        from fastron_ompl.probabilistic import ProbabilisticFastron
+        from fastron_ompl.models.training import active_samples
+        from fastron_ompl.probabilistic.laplace import ProbabilisticFastron
 
         n_fit = self.scene.model.posterior_samples if self.s.n_fit is None else self.s.n_fit
         n = int(n_fit) * (5 if self._n_posterior_fits == 0 else 1)   # the first fit: 5x the data
@@ -574,7 +608,9 @@ class ReplanningLoop:
         return self._plan_relaxed(model, q, seed, self.s.p_max)
 
     def _plan_relaxed(self, model, q, seed: int, p_max: float):
-        from .setup import plan
+        from ompl import util as ou
+
+        from fastron_ompl.planners.setup import ompl_log_at_most, plan
 
         # the goal is a single state: when the model rejects it the planner cannot succeed and only
         # waits for its time limit (RRTConnect keeps sampling for a goal tree), so skip the call
@@ -591,18 +627,20 @@ class ReplanningLoop:
         left = self._budget if self.s.plan_budget == "attempt" else self._plan_deadline - self._cost_clock()
         if left < MIN_ATTEMPT:
             return None
-        res = plan(self.robot, model, q, self.goal, planner=self.s.planner, p_max=p_max,
-                   time_limit=left, seed=seed, resolution=self.s.check_resolution,
-                   simplify_limit=None if self.s.plan_budget == "attempt" else SIMPLIFY_SHARE * self.period,
-                   cpu_time=self.s.budget_clock == "cpu",
-                   path_risk=self.s.path_risk if self.s.risk_rule == "path" and p_max <= self.s.p_max else None)
+        with ompl_log_at_most(ou.LOG_WARN):             # a planner call per cycle: no Info lines
+            res = plan(self.robot, model, q, self.goal, planner=self.s.planner, p_max=p_max,
+                       time_limit=left, seed=seed, resolution=self.s.check_resolution,
+                       simplify_limit=None if self.s.plan_budget == "attempt" else SIMPLIFY_SHARE * self.period,
+                       cpu_time=self.s.budget_clock == "cpu",
+                       path_risk=self.s.path_risk if self.s.risk_rule == "path" and p_max <= self.s.p_max else None)
         return res.path if res.solved and len(res.path) >= 2 else None
 
-    def tick_replan(self, state: RobotState, reason: str, sec: dict, current_duration: float = np.inf,
-                    budget: float | None = None) -> str:
-        """Plan from ``state.q``; publish the new plan when it is needed (``reason`` 'risk' /
-        'no plan') or, for 'periodic', when it reaches the goal sooner. Returns the outcome.
-        ``budget``: planning seconds for this call (default ``plan_time``)."""
+    def tick_replan(self, state: RobotState, reason: Trigger | str, sec: dict, current_duration: float = np.inf,
+                    budget: float | None = None) -> Replan:
+        """Plan from ``state.q``; publish the new plan when it is needed (``reason``
+        :attr:`Trigger.RISK` / :attr:`Trigger.NO_PLAN`) or, for :attr:`Trigger.PERIODIC`, when it
+        reaches the goal sooner. ``budget``: planning seconds for this call (default ``plan_time``)."""
+        reason = Trigger(reason)
         t0 = self._cost_clock()
         self._budget = self.plan_time if budget is None else float(budget)
         self._plan_deadline = self._cost_clock() + self._budget
@@ -621,11 +659,11 @@ class ReplanningLoop:
                 # the robot's own state is already above p_max (the obstacle came to it): first get
                 # out of the risk; a plan to the goal waits until the robot is below p_max again
                 self._adopt(E, state.t, "evade")
-                return reason + ", evade"
-            elif p_here < 0.5 and not isinstance(model, AllUnsafe):
+                return Replan(reason, Outcome.EVADED)
+            elif p_here < RELAX_CEILING and not isinstance(model, AllUnsafe):
                 # escape when no move lowers the risk (or escape='plan'): standing still is no
                 # refuge, so plan with the threshold relaxed to just above here
-                P = self._plan_relaxed(model, q, seed, min(0.5, 1.05 * p_here + 1e-6))
+                P = self._plan_relaxed(model, q, seed, min(RELAX_CEILING, RELAX_FACTOR * p_here + 1e-6))
                 now_model = model.current() if hasattr(model, "current") else None
                 if P is None and now_model is not None:
                     # the max over the horizon may close every passage: plan on the current model and
@@ -635,25 +673,25 @@ class ReplanningLoop:
                         r, _, _ = self.path_risk(model if self.s.spacetime == "timed" else now_model, P, state.t)
                         if r > self.risk_limit:
                             P = None
-            if P is not None and reason == "periodic" and \
+            if P is not None and reason is Trigger.PERIODIC and \
                     path_times(self.robot, P, self.s.speed)[-1] >= current_duration - 1e-6:
-                return "periodic kept"
+                return Replan(reason, Outcome.NOT_FASTER)
             if P is None:
-                if reason == "periodic":
-                    return "periodic failed"
+                if reason is Trigger.PERIODIC:
+                    return Replan(reason, Outcome.KEPT)
                 # no new plan: stop (hold) unless holding here is riskier than the current path
                 rem = np.atleast_2d(np.asarray(state.remaining, dtype=float))
-                if reason == "risk" and len(rem) >= 2 and self.path_risk(model, rem, state.t)[0] < p_here:
-                    return "risk failed, kept"
+                if reason is Trigger.RISK and len(rem) >= 2 and self.path_risk(model, rem, state.t)[0] < p_here:
+                    return Replan(reason, Outcome.KEPT)
                 # (with escape='evade' a second draw of candidates, after the relaxed plan failed)
                 E = self.evasion(model, q, state.t, p_here) if p_here > self.s.p_max else None
                 if E is not None:
                     self._adopt(E, state.t, "evade")
-                    return reason + " failed, evade"
-                self._set_plan(np.zeros((0, self.robot.nq)), state.t, reason + " failed")
-                return reason + " failed"
-            self._adopt(P, state.t, reason)
-            return reason
+                    return Replan(reason, Outcome.NO_PATH_EVADED)
+                self._set_plan(np.zeros((0, self.robot.nq)), state.t, f"{reason.value} failed")
+                return Replan(reason, Outcome.HELD)
+            self._adopt(P, state.t, reason.value)
+            return Replan(reason, Outcome.ADOPTED)
         finally:
             self.t_last_replan = state.t
             sec["replan"] += self._cost_clock() - t0
@@ -742,15 +780,15 @@ class ReplanningLoop:
         rem = np.atleast_2d(np.asarray(state.remaining, dtype=float))
         if plan is None or plan.hold or len(rem) < 2:
             sec["check"] += self._cost_clock() - t0
-            rec.replanned = self.tick_replan(state, "no plan", sec)
+            rec.replanned = self.tick_replan(state, Trigger.NO_PLAN, sec)
             return
         risk, _, _ = self.path_risk(model, rem, t)
         rec.risk = risk
         sec["check"] += self._cost_clock() - t0
         if risk > self.risk_limit:
-            rec.replanned = self.tick_replan(state, "risk", sec)
+            rec.replanned = self.tick_replan(state, Trigger.RISK, sec)
         elif self.s.replan_period > 0 and t - self.t_last_replan >= self.s.replan_period - 1e-9:
-            rec.replanned = self.tick_replan(state, "periodic", sec,
+            rec.replanned = self.tick_replan(state, Trigger.PERIODIC, sec,
                                              current_duration=path_times(self.robot, rem, self.s.speed)[-1])
 
     # ------------------------------------------------------------------ threaded mode

@@ -12,6 +12,8 @@ object), so a script exits without nanobind leak warnings. Results are plain num
 """
 from __future__ import annotations
 
+import contextlib
+
 import math
 import time
 from dataclasses import dataclass, field
@@ -66,15 +68,24 @@ def make_planner(name: str, si):
     return getattr(og, PLANNERS[planner_name(name)][0])(si)
 
 
+@contextlib.contextmanager
+def ompl_log_at_most(level):
+    """OMPL's (global) log level raised to at least ``level`` for the block, then restored: the
+    caller's choice stands outside it."""
+    before = ou.getLogLevel()
+    if before.value < level.value:
+        ou.setLogLevel(level)
+    try:
+        yield
+    finally:
+        ou.setLogLevel(before)
+
+
 def seed_ompl(seed: int) -> None:
     """Seed OMPL's global RNG (seeds every RNG created afterwards). OMPL logs an error when seeds
     were already handed out; the re-seed still takes effect, so the message is silenced."""
-    level = ou.getLogLevel()
-    ou.setLogLevel(ou.LOG_NONE)
-    try:
+    with ompl_log_at_most(ou.LOG_NONE):
         ou.RNG.setSeed(int(seed) % (2**31 - 1) + 1)
-    finally:
-        ou.setLogLevel(level)
 
 
 def check_config(robot, q, name: str) -> np.ndarray:
@@ -301,7 +312,7 @@ def plan(robot, model, start, goal, *, planner: str = "RRTConnect", p_max: float
     (:class:`~fastron_ompl.path_risk.RiskAwareObjective`) with an optimising planner (RRTstar,
     BITstar, ...; the PRM family hangs on a Python objective in ompl 2.0.1 and is refused).
 
-    With ``gt_checker`` (a :class:`~fastron_ompl.collision.GroundTruthChecker`) the returned path is
+    With ``gt_checker`` (a :class:`~fastron_ompl.geometry.collision.GroundTruthChecker`) the returned path is
     verified at ``resolution / verify_factor`` and, if ``repair``, its invalid stretches are
     re-planned with the ground-truth checker (up to ``max_repair_rounds`` verify-repair rounds). If a
     stretch cannot be re-planned locally (its end states can sit in a narrow passage), the whole path

@@ -43,7 +43,7 @@ class HorizonModel:
         self.times = times
         self.models = list(models)
         # the predicted models share one posterior: answer them together (one product per block)
-        from fastron_ompl.probabilistic import SharedPosteriorStack
+        from fastron_ompl.probabilistic.laplace import SharedPosteriorStack
 
         self._stack = SharedPosteriorStack(self.models[1:]) if SharedPosteriorStack.applies(self.models[1:]) else None
 
@@ -62,28 +62,26 @@ class HorizonModel:
     def all_probabilities(self, Q) -> np.ndarray:
         """(H + 1, N): every model's answer. Predicted models made by :func:`predict_horizon` share
         their Fastron, so the features of ``Q`` (forward kinematics) are computed once for all."""
-        from fastron_ompl.probabilistic import ProbabilisticFastron
-
         Q = as_batch(Q, None, "Q")   # width: each model checks its own
-        feats: dict = {}
-        out = []
         models = self.models
         if self._stack is not None:
-            m0 = models[0]
-            X = m0._phi(Q) if isinstance(m0, ProbabilisticFastron) else self.models[1]._phi(Q)
-            if isinstance(m0, ProbabilisticFastron) and m0.model is self.models[1].model:
+            m0, m1 = models[0], models[1]
+            X = (m0 if _feature_model(m0) is not None else m1).features_of(Q)
+            if _feature_model(m0) is not None and _feature_model(m0) is _feature_model(m1):
                 first = np.asarray(m0.collision_probability(Q, X=X), dtype=float)
             else:
                 first = np.asarray(m0.collision_probability(Q), dtype=float)
             return np.vstack([first[None, :], self._stack.collision_probability(X)])
+        feats: dict = {}
+        out = []
         for m in models:
-            if isinstance(m, ProbabilisticFastron):
-                key = id(m.model)
-                if key not in feats:
-                    feats[key] = m._phi(Q)
-                out.append(np.asarray(m.collision_probability(Q, X=feats[key]), dtype=float))
-            else:
+            base = _feature_model(m)
+            if base is None:
                 out.append(np.asarray(m.collision_probability(Q), dtype=float))
+                continue
+            if id(base) not in feats:
+                feats[id(base)] = m.features_of(Q)
+            out.append(np.asarray(m.collision_probability(Q, X=feats[id(base)]), dtype=float))
         return np.stack(out)
 
     def collision_probability(self, Q) -> np.ndarray:
@@ -108,26 +106,31 @@ class HorizonModel:
         return np.where(tau > self.times[-1], P.max(axis=0), out)
 
 
+def _feature_model(m):
+    """The model whose features ``m`` answers from (a ProbabilisticFastron's Fastron), or None."""
+    return getattr(m, "feature_model", None)
+
+
 def predict_horizon(pmodel, robot, state, motion_fn, nearest, horizon: float, steps: int, damping: float = 0.01,
                     target: str = "centroid") -> tuple[HorizonModel, dict]:
     """Predicted models at ``state.t + k * horizon / steps``, ``k = 0..steps``, from a fitted
-    :class:`~fastron_ompl.probabilistic.ProbabilisticFastron` ``pmodel`` standing for ``state.t``.
+    :class:`~fastron_ompl.probabilistic.laplace.ProbabilisticFastron` ``pmodel`` standing for ``state.t``.
 
-    ``state``: the (estimated or predicted) :class:`~fastron_ompl.world.WorldState` at the model's
-    time; ``motion_fn(h)``: the :class:`~fastron_ompl.world.ObstacleMotion` from that time to
+    ``state``: the (estimated or predicted) :class:`~fastron_ompl.tracking.worlds.WorldState` at the model's
+    time; ``motion_fn(h)``: the :class:`~fastron_ompl.tracking.worlds.ObstacleMotion` from that time to
     ``state.t + h`` (see :func:`relative_motion`); ``nearest``: a
-    :class:`~fastron_ompl.exploitation.NearestPairs`. The equivalent targets are found once; each
+    :class:`~fastron_ompl.dynamic.exploitation.NearestPairs`. The equivalent targets are found once; each
     step shifts the support set by ``J^+ dx(h_k)`` with ``Cov(dtheta)`` (zero when the motion is
     exact). Returns the horizon and the seconds spent (``targets``, ``shift``).
     """
-    from fastron_ompl.exploitation import equivalent_targets, ik_shift
-    from fastron_ompl.probabilistic import ProbabilisticFastron
+    from fastron_ompl.dynamic.exploitation import equivalent_targets, ik_shift
 
     steps = int(steps)
     if steps < 0:
         raise InputError(f"horizon_steps: expected an integer >= 0, got {steps}")
     t = float(state.t)
-    if not isinstance(pmodel, ProbabilisticFastron) or steps == 0 or not (horizon > 0):
+    if not hasattr(pmodel, "set_support_distribution") or steps == 0 or not (horizon > 0):
+        # only a model with a distribution over its support set (a ProbabilisticFastron) shifts
         return HorizonModel([t], [pmodel]), {"targets": 0.0, "shift": 0.0}
     sec = {"targets": 0.0, "shift": 0.0}
     t0 = time.perf_counter()
@@ -155,7 +158,7 @@ def relative_motion(world, t_obs: float, lead: float, h: float):
     """The obstacle motion from ``t_obs + lead`` to ``t_obs + lead + h`` as known at ``t_obs``
     (no observation after ``t_obs`` is used): ``D = D(t_obs -> +lead+h) D(t_obs -> +lead)^-1``,
     sigma point by sigma point (both sets come from the same filter state)."""
-    from fastron_ompl.world import ObstacleMotion
+    from fastron_ompl.tracking.worlds import ObstacleMotion
 
     far = world.motion(t_obs, lead + h)
     if lead <= 0:

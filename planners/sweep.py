@@ -21,7 +21,7 @@ import numpy as np
 
 from fastron_ompl.errors import InputError
 
-from .execution import SUMMARY_FIELDS
+from fastron_ompl.planners.execution import SUMMARY_FIELDS
 
 KEY_FIELDS = ("scene", "variant", "model", "p_max", "seed", "seconds", "mode")
 CSV_FIELDS = ("scene_path",) + SUMMARY_FIELDS + ("seconds", "model_requested", "error")
@@ -44,7 +44,7 @@ class Task:
     variant: str = "ik"
     model: str = "auto"
     seconds: float = 10.0
-    mode: str = "realtime"     # the episode's clock (planners.execution.MODES): compute charged by default
+    mode: str = "realtime"     # the episode's clock (fastron_ompl.planners.execution.MODES): compute charged by default
 
     def key(self) -> tuple:
         return (Path(self.scene).stem, self.variant, self.model, f"{float(self.p_max):.6g}", str(int(self.seed)),
@@ -56,9 +56,9 @@ def make_tasks(scenes, p_maxes, seeds, variants=("ik",), model="auto", seconds=1
     """Seed-major order (every threshold and variant of seed 0 first), so partial sweeps are balanced."""
     from fastron_ompl.ompl_adapters import check_p_max
 
-    from .replanning import VARIANTS
+    from fastron_ompl.planners.replanning import VARIANTS
 
-    from .execution import MODES
+    from fastron_ompl.planners.execution import MODES
 
     if mode not in MODES:
         raise InputError(f"mode: expected one of {MODES}, got {mode!r}")
@@ -77,8 +77,8 @@ def make_tasks(scenes, p_maxes, seeds, variants=("ik",), model="auto", seconds=1
 
 def run_task(task: dict) -> dict:
     """Run one episode; returns its CSV row (an ``error`` column instead of raising)."""
-    from .execution import simulate_episode
-    from .replanning import LoopSettings
+    from fastron_ompl.planners.execution import simulate_episode
+    from fastron_ompl.planners.replanning import LoopSettings
 
     t = Task(**task)
     row = {"scene_path": t.scene, "seconds": t.seconds, "model_requested": t.model, "error": ""}

@@ -16,7 +16,7 @@ problem:
   start: [-1.2, -0.3, 0.0, -2.0, 0.0, 1.8, 0.785]
   goal: [0.367, 0.211, -0.243, -1.774, 0.076, 2.569, 0.681]
 model:
-  # one 3-D Fastron per ball radius over a ball cover of the arm (fastron_ompl.workspace), tabulated:
+  # one 3-D Fastron per ball radius over a ball cover of the arm (fastron_ompl.models.workspace), tabulated:
   # 99.1 % accuracy, 99.8 % collision recall, ~12x faster than coal (BENCHMARKS.md, "Model")
   features: workspace
   kernel: rbf

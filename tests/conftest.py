@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from fastron_ompl.collision import GroundTruthChecker
-from fastron_ompl.scene import load_scene, scenes_dir
+from fastron_ompl.geometry.collision import GroundTruthChecker
+from fastron_ompl.world.scene import load_scene, scenes_dir
 
 
 @pytest.fixture(scope="session")
@@ -37,7 +37,7 @@ def panda_workspace(panda):
     with the scene's start and goal as focus, as `fastron-ompl plan` trains it."""
     import dataclasses
 
-    from fastron_ompl.active_learning import train_model
+    from fastron_ompl.models.training import train_model
 
     scene, robot, gt = panda
     settings = dataclasses.replace(scene.model, n_initial=5000, rounds=3, allowance=2000)

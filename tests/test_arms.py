@@ -9,10 +9,12 @@ import pytest
 import yaml
 from scipy.spatial import cKDTree
 
-from fastron_ompl.collision import GroundTruthChecker
+from fastron_ompl.geometry.collision import GroundTruthChecker
 from fastron_ompl.errors import SceneError
-from fastron_ompl.scene import ROBOTS, example_robot_data_dir, load_scene, scene_from_dict, scenes_dir
-from fastron_ompl.workspace import SelfCheck, ball_chain
+from fastron_ompl.geometry.robot import ROBOTS, example_robot_data_dir
+from fastron_ompl.world.scene import load_scene, scene_from_dict, scenes_dir
+from fastron_ompl.models.workspace import SelfCheck
+from fastron_ompl.geometry.balls import ball_chain
 
 SPACING = 0.02
 
@@ -20,7 +22,7 @@ SPACING = 0.02
 def robot_by_name(name, self_collision=False):
     sc = scene_from_dict({"robot": {"name": name, "self_collision": self_collision},
                           "problem": {"start": [0.0], "goal": [0.0]}})
-    from fastron_ompl.robot import Robot
+    from fastron_ompl.geometry.robot import Robot
 
     s = sc.robot
     return Robot.from_urdf(s.urdf, s.locked_joints, s.package_dirs, s.srdf, s.self_collision, name)
@@ -128,7 +130,7 @@ def test_self_collision_labels_agree_with_coal_on_the_meshes():
 
 
 def test_workspace_model_reports_self_collision():
-    from fastron_ompl.workspace import WorkspaceFastron
+    from fastron_ompl.models.workspace import WorkspaceFastron
 
     robot = robot_by_name("ur5", self_collision=True)
     sc = load_scene(scenes_dir() / "ur5_bins.yaml")
@@ -144,7 +146,7 @@ def test_workspace_model_reports_self_collision():
 def test_ur5_reduced_budget_against_coal_on_the_meshes():
     import dataclasses
 
-    from fastron_ompl.active_learning import train_model
+    from fastron_ompl.models.training import train_model
 
     sc = load_scene(scenes_dir() / "ur5_bins.yaml")
     robot = sc.build_robot()
@@ -203,7 +205,7 @@ def test_viewer_draws_the_ur5_visual_meshes(tmp_path):
 
     import umsgpack
 
-    from viz.episode import episode_from_path, write_episode_html
+    from fastron_ompl.viz.episode import episode_from_path, write_episode_html
 
     sc = load_scene(scenes_dir() / "ur5_bins.yaml")
     robot = sc.build_robot()

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from fastron_ompl.collision import GroundTruthChecker
+from fastron_ompl.geometry.collision import GroundTruthChecker
 from fastron_ompl.errors import InputError
-from fastron_ompl.scene import load_scene, scenes_dir
+from fastron_ompl.world.scene import load_scene, scenes_dir
 
 
 @pytest.mark.slow

@@ -6,12 +6,13 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from fastron_ompl.collision import GroundTruthChecker
+from fastron_ompl.geometry.collision import GroundTruthChecker
 from fastron_ompl.errors import InputError
-from fastron_ompl.exact_balls import ExactBallChecker
-from fastron_ompl.motion import parse_motion
-from fastron_ompl.scene import Obstacle, scenes_dir
-from fastron_ompl.workspace import WorkspaceFastron, ball_chain
+from fastron_ompl.geometry.exact_balls import ExactBallChecker
+from fastron_ompl.world.motion import parse_motion
+from fastron_ompl.world.scene import Obstacle, scenes_dir
+from fastron_ompl.models.workspace import WorkspaceFastron
+from fastron_ompl.geometry.balls import ball_chain
 
 SHAPES = ("box", "sphere", "cylinder", "capsule")
 
@@ -299,7 +300,7 @@ def test_plan_cli_with_the_exact_ball_model_solves_and_verifies(tmp_path):
     """`fastron-ompl plan scenes/panda_shelf.yaml --model exact-balls --planner RRTConnect --out p.json`."""
     import argparse
 
-    from planners.plan_cli import add_arguments, run
+    from fastron_ompl.cli.plan import add_arguments, run
 
     ap = argparse.ArgumentParser()
     add_arguments(ap)
@@ -318,7 +319,7 @@ def test_workspace_training_on_exact_ball_labels_gives_the_coal_model(panda):
     (same labels, so the same support set and weights), without spending coal checks."""
     import dataclasses
 
-    from fastron_ompl.active_learning import label_source, train_model
+    from fastron_ompl.models.training import label_source, train_model
 
     scene, robot, _ = panda
     settings = dataclasses.replace(scene.model, n_initial=1500, rounds=1, allowance=500)

@@ -6,12 +6,12 @@ import time
 import numpy as np
 import pytest
 
-from fastron_ompl.cli import main
-from fastron_ompl.collision import GroundTruthChecker
+from fastron_ompl.cli.main import main
+from fastron_ompl.geometry.collision import GroundTruthChecker
 from fastron_ompl.errors import InputError
-from fastron_ompl.scene import load_scene, scenes_dir
-from planners.execution import PathFollower, simulate_episode
-from planners.replanning import LoopSettings
+from fastron_ompl.world.scene import load_scene, scenes_dir
+from fastron_ompl.planners.execution import PathFollower, simulate_episode
+from fastron_ompl.planners.replanning import LoopSettings
 
 SCENE = scenes_dir() / "planar_2dof_crossing.yaml"
 
@@ -116,7 +116,7 @@ def test_realtime_charges_compute_to_the_robot(crossing):
     """With compute charged, a slow cycle's plan takes effect only when the cycle ends: the robot
     executes the older plan meanwhile; in lock-step the same plans take effect at once."""
     scene, robot = crossing
-    from fastron_ompl.distance_field import TrackedDistanceModel
+    from fastron_ompl.probabilistic.distance_field import TrackedDistanceModel
     field = TrackedDistanceModel(robot, scene.obstacles, margin=scene.model.label_margin)
     s = LoopSettings(variant="workspace", replan_period=0.2, plan_time=0.3)
     slow = simulate_episode(scene, robot, s, seed=0, seconds=2.0, model=SlowField(field, 0.05))
@@ -136,7 +136,7 @@ def test_frozen_model_without_the_obstacle_collides(crossing):
     """A model that never saw the box (trained without obstacles in reach) and is never updated
     drives straight through it; the simulation must report that collision."""
     scene, robot = crossing
-    from fastron_ompl.dynamic import initial_model
+    from fastron_ompl.dynamic.updater import initial_model
     far = GroundTruthChecker.from_scene(scene, robot)
     far.set_poses([np.array([[1, 0, 0, 5.0], [0, 1, 0, 5.0], [0, 0, 1, 0], [0, 0, 0, 1]])])
     blind = initial_model(scene.model, robot, far, np.random.default_rng(0))

@@ -3,11 +3,13 @@ import dataclasses
 import numpy as np
 import pytest
 
-from fastron_ompl.active_learning import load_model, save_model, train_model
+from fastron_ompl.models.io import load_model, save_model
+
+from fastron_ompl.models.training import train_model
 from fastron_ompl.errors import InputError
-from fastron_ompl.fastron import Fastron, kernel_matrix
-from fastron_ompl.features import FKFeatures, JointFeatures
-from fastron_ompl.per_link import PerLinkFastron
+from fastron_ompl.models.fastron import Fastron, kernel_matrix
+from fastron_ompl.models.features import FKFeatures, JointFeatures
+from fastron_ompl.models.per_link import PerLinkFastron
 
 
 def _accuracy(model, checker, robot, n=4000, seed=99):
@@ -74,7 +76,7 @@ def test_decision_function_is_chunked_consistently(planar2, rng):
 
 def test_update_follows_a_moved_obstacle(planar2, rng):
     scene, robot, checker = planar2
-    from fastron_ompl.collision import GroundTruthChecker
+    from fastron_ompl.geometry.collision import GroundTruthChecker
     c = GroundTruthChecker.from_scene(scene, robot)
     Q = robot.sample_uniform(3000, rng)
     model = Fastron(gamma=30.0, features=JointFeatures(robot)).fit(Q, c.labels(Q))
@@ -143,7 +145,7 @@ def test_focus_configurations_are_learned(planar4):
 
 
 def test_operating_point_raises_recall_and_persists(planar4, tmp_path):
-    from fastron_ompl.active_learning import set_operating_point
+    from fastron_ompl.models.training import set_operating_point
     scene, robot, checker = planar4
     settings = dataclasses.replace(scene.model, n_initial=2000, rounds=1, allowance=300)
     model = train_model(settings, robot, checker, np.random.default_rng(2))

@@ -3,7 +3,7 @@ computed once per fit and passed in: the same numbers)."""
 import numpy as np
 import pytest
 
-from fastron_ompl.fastron import KERNELS, Fastron, kernel_matrix
+from fastron_ompl.models.fastron import KERNELS, Fastron, kernel_matrix
 
 
 @pytest.mark.parametrize("kind", KERNELS)

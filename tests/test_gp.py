@@ -4,9 +4,9 @@ import pytest
 from scipy.special import ndtr
 
 from fastron_ompl.errors import InputError
-from fastron_ompl.features import JointFeatures
-from fastron_ompl.gp import SignedDistanceGP, farthest_points
-from fastron_ompl.mc_labels import PoseDistribution, distances_under_poses
+from fastron_ompl.models.features import JointFeatures
+from fastron_ompl.probabilistic.gp import SignedDistanceGP, farthest_points
+from fastron_ompl.probabilistic.mc_labels import PoseDistribution, distances_under_poses
 
 
 @pytest.fixture(scope="module")

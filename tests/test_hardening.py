@@ -11,15 +11,15 @@ import pytest
 from ompl import base as ob
 from ompl import util as ou
 
-from fastron_ompl.active_learning import train_model
+from fastron_ompl.models.training import train_model
 from fastron_ompl.errors import InputError
-from fastron_ompl.fastron import Fastron
-from fastron_ompl.features import FKFeatures
+from fastron_ompl.models.fastron import Fastron
+from fastron_ompl.models.features import FKFeatures
 from fastron_ompl.ompl_adapters import (BatchedMotionValidator, GroundTruthModel, ProbabilisticValidityChecker,
                                         array_to_state)
-from fastron_ompl.per_link import PerLinkFastron
-from fastron_ompl.probabilistic import ProbabilisticFastron
-from planners.setup import make_space
+from fastron_ompl.models.per_link import PerLinkFastron
+from fastron_ompl.probabilistic.laplace import ProbabilisticFastron
+from fastron_ompl.planners.setup import make_space
 
 ou.setLogLevel(ou.LOG_WARN)
 
@@ -27,7 +27,7 @@ ou.setLogLevel(ou.LOG_WARN)
 @pytest.fixture(scope="module")
 def planar2_models(planar2):
     """Small real models of planar_2dof: FK Fastron, per-link, probabilistic, GP."""
-    from fastron_ompl.gp import SignedDistanceGP
+    from fastron_ompl.probabilistic.gp import SignedDistanceGP
 
     scene, robot, gt = planar2
     rng = np.random.default_rng(0)
@@ -54,7 +54,7 @@ def test_wrong_width_is_refused(planar2_models, kind, bad):
 
 
 def test_model_file_with_short_alpha_is_refused(planar2, planar2_models, tmp_path):
-    from fastron_ompl.active_learning import load_model, save_model
+    from fastron_ompl.models.io import load_model, save_model
 
     scene, robot, gt = planar2
     path = tmp_path / "m.npz"
@@ -179,8 +179,8 @@ def panda_workspace_small(panda):
 
 
 def test_horizon_and_handle_validate(planar2_models):
-    from planners.replanning import AllUnsafe, ModelHandle
-    from planners.spacetime import HorizonModel
+    from fastron_ompl.planners.replanning import AllUnsafe, ModelHandle
+    from fastron_ompl.planners.spacetime import HorizonModel
 
     h = HorizonModel([0.0], [planar2_models["probabilistic"]])
     handle = ModelHandle(clock=lambda: 0.0)
@@ -197,7 +197,7 @@ def test_horizon_and_handle_validate(planar2_models):
 # ---------------------------------------------------------------- finding 3: models that never predict a collision
 
 def _saved(model, tmp_path, name="m.npz", **kw):
-    from fastron_ompl.active_learning import save_model
+    from fastron_ompl.models.io import save_model
 
     path = tmp_path / name
     save_model(model, path, **kw)
@@ -223,7 +223,7 @@ def _meta(data):
 @pytest.mark.parametrize("field,value", [("alpha", np.nan), ("gamma", float("nan")), ("threshold", float("nan")),
                                          ("gamma", 1e30), ("beta", 0.0), ("empty", None), ("all_free", None)])
 def test_degenerate_model_file_is_refused(planar2, planar2_models, tmp_path, field, value):
-    from fastron_ompl.active_learning import load_model
+    from fastron_ompl.models.io import load_model
 
     scene, robot, gt = planar2
     path, data = _saved(planar2_models["fk"], tmp_path)
@@ -246,8 +246,8 @@ def test_degenerate_model_file_is_refused(planar2, planar2_models, tmp_path, fie
 
 
 def test_model_for_another_scene_is_refused(planar4, tmp_path):
-    from fastron_ompl.active_learning import load_model
-    from fastron_ompl.scene import load_scene, scenes_dir
+    from fastron_ompl.models.io import load_model
+    from fastron_ompl.world.scene import load_scene, scenes_dir
 
     scene, robot, gt = planar4
     crossing = load_scene(scenes_dir() / "planar_4dof_crossing.yaml")
@@ -260,7 +260,7 @@ def test_model_for_another_scene_is_refused(planar4, tmp_path):
 
 
 def test_model_for_another_robot_is_refused(planar2, planar4, planar2_models, tmp_path):
-    from fastron_ompl.active_learning import load_model
+    from fastron_ompl.models.io import load_model
 
     path, data = _saved(planar2_models["fk"], tmp_path)
     with pytest.raises(InputError, match="joints"):
@@ -283,7 +283,7 @@ def test_fit_with_zero_training_recall_raises(planar2, gamma, beta):
 
 
 def test_zero_recall_check(planar2, planar2_models):
-    from fastron_ompl.active_learning import check_training_recall
+    from fastron_ompl.models.training import check_training_recall
 
     scene, robot, gt = planar2
     Q = robot.sample_uniform(500, np.random.default_rng(3))
@@ -297,7 +297,7 @@ def test_zero_recall_check(planar2, planar2_models):
 @pytest.mark.parametrize("case", ["not-npz", "npy", "truncated", "no-meta", "bad-json", "meta-list", "no-alpha",
                                   "pickle", "bad-type", "labels", "bad-key"])
 def test_malformed_model_files(planar2, planar2_models, tmp_path, case):
-    from fastron_ompl.active_learning import load_model
+    from fastron_ompl.models.io import load_model
 
     scene, robot, gt = planar2
     path, data = _saved(planar2_models["fk"], tmp_path)
@@ -335,7 +335,7 @@ def test_malformed_model_files(planar2, planar2_models, tmp_path, case):
 
 def test_model_files_round_trip(planar2, planar2_models, panda_workspace_small, tmp_path):
     """What the repo writes still loads (every model kind), with and without a scene."""
-    from fastron_ompl.active_learning import load_model
+    from fastron_ompl.models.io import load_model
 
     scene, robot, gt = planar2
     Q = robot.sample_uniform(200, np.random.default_rng(5))
@@ -350,7 +350,7 @@ def test_model_files_round_trip(planar2, planar2_models, panda_workspace_small, 
 
 
 def test_format_1_files_still_load(planar2, planar2_models, tmp_path):
-    from fastron_ompl.active_learning import load_model
+    from fastron_ompl.models.io import load_model
 
     scene, robot, gt = planar2
     path, data = _saved(planar2_models["fk"], tmp_path)
@@ -369,9 +369,9 @@ MANOEUVRE = {"type": "setpoint", "speed": 0.4, "heading": 0.3, "time_constant": 
 
 
 def _tracker(method="ukf", heading=False, seconds=2.0):
-    from fastron_ompl.scene import scene_from_dict, scenes_dir
-    from fastron_ompl.sensor import SimulatedSensor, sensor_rng
-    from fastron_ompl.tracking import SceneTracker
+    from fastron_ompl.world.scene import scene_from_dict, scenes_dir
+    from fastron_ompl.world.sensor import SimulatedSensor, sensor_rng
+    from fastron_ompl.tracking.ukf import SceneTracker
 
     sensor = {"rate": 10, "position_noise": 0.02}
     if heading:
@@ -481,7 +481,7 @@ def test_horizon_step_must_be_positive(method, dt):
 
 
 def test_covariance_repair():
-    from fastron_ompl.tracking import repair_covariance
+    from fastron_ompl.tracking.ukf import repair_covariance
 
     P = np.diag([1.0, 2.0, 3.0])
     assert repair_covariance(P) is P                      # a valid covariance is left as it is
@@ -521,7 +521,7 @@ def test_far_estimates_and_horizons_are_refused():
 
 @pytest.mark.parametrize("key,value", [("rate", 1e300), ("time_constant", 1e-300)])
 def test_tracker_rates_are_bounded(key, value):
-    from fastron_ompl.tracking import TrackConfig
+    from fastron_ompl.tracking.ukf import TrackConfig
 
     with pytest.raises(InputError, match=key):
         TrackConfig(**{key: value})
@@ -532,7 +532,7 @@ def test_tracker_rates_are_bounded(key, value):
 def _scene_file(tmp_path, data=None, text=None, name="s.yaml"):
     import yaml
 
-    from fastron_ompl.scene import scenes_dir
+    from fastron_ompl.world.scene import scenes_dir
 
     p = tmp_path / name
     if text is not None:
@@ -546,14 +546,14 @@ def _scene_file(tmp_path, data=None, text=None, name="s.yaml"):
 def _base_scene():
     import yaml
 
-    from fastron_ompl.scene import scenes_dir
+    from fastron_ompl.world.scene import scenes_dir
 
     return yaml.safe_load((scenes_dir() / "tracking_demo.yaml").read_text())
 
 
 def _expect_scene_error(path, *fragments):
     from fastron_ompl.errors import SceneError
-    from fastron_ompl.scene import load_scene
+    from fastron_ompl.world.scene import load_scene
 
     with pytest.raises(SceneError) as e:
         _fast(lambda: load_scene(path).build_robot())
@@ -678,7 +678,7 @@ def test_urdf_that_is_not_a_urdf(tmp_path):
 
 
 def test_cli_bad_input_is_one_line_exit_2(tmp_path, capsys):
-    from fastron_ompl.cli import main
+    from fastron_ompl.cli.main import main
 
     p = _scene_file(tmp_path, text=LAUGHS)
     assert main(["train", str(p)]) == 2
@@ -691,8 +691,8 @@ def test_cli_bad_input_is_one_line_exit_2(tmp_path, capsys):
 
 
 def test_cli_bad_model_file_is_one_line(tmp_path, capsys):
-    from fastron_ompl.cli import main
-    from fastron_ompl.scene import scenes_dir
+    from fastron_ompl.cli.main import main
+    from fastron_ompl.world.scene import scenes_dir
 
     mf = tmp_path / "m.npz"
     mf.write_bytes(b"PK\x03\x04 not really a zip")
@@ -702,9 +702,9 @@ def test_cli_bad_model_file_is_one_line(tmp_path, capsys):
 
 
 def test_cli_bug_shows_traceback_and_asks_for_a_report(capsys, monkeypatch):
-    import fastron_ompl.train_cli as train_cli
-    from fastron_ompl.cli import main
-    from fastron_ompl.scene import scenes_dir
+    import fastron_ompl.cli.train as train_cli
+    from fastron_ompl.cli.main import main
+    from fastron_ompl.world.scene import scenes_dir
 
     def boom(args):
         raise ZeroDivisionError("a bug")

@@ -1,12 +1,12 @@
 import numpy as np
 
-from fastron_ompl.collision import GroundTruthChecker
-from fastron_ompl.fastron import Fastron
-from fastron_ompl.features import FKFeatures
+from fastron_ompl.geometry.collision import GroundTruthChecker
+from fastron_ompl.models.fastron import Fastron
+from fastron_ompl.models.features import FKFeatures
 import pytest
 
 from fastron_ompl.errors import InputError
-from fastron_ompl.hybrid import HybridChecker, band_checker
+from fastron_ompl.models.hybrid import HybridChecker, band_checker
 
 
 def test_hybrid_band_restores_exact_answers(planar4, rng):

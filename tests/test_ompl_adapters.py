@@ -9,11 +9,11 @@ from ompl import base as ob
 from ompl import geometric as og
 from ompl import util as ou
 
-from fastron_ompl.collision import GroundTruthChecker
+from fastron_ompl.geometry.collision import GroundTruthChecker
 from fastron_ompl.errors import InputError
 from fastron_ompl.ompl_adapters import (BatchedMotionValidator, GroundTruthModel, ProbabilisticValidityChecker,
                                         array_to_state, dense_path, path_risk, segment_states, state_to_array)
-from planners.setup import make_space, seed_ompl
+from fastron_ompl.planners.setup import make_space, seed_ompl
 
 ou.setLogLevel(ou.LOG_WARN)
 
@@ -46,7 +46,7 @@ class CountingModel:
 @pytest.fixture(scope="module")
 def planar4_fastron(planar4):
     import dataclasses
-    from fastron_ompl.active_learning import train_model
+    from fastron_ompl.models.training import train_model
     scene, robot, gt = planar4
     settings = dataclasses.replace(scene.model, n_initial=2000, rounds=2)
     return scene, robot, gt, train_model(settings, robot, gt, np.random.default_rng(0))
@@ -264,10 +264,10 @@ def test_clean_exit_without_nanobind_leaks(tmp_path):
     """Planning through the adapters and exiting must not print nanobind leak warnings."""
     script = tmp_path / "plan.py"
     script.write_text(textwrap.dedent("""
-        from fastron_ompl.scene import load_scene, scenes_dir
-        from fastron_ompl.collision import GroundTruthChecker
+        from fastron_ompl.world.scene import load_scene, scenes_dir
+        from fastron_ompl.geometry.collision import GroundTruthChecker
         from fastron_ompl.ompl_adapters import GroundTruthModel
-        from planners.setup import plan
+        from fastron_ompl.planners.setup import plan
         scene = load_scene(scenes_dir() / "planar_4dof.yaml")
         robot = scene.build_robot()
         gt = GroundTruthChecker.from_scene(scene, robot)

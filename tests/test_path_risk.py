@@ -5,13 +5,13 @@ import numpy as np
 import pytest
 from ompl import util as ou
 
-from fastron_ompl.distance_field import Instance, TrackedDistanceModel
+from fastron_ompl.probabilistic.distance_field import Instance, TrackedDistanceModel
 from fastron_ompl.errors import InputError
 from fastron_ompl.ompl_adapters import dense_path
 from fastron_ompl.path_risk import (RiskAwareObjective, chain_bound, confidence_limits, path_monte_carlo,
                                     path_risk_bound, union_bound)
-from fastron_ompl.scene import load_scene, scenes_dir
-from planners.setup import make_setup, max_extent, path_length, plan, seed_ompl, solve_setup
+from fastron_ompl.world.scene import load_scene, scenes_dir
+from fastron_ompl.planners.setup import make_setup, max_extent, path_length, plan, seed_ompl, solve_setup
 
 COV = np.diag([0.03 ** 2, 0.03 ** 2, 0.01 ** 2, 0.05 ** 2])
 
@@ -154,7 +154,7 @@ def test_prm_with_a_python_objective_is_refused(planar):
 
 
 def test_loop_path_rule_settings():
-    from planners.replanning import LoopSettings
+    from fastron_ompl.planners.replanning import LoopSettings
 
     s = LoopSettings(risk_rule="path", path_risk=0.02)
     assert s.risk_rule == "path" and s.path_risk == 0.02
@@ -168,7 +168,7 @@ def test_loop_path_rule_settings():
 def test_loop_path_rule_checks_the_bound():
     """The loop's remaining-path check under risk_rule='path' is the path bound of the field model,
     at least the largest state's probability, and the cycle's decision uses it."""
-    from planners.replanning import LoopSettings, ReplanningLoop
+    from fastron_ompl.planners.replanning import LoopSettings, ReplanningLoop
 
     scene = load_scene(scenes_dir() / "planar_2dof_moving.yaml")
     robot = scene.build_robot()

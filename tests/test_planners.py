@@ -9,11 +9,13 @@ import numpy as np
 import pytest
 from ompl import util as ou
 
-from fastron_ompl.active_learning import save_model, train_model
-from fastron_ompl.collision import GroundTruthChecker
+from fastron_ompl.models.io import save_model
+
+from fastron_ompl.models.training import train_model
+from fastron_ompl.geometry.collision import GroundTruthChecker
 from fastron_ompl.errors import InputError
 from fastron_ompl.ompl_adapters import GroundTruthModel
-from planners.setup import (Verification, available_planners, max_extent, plan, planner_name, repair_path,
+from fastron_ompl.planners.setup import (Verification, available_planners, max_extent, plan, planner_name, repair_path,
                             verify_path)
 
 ou.setLogLevel(ou.LOG_WARN)
@@ -98,7 +100,7 @@ def test_optimizing_planners(planar4, fastron4, planner):
 
 
 def test_unreachable_goal_is_reported_not_verified(planar2, fastron2):
-    from fastron_ompl.transforms import make_pose
+    from fastron_ompl.geometry.transforms import make_pose
 
     scene, robot, _ = planar2
     block = dataclasses.replace(scene.obstacles[0], dims={"size": np.array([0.1, 0.1, 0.2])})
@@ -215,7 +217,7 @@ def _cli_args(**kw):
 
 
 def test_plan_cli_trains_saves_loads_and_writes_json(tmp_path, capsys, planar2):
-    from planners import plan_cli
+    from fastron_ompl.cli.main import plan as plan_cli
 
     scene_file = planar2[0].path
     mf, out = tmp_path / "m.npz", tmp_path / "path.json"
@@ -237,14 +239,14 @@ def test_plan_cli_trains_saves_loads_and_writes_json(tmp_path, capsys, planar2):
 
 
 def test_plan_cli_via_dispatcher_reports_bad_planner(capsys):
-    from fastron_ompl.cli import main
+    from fastron_ompl.cli.main import main
 
     rc = main(["plan", "planar_4dof", "--planner", "Nope", "--quiet"])
     assert rc == 2 and "planner" in capsys.readouterr().err
 
 
 def test_plan_cli_uses_cached_model_file(tmp_path, capsys, planar4, fastron4):
-    from planners import plan_cli
+    from fastron_ompl.cli.main import plan as plan_cli
 
     mf = tmp_path / "m4.npz"
     save_model(fastron4, mf)
@@ -256,8 +258,8 @@ def test_plan_cli_uses_cached_model_file(tmp_path, capsys, planar4, fastron4):
 # ---------------------------------------------------------------------- benchmark
 
 def test_benchmark_writes_ompl_log_csv_and_database(tmp_path, planar4, fastron4):
-    from planners.benchmark import CSV_FIELDS, run_benchmark, summarize
-    from planners.plan_cli import model_size
+    from fastron_ompl.planners.benchmark import CSV_FIELDS, run_benchmark, summarize
+    from fastron_ompl.models.training import model_size
 
     scene, robot, gt = planar4
     log, csvp, db = tmp_path / "b.log", tmp_path / "b.csv", tmp_path / "b.db"

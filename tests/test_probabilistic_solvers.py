@@ -6,10 +6,10 @@ import copy
 import numpy as np
 import pytest
 
-from fastron_ompl.fastron import Fastron
-from fastron_ompl.probabilistic import (ExpectedRBF, ProbabilisticFastron, expected_rbf_kernel,
+from fastron_ompl.models.fastron import Fastron
+from fastron_ompl.probabilistic.laplace import (ExpectedRBF, ProbabilisticFastron, expected_rbf_kernel,
                                         feature_gaussian_factors, feature_gaussians)
-from planners.spacetime import HorizonModel
+from fastron_ompl.planners.spacetime import HorizonModel
 
 
 @pytest.fixture(scope="module")
@@ -105,7 +105,7 @@ def test_factorised_expected_kernel_equals_direct(D, r):
 
 
 def test_feature_factors_match_feature_covariances(planar2):
-    from fastron_ompl.features import FKFeatures, JointFeatures
+    from fastron_ompl.models.features import FKFeatures, JointFeatures
 
     _, robot, _ = planar2
     rng = np.random.default_rng(5)

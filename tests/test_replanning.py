@@ -6,15 +6,16 @@ import time
 import numpy as np
 import pytest
 
-from fastron_ompl.collision import GroundTruthChecker
+from fastron_ompl.geometry.collision import GroundTruthChecker
 from fastron_ompl.errors import InputError
-from fastron_ompl.fastron import Fastron
-from fastron_ompl.features import JointFeatures
+from fastron_ompl.models.fastron import Fastron
+from fastron_ompl.models.features import JointFeatures
 from fastron_ompl.ompl_adapters import GroundTruthModel
-from fastron_ompl.scene import load_scene, scenes_dir
-from fastron_ompl.world import TruthWorld
-from planners.replanning import STAGES, AllUnsafe, LoopSettings, ModelHandle, ReplanningLoop, RobotState, freeze
-from planners.spacetime import HorizonModel, path_times
+from fastron_ompl.world.scene import load_scene, scenes_dir
+from fastron_ompl.tracking.worlds import TruthWorld
+from fastron_ompl.planners.replanning import (STAGES, AllUnsafe, LoopSettings, ModelHandle, Outcome, Replan, ReplanningLoop,
+                                             RobotState, Trigger, freeze)
+from fastron_ompl.planners.spacetime import HorizonModel, path_times
 
 
 @pytest.fixture(scope="module")
@@ -136,7 +137,7 @@ def test_stale_model_rule_everything_unsafe(crossing):
     state = RobotState(1.0, scene.start, loop.plan().path)
     recs = [loop.tick(1.0 + 0.1 * k, state) for k in range(1, 5)]
     assert [r.stale for r in recs] == [False, False, True, True]
-    assert recs[2].risk == 1.0 and recs[2].replanned == "risk failed"
+    assert recs[2].risk == 1.0 and recs[2].replanned == Replan(Trigger.RISK, Outcome.HELD)
     assert loop.plan().hold
 
 
@@ -212,7 +213,7 @@ def test_fixed_weight_prior_flags_less_free_space_and_misses_no_collision(crossi
     prior variance of ~100 and the predicted models flag clearly free configurations at p_max 0.01
     (16 % of those with 5 cm clearance over the horizon; 5.5 % with a = 1). Neither misses a
     collision."""
-    from fastron_ompl.collision import GroundTruthChecker
+    from fastron_ompl.geometry.collision import GroundTruthChecker
 
     scene, robot = crossing
     Q = robot.sample_uniform(3000, np.random.default_rng(6))
@@ -240,7 +241,7 @@ def test_posterior_warm_start_same_mode_fewer_newton_steps(crossing):
     ``model.posterior_samples`` unless ``LoopSettings.n_fit`` is given.)"""
     import dataclasses
 
-    from fastron_ompl.probabilistic import ProbabilisticFastron
+    from fastron_ompl.probabilistic.laplace import ProbabilisticFastron
 
     scene, robot = crossing
     scene = dataclasses.replace(scene, model=dataclasses.replace(scene.model, posterior_samples=400))
@@ -322,10 +323,10 @@ def test_escape_evades_first_or_plans_relaxed(crossing):
         paths[escape] = (loop.tick_replan(RobotState(t, q, q[None, :]), "risk", dict.fromkeys(STAGES, 0.0)),
                          loop.plan().path, loop.goal)
     out, P, goal = paths["evade"]
-    assert out == "risk, evade" and P.shape == (2, robot.nq) and np.allclose(P[0], q)
+    assert out == Replan(Trigger.RISK, Outcome.EVADED) and P.shape == (2, robot.nq) and np.allclose(P[0], q)
     assert not gt.collides(P[1:])[0] and not np.allclose(P[-1], goal)
     out, P, goal = paths["plan"]
-    assert out == "risk" and np.allclose(P[0], q) and np.allclose(P[-1], goal)
+    assert out == Replan(Trigger.RISK, Outcome.ADOPTED) and np.allclose(P[0], q) and np.allclose(P[-1], goal)
 
 
 def test_settings_errors_name_the_field():
@@ -357,8 +358,8 @@ def test_path_times_respect_velocity_limits(crossing):
 def test_field_variants_publish_tracked_models_and_exact_balls_at_the_tracked_means():
     """The field variants need no training or labels: each cycle publishes the trackers' horizon;
     with model 'exact-balls' every instant is the exact ball checker at the tracked mean poses."""
-    from fastron_ompl.exact_balls import ExactBallChecker
-    from planners.spacetime import HorizonModel
+    from fastron_ompl.geometry.exact_balls import ExactBallChecker
+    from fastron_ompl.planners.spacetime import HorizonModel
 
     scene = load_scene(scenes_dir() / "planar_2dof_crossing.yaml")
     robot = scene.build_robot()

@@ -6,7 +6,7 @@ import pytest
 import yaml
 
 from fastron_ompl.errors import SceneError
-from fastron_ompl.scene import load_scene, scenes_dir
+from fastron_ompl.world.scene import load_scene, scenes_dir
 
 
 def _write(tmp_path, data, name="s.yaml"):
@@ -24,7 +24,7 @@ def base():
 
 @pytest.mark.parametrize("name", sorted(p.stem for p in scenes_dir().glob("*.yaml")))
 def test_shipped_scenes_load_with_free_start_and_goal(name):
-    from fastron_ompl.collision import GroundTruthChecker
+    from fastron_ompl.geometry.collision import GroundTruthChecker
 
     scene = load_scene(scenes_dir() / f"{name}.yaml")
     robot = scene.build_robot()
@@ -111,8 +111,8 @@ def test_model_labels_setting_is_read_and_used_by_train_model(tmp_path, base):
     exact ball checker's labels spend no check of the given checker)."""
     import dataclasses
 
-    from fastron_ompl.active_learning import train_model
-    from fastron_ompl.collision import GroundTruthChecker
+    from fastron_ompl.models.training import train_model
+    from fastron_ompl.geometry.collision import GroundTruthChecker
 
     assert load_scene(_write(tmp_path, base)).model.labels == "auto"
     base["model"]["labels"] = "octree"

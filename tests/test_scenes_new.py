@@ -4,14 +4,14 @@ import numpy as np
 import pytest
 import yaml
 
-from fastron_ompl.collision import GroundTruthChecker
+from fastron_ompl.geometry.collision import GroundTruthChecker
 from fastron_ompl.errors import SceneError
 from fastron_ompl.ompl_adapters import dense_path
-from fastron_ompl.scene import load_scene, scenes_dir
+from fastron_ompl.world.scene import load_scene, scenes_dir
 
 MOVING = ["panda_conveyor", "panda_hand", "panda_multi"]
 STATIC = ["panda_clutter", "panda_cloud"]
-T0 = 1.0          # the robot starts moving at t0 (planners.execution.simulate_episode's default)
+T0 = 1.0          # the robot starts moving at t0 (fastron_ompl.planners.execution.simulate_episode's default)
 EPISODE = 12.0    # s: t0 + the 10 s of `fastron-ompl run`, and some
 
 
@@ -48,7 +48,7 @@ def test_moving_scene_start_and_goal_stay_clear_over_the_episode(name, panda_rob
 def _line_hits(robot, scene, depart):
     """Times at which the straight joint-space line start -> goal, run from ``depart`` at the joint speed
     limits (as PathFollower executes a path), touches a moving obstacle."""
-    from planners.execution import PathFollower
+    from fastron_ompl.planners.execution import PathFollower
 
     moving = [o for o in scene.obstacles if o.moving]
     gt = GroundTruthChecker(robot, moving)
@@ -88,7 +88,7 @@ def test_clutter_has_100_reachable_small_objects():
     assert {o.shape for o in objects} == {"box", "cylinder", "sphere"}
     shoulder = np.array([0.0, 0.0, 0.333])
     for o in objects:
-        from fastron_ompl.collision import bounding_radius
+        from fastron_ompl.geometry.collision import bounding_radius
 
         assert bounding_radius(o.shape, o.dims) <= 0.1                       # small
         assert np.linalg.norm(o.pose0[:3, 3] - shoulder) <= 1.0               # within the arm's reach
@@ -112,7 +112,7 @@ def test_cloud_scene_is_only_points_from_a_small_file():
 @pytest.mark.parametrize("name", STATIC)
 def test_static_new_scenes_are_solvable_with_coal(name, panda_robot):
     from fastron_ompl.ompl_adapters import GroundTruthModel
-    from planners.setup import plan
+    from fastron_ompl.planners.setup import plan
 
     scene = _scene(name)
     gt = GroundTruthChecker.from_scene(scene, panda_robot)
@@ -297,7 +297,7 @@ def test_cloud_ball_labels_and_margin(small_cloud, panda_robot):
 
 
 def test_other_consumers_refuse_a_cloud_clearly():
-    from fastron_ompl.collision import coal_shape
+    from fastron_ompl.geometry.collision import coal_shape
     from fastron_ompl.errors import InputError
 
     with pytest.raises(InputError, match="point cloud"):

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from fastron_ompl.errors import InputError, SceneError
-from fastron_ompl.motion import wrap_angle
-from fastron_ompl.scene import load_scene, scene_from_dict
-from fastron_ompl.sensor import SimulatedSensor, sensor_rng
-from fastron_ompl.tracking import (ConstantVelocityKF, ObstacleUKF, SceneTracker, TrackConfig, chi2_band,
+from fastron_ompl.world.motion import wrap_angle
+from fastron_ompl.world.scene import load_scene, scene_from_dict
+from fastron_ompl.world.sensor import SimulatedSensor, sensor_rng
+from fastron_ompl.tracking.ukf import (ConstantVelocityKF, ObstacleUKF, SceneTracker, TrackConfig, chi2_band,
                                    score_run, track_config)
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -276,7 +276,7 @@ def test_track_config_reads_the_known_dynamics_and_checks_settings():
 
 
 def test_track_cli_runs_on_a_shipped_scene(tmp_path, capsys):
-    from fastron_ompl.cli import main
+    from fastron_ompl.cli.main import main
 
     png = tmp_path / "track.png"
     rc = main(["track", str(SCENES / "tracking_demo.yaml"), "--seconds", "4", "--seed", "1", "--png", str(png)])

@@ -17,15 +17,15 @@ import numpy as np
 import pytest
 import umsgpack
 
-from fastron_ompl.cli import main as cli_main
+from fastron_ompl.cli.main import main as cli_main
 from fastron_ompl.errors import InputError
-from fastron_ompl.scene import scenes_dir
-from viz import colors
-from viz.browser import find_chromium, screenshot
-from viz.episode import Episode, Replan, draw_episode, episode_from_path, write_episode_html
-from viz.html import external_references, write_html
-from viz.meshcat_view import MeshcatView, TrackData, densify, ellipsoid_transform, tool_positions
-from viz.server import MeshcatServer
+from fastron_ompl.world.scene import scenes_dir
+from fastron_ompl.viz import colors
+from fastron_ompl.viz.browser import find_chromium, screenshot
+from fastron_ompl.viz.episode import Episode, Replan, draw_episode, episode_from_path, write_episode_html
+from fastron_ompl.viz.html import external_references, write_html
+from fastron_ompl.viz.meshcat_view import MeshcatView, TrackData, densify, ellipsoid_transform, tool_positions
+from fastron_ompl.viz.server import MeshcatServer
 
 ARTIFACTS = Path(__file__).resolve().parent.parent / "artifacts"
 
@@ -173,8 +173,8 @@ def test_episode_animation_switches_paths_at_each_replan(planar2, tmp_path):
 
 
 def test_tracks_draw_observations_estimates_and_ellipsoids(tmp_path):
-    from fastron_ompl.scene import load_scene
-    from viz.viz_cli import scene_tracks
+    from fastron_ompl.world.scene import load_scene
+    from fastron_ompl.viz.tracks import scene_tracks
 
     scene = load_scene(scenes_dir() / "tracking_demo.yaml")
     robot = scene.build_robot()
@@ -224,12 +224,12 @@ def test_figure_has_boundary_support_shift_and_coloured_path(planar2):
     matplotlib.use("Agg")
     from matplotlib.collections import LineCollection
 
-    from fastron_ompl.active_learning import support_configurations, train_model
-    from viz.figure2d import plot_cspace
+    from fastron_ompl.models.training import train_model
+    from fastron_ompl.viz.figure2d import plot_cspace
 
     scene, robot, gt = planar2
     model = train_model(scene.model, robot, gt, np.random.default_rng(3))
-    S = support_configurations(model)[:10]
+    S = model.support_configurations()[:10]
     shifted = (S, np.clip(S + 0.1, robot.lower, robot.upper))
     path = np.vstack([scene.start, [0.4, 1.0], scene.goal])
     fig = plot_cspace(robot, model, path, p_max=0.05, checker=gt, shifted=shifted, resolution=60)

@@ -5,11 +5,14 @@ import time
 import numpy as np
 import pytest
 
-from fastron_ompl.active_learning import load_model, make_model, save_model, train_model
-from fastron_ompl.collision import GroundTruthChecker
+from fastron_ompl.models.io import load_model, save_model
+
+from fastron_ompl.models.training import make_model, train_model
+from fastron_ompl.geometry.collision import GroundTruthChecker
 from fastron_ompl.errors import InputError, SceneError
-from fastron_ompl.scene import load_scene, scene_from_dict, scenes_dir
-from fastron_ompl.workspace import WorkspaceFastron, ball_chain, collision_first_order
+from fastron_ompl.world.scene import load_scene, scene_from_dict, scenes_dir
+from fastron_ompl.models.workspace import WorkspaceFastron, collision_first_order
+from fastron_ompl.geometry.balls import ball_chain
 
 
 def _inside_primitive(p, n, rng):

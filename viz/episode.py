@@ -26,9 +26,9 @@ import numpy as np
 
 from fastron_ompl.errors import InputError
 
-from . import colors
-from .html import default_items, legend_html, write_html
-from .meshcat_view import MeshcatView, TrackData, densify, tool_positions
+from fastron_ompl.viz import colors
+from fastron_ompl.viz.html import default_items, legend_html, write_html
+from fastron_ompl.viz.meshcat_view import MeshcatView, TrackData, densify, tool_positions
 
 
 @dataclass
@@ -177,7 +177,7 @@ def write_episode_html(episode: Episode, obstacles, robot, out, open_live: bool 
     Needs a local meshcat server only while writing; it is started here and shut down on return.
     Returns the written path (or None).
     """
-    from .server import MeshcatServer
+    from fastron_ompl.viz.server import MeshcatServer
 
     written = None
     with MeshcatServer() as server:

@@ -13,8 +13,8 @@ import numpy as np
 
 from fastron_ompl.errors import InputError
 
-from . import colors
-from .meshcat_view import densify
+from fastron_ompl.viz import colors
+from fastron_ompl.viz.meshcat_view import densify
 
 
 def _support(model):

@@ -12,7 +12,7 @@ import html as _html
 import re
 from pathlib import Path
 
-from . import colors
+from fastron_ompl.viz import colors
 
 _EXTERNAL = re.compile(r"""(?:\bsrc|\bhref)\s*=\s*["']?\s*(?:https?:)?//|@import|url\(\s*["']?(?:https?:)?//|"""
                        r"""fetch\(\s*["'](?:https?:)?//""", re.IGNORECASE)

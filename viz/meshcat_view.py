@@ -32,7 +32,7 @@ import numpy as np
 
 from fastron_ompl.errors import InputError
 
-from . import colors
+from fastron_ompl.viz import colors
 
 # meshcat's cylinder axis is y; ours (URDF, coal) is z
 _Z_TO_Y = np.array([[1.0, 0, 0, 0], [0, 0, -1.0, 0], [0, 1.0, 0, 0], [0, 0, 0, 1.0]])
@@ -150,9 +150,9 @@ class TrackData:
 
     @classmethod
     def from_tracker(cls, name, track, horizon=None, observations=None, until: float | None = None) -> "TrackData":
-        """From a :mod:`fastron_ompl.tracking` track (its filtered history, through ``track.estimate``),
-        an optional :class:`~fastron_ompl.tracking.Horizon` and observations (positions (N, 3), or
-        :class:`~fastron_ompl.sensor.Observation` objects, ``None`` entries skipped)."""
+        """From a :mod:`fastron_ompl.tracking.ukf` track (its filtered history, through ``track.estimate``),
+        an optional :class:`~fastron_ompl.tracking.ukf.Horizon` and observations (positions (N, 3), or
+        :class:`~fastron_ompl.world.sensor.Observation` objects, ``None`` entries skipped)."""
         obs = []
         for z in observations or []:
             if z is None:
@@ -173,7 +173,7 @@ class TrackData:
 # ----------------------------------------------------------------------------- the view
 
 class MeshcatView:
-    """Draws into a ``meshcat.Visualizer`` (see :mod:`viz.server` for a local one)."""
+    """Draws into a ``meshcat.Visualizer`` (see :mod:`fastron_ompl.viz.server` for a local one)."""
 
     def __init__(self, vis, robot=None, p_max: float = 0.05):
         self.vis = vis

@@ -9,7 +9,7 @@ module runs the same server class with the HTTP listener forced onto 127.0.0.1, 
         vis["box"].set_object(...)
         html = vis.static_html()           # self-contained HTML (the JS bundle is inlined)
 
-Run as ``python -m viz.server`` it prints ``zmq_url=...`` and ``web_url=...`` like meshcat's server.
+Run as ``python -m fastron_ompl.viz.server`` it prints ``zmq_url=...`` and ``web_url=...`` like meshcat's server.
 """
 from __future__ import annotations
 
@@ -54,7 +54,7 @@ class MeshcatServer:
         env = dict(os.environ)
         root = str(Path(__file__).resolve().parent.parent)
         env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-        self.proc = subprocess.Popen([sys.executable, "-u", "-m", "viz.server"], stdout=subprocess.PIPE,
+        self.proc = subprocess.Popen([sys.executable, "-u", "-m", "fastron_ompl.viz.server"], stdout=subprocess.PIPE,
                                      stderr=subprocess.DEVNULL, env=env, cwd=root, start_new_session=True)
         self.zmq_url = self.web_url = None
         try:

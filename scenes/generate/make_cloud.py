@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fastron_ompl.scene import load_scene
+from fastron_ompl.world.scene import load_scene
 
 HERE = Path(__file__).resolve().parent
 SCENES = HERE.parent

@@ -19,10 +19,10 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from fastron_ompl.collision import GroundTruthChecker
+from fastron_ompl.geometry.collision import GroundTruthChecker
 from fastron_ompl.ompl_adapters import GroundTruthModel, dense_path
-from fastron_ompl.scene import load_scene, scene_from_dict
-from planners.setup import plan_between, verify_path
+from fastron_ompl.world.scene import load_scene, scene_from_dict
+from fastron_ompl.planners.setup import plan_between, verify_path
 
 HERE = Path(__file__).resolve().parent
 SCENES = HERE.parent

@@ -1,0 +1,1 @@
+"""The scenes shipped with fastron-ompl (package data): ``load_scene("panda_shelf")`` finds them by name."""
