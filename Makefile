@@ -8,7 +8,9 @@ STAMP  := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[test]'
+	@# setuptools notes, as a warning, that an editable install finds the package through a path
+	@# finder (planners/, viz/, scenes/ map into fastron_ompl): information, not a problem
+	PYTHONWARNINGS='ignore:Editable installation:UserWarning' $(BIN)/pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
 .PHONY: install demo test bench
