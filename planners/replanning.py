@@ -37,7 +37,7 @@ import queue
 import threading
 import time
 from dataclasses import dataclass, field
-from enum import Enum
+from enum import StrEnum
 
 import numpy as np
 
@@ -71,7 +71,7 @@ RELAX_CEILING = 0.5
 RELAX_FACTOR = 1.05
 
 
-class Trigger(str, Enum):
+class Trigger(StrEnum):
     """Why a cycle plans."""
 
     NO_PLAN = "no plan"        # the robot holds or its path is used up
@@ -79,7 +79,7 @@ class Trigger(str, Enum):
     PERIODIC = "periodic"      # replan_period elapsed: look for a faster path
 
 
-class Outcome(str, Enum):
+class Outcome(StrEnum):
     """What a replanning call did."""
 
     ADOPTED = "adopted"        # a new path to the goal takes effect
