@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from fastron_ompl.cli.main import main as cli
+from fastron_ompl.cli import main as cli
 from fastron_ompl.geometry.collision import GroundTruthChecker
 from fastron_ompl.dynamic.updater import CycleSettings, DynamicUpdater, initial_model, make_world, score, support_set
 from fastron_ompl.errors import InputError

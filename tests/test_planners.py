@@ -217,7 +217,7 @@ def _cli_args(**kw):
 
 
 def test_plan_cli_trains_saves_loads_and_writes_json(tmp_path, capsys, planar2):
-    from fastron_ompl.cli.main import plan as plan_cli
+    from fastron_ompl.cli import plan as plan_cli
 
     scene_file = planar2[0].path
     mf, out = tmp_path / "m.npz", tmp_path / "path.json"
@@ -246,7 +246,7 @@ def test_plan_cli_via_dispatcher_reports_bad_planner(capsys):
 
 
 def test_plan_cli_uses_cached_model_file(tmp_path, capsys, planar4, fastron4):
-    from fastron_ompl.cli.main import plan as plan_cli
+    from fastron_ompl.cli import plan as plan_cli
 
     mf = tmp_path / "m4.npz"
     save_model(fastron4, mf)
