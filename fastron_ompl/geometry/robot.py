@@ -9,6 +9,7 @@ from __future__ import annotations
 import site
 import sys
 from dataclasses import dataclass
+from typing import cast
 from pathlib import Path
 
 import numpy as np
@@ -76,6 +77,7 @@ def _primitive_of(gobj, model, index) -> Primitive:
     import coal
 
     g = gobj.geometry
+    dims: dict                    # per shape, see Primitive.dims
     if isinstance(g, coal.Sphere):
         shape, dims = "sphere", {"radius": float(g.radius)}
     elif isinstance(g, coal.Box):
@@ -102,6 +104,12 @@ class Robot:
     ``lower`` / ``upper`` (joint limits), ``velocity_limit``, ``primitives`` (list of Primitive).
     """
 
+    # set by from_urdf only (other robots lack them: read with getattr)
+    urdf: Path
+    package_dirs: list[str]
+    srdf: Path | None
+    disabled_pairs: set[frozenset[str]]
+
     def __init__(self, model: pin.Model, geom_model: pin.GeometryModel, name: str = "robot"):
         self.model = model
         self.geom_model = geom_model
@@ -118,7 +126,7 @@ class Robot:
             raise SceneError(f"robot {name}: every joint needs finite position limits in the URDF")
         self.velocity_limit = np.array(model.velocityLimit, dtype=float)
         self.parents = [int(p) for p in model.parents]
-        self._kind = [None]          # per joint: ('R'|'P', axis)
+        self._kind: list[tuple[str, np.ndarray] | None] = [None]   # per joint: ('R'|'P', axis); base None
         self._M_R = [np.eye(3)]
         self._M_t = [np.zeros(3)]
         self._idx_q = [-1]
@@ -227,7 +235,7 @@ class Robot:
         self.self_collision = bool(on)
         pairs = []
         if self.self_collision:
-            disabled = getattr(self, "disabled_pairs", set())
+            disabled: set[frozenset[str]] = getattr(self, "disabled_pairs", set())
             for a, pa in enumerate(self.primitives):
                 for b in range(a + 1, len(self.primitives)):
                     pb = self.primitives[b]
@@ -280,7 +288,7 @@ class Robot:
         for i in range(1, self.njoints):
             p = self.parents[i]
             Rp, tp = R[:, p], t[:, p]
-            kind, axis = self._kind[i]
+            kind, axis = cast("tuple[str, np.ndarray]", self._kind[i])   # i >= 1: a moving joint
             q = Q[:, self._idx_q[i]]
             base_R = Rp @ self._M_R[i]
             t[:, i] = tp + Rp @ self._M_t[i]
@@ -325,7 +333,7 @@ class Robot:
         x = t[rows, joints] + np.einsum("nab,nb->na", R[rows, joints], offsets)
         J = np.zeros((Q.shape[0], 3, self.nq))
         for j in range(1, self.njoints):
-            kind, axis = self._kind[j]
+            kind, axis = cast("tuple[str, np.ndarray]", self._kind[j])   # j >= 1: a moving joint
             # rows whose point lies on a link that joint j moves
             mask = np.array([j in self.ancestors[k] for k in range(self.njoints)])[joints]
             if not mask.any():

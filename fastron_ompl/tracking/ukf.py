@@ -49,6 +49,7 @@ with white-noise acceleration, same observations, gating and initialisation.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from filterpy.common import Q_discrete_white_noise
@@ -58,6 +59,9 @@ from scipy.stats import chi2
 from fastron_ompl.errors import InputError
 from fastron_ompl.world.motion import wrap_angle
 from fastron_ompl.geometry.transforms import yaw_of
+
+if TYPE_CHECKING:                        # annotation only: no runtime import of the scene loader
+    from fastron_ompl.world.scene import Scene
 
 STATE_NAMES = ("r_rho", "r_psi", "r_z", "y_rho", "y_psi", "z", "x", "y")
 DIM_X = 8
@@ -285,7 +289,7 @@ def track_config(obstacle, sensor, tracker=None, **overrides) -> TrackConfig:
     m = obstacle.motion
     tau = getattr(tracker, "time_constant", None)
     if tau is None:
-        tau = getattr(m, "time_constant", DEFAULT_TIME_CONSTANT)
+        tau = float(getattr(m, "time_constant", DEFAULT_TIME_CONSTANT))
     motion_noise = getattr(m, "noise", None)
     noise = []
     for j, key in enumerate(("speed_noise", "heading_noise", "altitude_noise")):
@@ -367,6 +371,7 @@ class _Track:
         sp = max(config.position_noise, MIN_POSITION_NOISE)
         r = [sp ** 2] * 3
         if self.use_heading:
+            assert config.heading_noise is not None       # use_heading: the sensor reports the heading
             r.append(max(config.heading_noise, MIN_HEADING_NOISE) ** 2)
         self.R = np.diag(r)
         self.gate_threshold = float(chi2.ppf(config.gate, self.dim_z))
@@ -456,8 +461,10 @@ class _Track:
         """
         t, z = self._check(t, z)
         self._t_last = t
-        if self.initialized and t - self._t_seen > MAX_COAST:
-            self._lose(t)                     # a long gap: re-initialise rather than coast through it
+        if self.initialized:
+            assert self._t_seen is not None   # set when the track starts
+            if t - self._t_seen > MAX_COAST:
+                self._lose(t)                 # a long gap: re-initialise rather than coast through it
         if not self.initialized:
             if z is not None:
                 self._buffer.append((t, z))
@@ -601,6 +608,7 @@ class _Track:
         t = _check_query_time(t, self.name)
         if not self.initialized:
             return self._unstarted(t)
+        assert self.t is not None             # set when the track starts
         if t - self.t > MAX_PREDICTION:
             raise InputError(f"{self.name}: t: {t} s is {t - self.t:.3g} s after the track's last step; "
                              f"estimates reach at most {MAX_PREDICTION:g} s ahead")
@@ -641,11 +649,13 @@ class _Track:
         T, dt, n = check_horizon(T, dt, self.config.rate)
         if not self.initialized:
             t0 = self._buffer[-1][0] if self._buffer else (self._last_seen[0] if self._last_seen else 0.0)
-            times = t0 + dt * np.arange(1, n + 1)
-            mc = [self._unstarted(t) for t in times]
-            return Horizon(times, np.array([m for m, _ in mc]), np.array([c for _, c in mc]))
+            ticks = t0 + dt * np.arange(1, n + 1)
+            mc = [self._unstarted(t) for t in ticks]
+            return Horizon(ticks, np.array([m for m, _ in mc]), np.array([c for _, c in mc]))
+        assert self.t is not None             # set when the track starts
         saved = self._get()
-        times, means, covs, xs, Ps = [], [], [], [], []
+        times: list[float] = []
+        means, covs, xs, Ps = [], [], [], []
         try:
             for k in range(1, n + 1):
                 self._predict(dt)
@@ -910,7 +920,7 @@ class SceneTracker:
     Static obstacles are known from the map: their horizon is the fixed pose with zero covariance.
     """
 
-    scene: object
+    scene: Scene
     method: str = "ukf"
     rate: float | None = None            # f_P override
     obs_rate: float | None = None        # f_O override (default: the scene sensor's rate)
@@ -1020,7 +1030,7 @@ def score_run(scene, frames, method="ukf", horizons=(0.1, 0.5, 1.0), warmup=1.0,
     st = SceneTracker(scene, method=method, rate=rate, obs_rate=obs_rate, overrides=overrides)
     obstacles = {o.name: o for o in scene.obstacles}
     hmax = max(horizons)
-    h_err = {name: {h: [] for h in horizons} for name in st.tracks}
+    h_err: dict[str, dict[float, list[float]]] = {name: {h: [] for h in horizons} for name in st.tracks}
     last_query = {name: -np.inf for name in st.tracks}
     for f in frames:
         st.process(f)
@@ -1041,6 +1051,7 @@ def score_run(scene, frames, method="ukf", horizons=(0.1, 0.5, 1.0), warmup=1.0,
         tick_err = []
         if tr.times:
             rate_p = tr.config.rate
+            assert tr.t is not None           # a track with a history has started
             k0 = int(np.ceil((tr.times[0] + warmup) * rate_p - 1e-9))
             for k in range(k0, int(np.floor(tr.t * rate_p + 1e-9)) + 1):
                 t = k / rate_p
