@@ -40,6 +40,9 @@ class LearnedModel:
     :meth:`from_arrays`; the answers and the arrays a model is saved as follow from them."""
 
     threshold_: float | None = None      # operating point on the margin (None: F > 0)
+    # set by training.train_model: the ground-truth labels used, and where they came from
+    n_labels_: int
+    label_source_: str
     # whether a part's support features are stored (not a function of the configuration alone)
     stores_features: ClassVar[bool] = False
 

@@ -373,7 +373,7 @@ class ProbabilisticFastron:
         self.init_weights = init_weights
         self.support_means_ = None
         self.support_covs_ = None
-        self._uncertain = None
+        self._uncertain: tuple | None = None    # ("closed", mx, Gx, E[k], E[k^2]) or ("ut",)
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -476,6 +476,7 @@ class ProbabilisticFastron:
                 Sigma = cho_solve(cho_factor(H, lower=True), np.eye(P))
                 tr = float(np.trace(Sigma) - Sigma[0, 0])
             else:
+                assert G is not None            # the dual solver's Gram matrix
                 Adiag = self._prior(P, a)
                 w, V = self._mode_dual(Phi, t, wts, Adiag, w, G / a + 1.0 / self.bias_precision)
                 if P == 1:
@@ -504,6 +505,7 @@ class ProbabilisticFastron:
             self._var_diag, self._var_factor, self._var_sign = None, self._L, 1.0
             self._Sigma_diag = np.diag(self._Sigma).copy()
         else:
+            assert G is not None                # the dual solver's Gram matrix
             w, V = self._mode_dual(Phi, t, wts, Adiag, w, G / a + 1.0 / self.bias_precision)
             if self.bias == "fixed":
                 # Cov(w | b) = Sigma - c c^T / c_0 with c = Sigma e_0: one more row of V
@@ -526,8 +528,10 @@ class ProbabilisticFastron:
         if getattr(self, "_Sigma", None) is None:
             if getattr(self, "_V", None) is None:
                 raise AttributeError("Sigma_")
+            assert self._V is not None and self._var_diag is not None   # both set by a dual fit
             S = np.diag(self._var_diag) - self._V.T @ self._V
             self._Sigma = 0.5 * (S + S.T)
+        assert self._Sigma is not None
         return self._Sigma
 
     def _initial_weights(self, P):
@@ -645,6 +649,8 @@ class ProbabilisticFastron:
 
     def kernel_moments(self, X) -> tuple[np.ndarray, np.ndarray]:
         """``E[k(x, s_j)]``, ``E[k(x, s_j)^2]`` (N, M) under the current support distribution."""
+        if self._uncertain is None:
+            raise InputError("kernel_moments: no support distribution (call set_support_distribution first)")
         kind = self._uncertain[0]
         if kind == "closed":
             _, _, _, e1, e2 = self._uncertain
@@ -774,6 +780,8 @@ class SharedPosteriorStack:
         self.w0, self.w = float(w[0]), w[1:]
         self.F0, self.F = ref._var_factor[0], ref._var_factor[1:]            # Var_w: sign ||phi F||^2 (+ phi^2 d)
         self.sign = ref._var_sign
+        self.d0: float | None
+        self.d: np.ndarray | None
         self.d0, self.d = (None, None) if ref._var_diag is None else (float(ref._var_diag[0]), ref._var_diag[1:])
         self.dvar = ref._Sigma_diag[1:] + w[1:] ** 2
         self.link = ref.link
