@@ -72,7 +72,7 @@ def check_balls(P, radii) -> tuple[np.ndarray, np.ndarray]:
     return P, radii
 
 
-def check_width(X, ncols: int, name: str = "X") -> np.ndarray:
+def check_width(X, ncols: int | None, name: str = "X") -> np.ndarray:
     """Feature rows passed in directly (``X=`` of the models): the same check as :func:`as_batch`."""
     return as_batch(X, ncols, name, what="features", item="feature")
 

@@ -220,8 +220,13 @@ class DynamicUpdater:
         self._prim_offset = np.array([p.placement[:3, 3] for p in prims], dtype=float).reshape(-1, 3)
         self._prim_radius = np.array([bounding_radius(p.shape, p.dims) for p in prims]) + checker.margin
         self._obs_radius = np.array([bounding_radius(o.shape, o.dims) for o in checker.obstacles])
-        self.support_ = self.support_parts_ = self.shift_index_ = None
-        self.shifted_support_ = self.dtheta_ = self.shift_covariance_ = None
+        # learned by step (None until the first cycle)
+        self.support_: np.ndarray | None = None
+        self.support_parts_: list | None = None
+        self.shift_index_: np.ndarray | None = None
+        self.shifted_support_: np.ndarray | None = None
+        self.dtheta_: np.ndarray | None = None
+        self.shift_covariance_: np.ndarray | None = None
 
     def _allocate(self, M: int):
         s = self.settings
@@ -315,7 +320,7 @@ class DynamicUpdater:
         sec["labelling"] = time.perf_counter() - t0
         world.next_state(t, dt).apply(checker)
         t0 = time.perf_counter()
-        support_labels = None
+        support_labels: dict | np.ndarray | None = None     # per part (per-link model) or one array
         n_relabel = n_kept = 0
         Qm, Ym_stale = self._remembered(support)
         relabel_mem = s.memory_relabel and len(Qm) > 0

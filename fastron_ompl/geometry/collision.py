@@ -437,7 +437,7 @@ class GroundTruthChecker:
         if self.backend == "coal":
             cand = self.candidate_pairs(Q)
             cand[:, :, self._cloud_idx] = False     # clouds: _cloud_collisions below
-            for i in np.flatnonzero(cand.any(axis=(1, 2))):
+            for i in np.flatnonzero(cand.any(axis=(1, 2))).tolist():
                 pairs = np.argwhere(cand[i])
                 # only the few pairs the broad phase keeps (about 4 of 234 on panda_shelf): 39 us per
                 # configuration instead of 138 us for reading every pair's result from Python
@@ -505,7 +505,7 @@ class GroundTruthChecker:
 
     def joint_collisions(self, Q, joints) -> np.ndarray:
         """Boolean (N, len(joints)): does any primitive carried by joint k touch an obstacle."""
-        pc = self.pair_collisions(Q).any(axis=2)
+        pc = np.asarray(self.pair_collisions(Q).any(axis=2))   # (N, G); asarray: typed as an array
         return np.stack([pc[:, self.prim_joint == j].any(axis=1) for j in joints], axis=1)
 
     def distances(self, Q) -> DistanceInfo:

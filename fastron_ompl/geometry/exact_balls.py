@@ -42,6 +42,7 @@ moving obstacles cycle by cycle: ``checker.set_poses(predicted_poses)`` and quer
 from __future__ import annotations
 
 import copy
+from typing import Any
 
 import numpy as np
 
@@ -53,7 +54,7 @@ from fastron_ompl.geometry.balls import ball_chain, cover_primitives, reach_box
 try:
     import numba as _nb
 except ImportError:  # pragma: no cover - numba is a declared dependency
-    _nb = None
+    _nb = None  # type: ignore[assignment]  # the pure-Python fallback, never taken in an install
 
 PRIMITIVE_SHAPES = {"box": 0, "sphere": 1, "cylinder": 2, "capsule": 3}
 SHAPES = tuple(PRIMITIVE_SHAPES) + ("points",)
@@ -872,19 +873,21 @@ class ExactBallChecker:
         self.n_obs = len(self.obstacles)
         self.prim_joint = np.array([p.joint for p in robot.primitives])
         # obstacles: primitives go to the compiled kernel, clouds to KD-trees
-        self._prim_idx, self._cloud_idx, kinds, prms, self._clouds = [], [], [], [], []
+        prim_idx: list[int] = []
+        cloud_idx: list[int] = []
+        kinds, prms, self._clouds = [], [], []
         for k, o in enumerate(self.obstacles):
             where = f"obstacles[{k}] ({getattr(o, 'name', k)})"
-            shape = getattr(o, "shape", None)
+            shape: Any = getattr(o, "shape", None)    # unvalidated until primitive_params
             if shape == "points":
-                self._cloud_idx.append(k)
+                cloud_idx.append(k)
                 self._clouds.append(_Cloud(getattr(o, "dims", None), where, *self.cloud_spacing, workers=self.workers))
             else:
                 prms.append(primitive_params(shape, getattr(o, "dims", {}), where))
                 kinds.append(PRIMITIVE_SHAPES[shape])
-                self._prim_idx.append(k)
-        self._prim_idx = np.array(self._prim_idx, dtype=np.int64)
-        self._cloud_idx = np.array(self._cloud_idx, dtype=np.int64)
+                prim_idx.append(k)
+        self._prim_idx = np.array(prim_idx, dtype=np.int64)
+        self._cloud_idx = np.array(cloud_idx, dtype=np.int64)
         self._cl = pack_clouds(self._clouds)
         self._kind = np.array(kinds, dtype=np.int64)
         self._prm = np.array(prms, dtype=float).reshape(-1, 3)

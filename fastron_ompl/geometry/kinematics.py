@@ -11,7 +11,7 @@ import numpy as np
 try:
     import numba as _nb
 except ImportError:  # pragma: no cover - numba is a declared dependency
-    _nb = None
+    _nb = None  # type: ignore[assignment]  # the pure-Python fallback, never taken in an install
 
 
 def joint_transforms(Q, parents, revolute, axes, M_R, M_t, idx_q, R, t):

@@ -66,7 +66,7 @@ class HybridChecker:
         fp = np.sort(F[(F > 0) & (y == -1)])[::-1]    # false alarms, largest first
         # leave the `allowed` most extreme errors outside, split between the two sides
         # so that the band grows least
-        best = None
+        best: tuple[float, float, float] | None = None      # (width, lo, hi)
         for k_fn in range(min(allowed, len(fn)) + 1):
             k_fp = min(allowed - k_fn, len(fp))
             lo = fn[k_fn] - 1e-9 if k_fn < len(fn) else 0.0
@@ -74,6 +74,7 @@ class HybridChecker:
             width = np.mean((F > lo) & (F < hi))      # share of queries it would route
             if best is None or width < best[0]:
                 best = (width, lo, hi)
+        assert best is not None                   # k_fn = 0 always runs
         _, self.lo, self.hi = best
         return self
 

@@ -53,7 +53,8 @@ class PerLinkFastron(LearnedModel):
         self.parts = list(range(len(ordered)))
         self.models_: dict[int, Fastron] = {}
         self._columns: dict[int, np.ndarray] = {}
-        pts_j, pts_o = [], []
+        pts_j: list[int] = []            # fk features: every part's points, in one FK pass
+        pts_o: list[np.ndarray] = []
         for k in self.parts:
             j = self.part_joint[k]
             if features == "fk":
@@ -164,7 +165,7 @@ class PerLinkFastron(LearnedModel):
 
     threshold_ = None  # learned operating point on the margin (see set_operating_point)
 
-    def _packed(self):
+    def _packed(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """All parts' support sets in one flat float32 layout for :func:`kernels.parts_collide`;
         rebuilt whenever a part was refitted (its query arrays are new objects then)."""
         key = tuple(id(self.models_[k]._a) for k in self.parts)

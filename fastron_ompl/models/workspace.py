@@ -265,7 +265,8 @@ class WorkspaceFastron(LearnedModel):
         # FK and look-ups in one compiled call (it also spots non-finite rows): for one state the
         # call overhead is most of the cost
         out = np.empty(len(Q))
-        if kernels.fk_grid_max(np.ascontiguousarray(Q), *self.robot._fk_arrays, *self._q_balls, self.grids_,
+        # (ignore: mypy lets an unpacked tuple of unknown length fill every parameter)
+        if kernels.fk_grid_max(np.ascontiguousarray(Q), *self.robot._fk_arrays, *self._q_balls, self.grids_,  # type: ignore[call-arg]
                                self._grid_ptr, self._grid_lo, self._grid_shape, self.grid_spacing, stop_above, out):
             self.robot.check_q(Q, "Q", check_limits=False)   # raises the error that names the row
         if self._self_check.n_pairs:
@@ -360,7 +361,8 @@ class SelfCheck:
         """Boolean (N,): some pair's covers overlap (``Q`` validated by the caller)."""
         out = np.zeros(len(Q), dtype=np.bool_)
         if self.n_pairs:
-            _fk_self_collide(np.ascontiguousarray(Q, dtype=float), *self.robot._fk_arrays, self.bound_joint,
+            # (ignore: mypy lets an unpacked tuple of unknown length fill every parameter)
+            _fk_self_collide(np.ascontiguousarray(Q, dtype=float), *self.robot._fk_arrays, self.bound_joint,  # type: ignore[call-arg]
                              self.bound_offset, self.bound_radius, self.ptr, self.ball_joint, self.ball_offset,
                              self.ball_radius, self.pair_a, self.pair_b, out)
         return out
@@ -418,7 +420,7 @@ def collision_first_order(Y) -> np.ndarray:
     rest = list(range(Y.shape[1]))
     order = []
     while rest:
-        hits = Y[np.ix_(left, rest)].sum(axis=0)
+        hits = Y[np.ix_(left, np.asarray(rest))].sum(axis=0)
         k = rest.pop(int(np.argmax(hits)))
         order.append(k)
         left &= ~Y[:, k]

@@ -50,7 +50,7 @@ from fastron_ompl.errors import InputError
 try:
     import numba as _nb
 except ImportError:  # pragma: no cover
-    _nb = None
+    _nb = None  # type: ignore[assignment]  # the pure-Python fallback, never taken in an install
 
 SHAPES = ("box", "sphere", "cylinder", "capsule", "points")
 _NO_TIMES = np.zeros(1)
@@ -451,7 +451,8 @@ class TrackedDistanceModel:
         boxes = [reach_box(robot, int(j), o) for j, o in zip(self.ball_joints, self.ball_offsets)]
         lo = np.min([b[0] for b in boxes], axis=0) - reach
         hi = np.max([b[1] for b in boxes], axis=0) + reach
-        tables, self.table_of = [], {}
+        tables: list[DistanceTable] = []
+        self.table_of: dict[int, int] = {}      # moving obstacle -> its table
         st = union_table([o for _, o in static], [o.pose0 for _, o in static], lo, hi, reach, self.static_spacing)
         self.static_table = None
         if st is not None:
@@ -480,7 +481,7 @@ class TrackedDistanceModel:
     def at(self, instances, t: float = 0.0) -> "PosedDistanceModel":
         """The model with the moving obstacles at ``instances`` (any number per obstacle; an
         obstacle without one is left out: the caller decides what an unseen obstacle means)."""
-        rows = []
+        rows: list[tuple[int, int, np.ndarray, np.ndarray | None, float, float]] = []
         if self.static_table is not None:
             rows.append((0, self.static_table, np.eye(4), None, -np.inf, np.inf))
         group = {k: g + 1 for g, k in enumerate(self.moving)}
@@ -564,7 +565,8 @@ class PosedDistanceModel:
         if not checked:
             Q = np.ascontiguousarray(self.robot.check_q(Q, "Q", check_limits=False), dtype=np.float64)
         out = np.empty(len(Q))
-        field_probability(Q, *self._args, times is not None, _NO_TIMES if times is None else times,
+        # (ignore: mypy lets an unpacked tuple of unknown length fill every parameter)
+        field_probability(Q, *self._args, times is not None, _NO_TIMES if times is None else times,  # type: ignore[call-arg]
                           float(stop_above), float(z_skip), out)
         return out
 

@@ -78,6 +78,7 @@ class ObstacleMotion:
         if self.sigma is None:
             D = self.transforms[k]
             return np.einsum("mab,mb->ma", D[:, :3, :3], P) + D[:, :3, 3] - P, None
+        assert self.wm is not None and self.wc is not None         # given with the sigma points
         S = self.sigma[k]                                           # (M, S, 4, 4)
         dxs = np.einsum("msab,mb->msa", S[..., :3, :3], P) + S[..., :3, 3] - P[:, None, :]
         mean = np.einsum("s,msa->ma", self.wm, dxs)
