@@ -19,6 +19,7 @@ import time
 from dataclasses import dataclass, field
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from ompl import base as ob
@@ -28,6 +29,9 @@ from ompl import util as ou
 from fastron_ompl.errors import InputError
 from fastron_ompl.ompl_adapters import (BatchedMotionValidator, GroundTruthModel, ProbabilisticValidityChecker,
                                         array_to_state, check_p_max, dense_path, segment_states)
+
+if TYPE_CHECKING:                    # path_risk is imported where it is used
+    from fastron_ompl.path_risk import PathRisk
 
 # name -> (class name in ompl.geometric, anytime/optimising: uses its whole time budget)
 PLANNERS = {
@@ -174,7 +178,7 @@ class PlanResult:
     first_verification: Verification | None  # before repair
     repairs: list = field(default_factory=list)
     repair_time: float = 0.0
-    risk: object = None                 # fastron_ompl.path_risk.PathRisk of the path (with path_risk)
+    risk: PathRisk | None = None        # the path's risk bounds (with path_risk)
     risk_p_max: float | None = None     # the per-state threshold that gave it
     risk_rounds: list = field(default_factory=list)   # [(per-state threshold, bound or None)] tried
 
@@ -439,10 +443,12 @@ def _solve_within_risk(robot, model, start, goal, name, p_max, time_limit, seed,
     p = min(check_p_max(p_max), delta)
     anytime = PLANNERS[name][1]
     deadline = time.perf_counter() + float(time_limit)
-    best, tried, total = None, [], None
+    best: tuple[PlanResult, PathRisk, float] | None = None
+    tried: list[tuple[float, float | None]] = []
+    total: PlanResult | None = None
     for r in range(int(risk_rounds)):
         left = deadline - time.perf_counter()
-        if left <= 1e-3:
+        if r and left <= 1e-3:      # round 0 always runs: the result is built from it
             break
         res = _solve(robot, model, start, goal, name, p, left / (int(risk_rounds) - r) if anytime else left,
                      seed + r, resolution, simplify, batched_motion, simplify_limit, risk_weight, cpu_time)
@@ -460,6 +466,7 @@ def _solve_within_risk(robot, model, start, goal, name, p_max, time_limit, seed,
             best = (res, risk, p)
             break
         p *= min(0.5, 0.8 * delta / risk.bound)
+    assert total is not None        # round 0 ran (risk_rounds >= 1)
     total.risk_rounds = tried
     if best is None:
         bounds = [b for _, b in tried if b is not None]
