@@ -38,6 +38,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from enum import Enum
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -46,6 +47,12 @@ from fastron_ompl.ompl_adapters import check_p_max
 from fastron_ompl.validation import as_batch
 
 from fastron_ompl.planners.spacetime import HorizonModel, path_times, predict_horizon, relative_motion, timed_dense_path
+
+if TYPE_CHECKING:                 # these are imported where they are used
+    from fastron_ompl.dynamic.exploitation import NearestPairs
+    from fastron_ompl.dynamic.updater import DynamicUpdater
+    from fastron_ompl.models.base import LearnedModel
+    from fastron_ompl.probabilistic.distance_field import TrackedDistanceModel
 
 log = logging.getLogger("fastron_ompl.replanning")
 
@@ -381,11 +388,11 @@ class ReplanningLoop:
         self._plan_lock = threading.Lock()
         self._per_link_cls = PerLinkFastron
         self._initial_model = model
-        self.model = None
-        self.kind = None
-        self.field = None                        # the field variants' TrackedDistanceModel
-        self.updater = None
-        self.nearest = None
+        self.model: LearnedModel | TrackedDistanceModel | None = None
+        self.kind: str | None = None
+        self.field: TrackedDistanceModel | None = None   # the field variants' distance model
+        self.updater: DynamicUpdater | None = None
+        self.nearest: NearestPairs | None = None
         self.records: collections.deque = collections.deque(maxlen=100_000)
         self.n_failures = 0
         self.n_cycles = 0
@@ -494,6 +501,7 @@ class ReplanningLoop:
         if self.kind == "exact-balls":
             posed = HorizonModel(times, [self._exact.posed(st.poses) for st in states])
         else:
+            assert self.field is not None         # set by _initialise_field
             uncertain = self.s.variant == "workspace"
             instances = [Instance(k, st.poses[k], st.covs[k] if uncertain else None,
                                   -np.inf if j == 0 else tau - step / 2, np.inf if j == n else tau + step / 2)
@@ -568,6 +576,7 @@ class ReplanningLoop:
         t0 = self._cost_clock()
         self.world.advance(t)
         sec["observe"] += self._cost_clock() - t0
+        assert self.updater is not None           # _update runs for the updating variants only
         rep = self.updater.step(t, self.period)
         sec["shift"] += rep.seconds.get("targets", 0.0) + rep.seconds.get("jacobians", 0.0)
         sec["sample"] += rep.seconds.get("sampling", 0.0)

@@ -186,12 +186,12 @@ def run_sweep(tasks, csv_path, workers: int = 2, dask=None, progress: bool = Tru
         if not todo:
             pass
         elif dask is not None:
-            from distributed import as_completed
+            from distributed import as_completed as dask_as_completed
 
             client = _dask_client(dask) if isinstance(dask, str) else dask
             futures = [client.submit(run_task, asdict(t), pure=False) for t in todo]
             try:
-                n_err = _collect(as_completed(futures), out, bar)
+                n_err = _collect(dask_as_completed(futures), out, bar)
             finally:
                 for fut in futures:
                     fut.cancel()

@@ -121,7 +121,7 @@ def plot_cspace(robot, model=None, path=None, p_max: float = 0.05, checker=None,
         if probabilities is None and model is not None:
             probabilities = np.clip(np.asarray(model.collision_probability(Qd), dtype=float), 0, 1)
         pts = Qd[:, [i, j]]
-        segs = np.stack([pts[:-1], pts[1:]], axis=1)
+        segs = list(np.stack([pts[:-1], pts[1:]], axis=1))   # (2, 2) segments: LineCollection takes a list
         if probabilities is not None:
             pr = np.asarray(probabilities, dtype=float).reshape(-1)
             if pr.size != len(Qd):

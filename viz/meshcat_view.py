@@ -25,6 +25,7 @@ import contextlib
 import io
 import warnings
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import meshcat.geometry as mg
 import meshcat.transformations as mtf
@@ -33,6 +34,9 @@ import numpy as np
 from fastron_ompl.errors import InputError
 
 from fastron_ompl.viz import colors
+
+if TYPE_CHECKING:                 # imported where it is used
+    from pinocchio.visualize import MeshcatVisualizer
 
 # meshcat's cylinder axis is y; ours (URDF, coal) is z
 _Z_TO_Y = np.array([[1.0, 0, 0, 0], [0, 0, -1.0, 0], [0, 1.0, 0, 0], [0, 0, 0, 1.0]])
@@ -179,7 +183,7 @@ class MeshcatView:
         self.vis = vis
         self.robot = robot
         self.p_max = colors.check_p_max(p_max)
-        self._robots: dict[str, object] = {}
+        self._robots: dict[str, MeshcatVisualizer] = {}
 
     # ---- robot
     def robot_visualizer(self, node: str = "robot", rgba=colors.ROBOT_RGBA):
@@ -335,7 +339,7 @@ class MeshcatView:
         P = np.asarray(points, dtype=float).reshape(-1, 3)
         lo, hi = P.min(axis=0), P.max(axis=0)
         c = 0.5 * (lo + hi)
-        size = float(max(np.linalg.norm(hi - lo), 0.5))
+        size = max(float(np.linalg.norm(hi - lo)), 0.5)
         planar = (hi[2] - lo[2]) < 0.35 * size
         if direction is None:
             direction = [0.1, -0.3, 1.0] if planar else [-1.0, -0.55, 0.75]
