@@ -62,9 +62,9 @@ def test_episode_judged_by_the_ground_truth(crossing):
     assert sa.collision == any(hit)
     assert np.isclose(sa.min_clearance, min(clear))
     assert sa.success == (sa.reached_goal and not sa.collision)
-    if sa.reached_goal:
-        assert np.allclose(a.q[-1], scene.goal)
-        assert np.isclose(sa.time_to_goal, a.times[-1] - a.times[0])
+    assert sa.reached_goal            # seed 1 arrives at ~3 s of the 4: the goal checks below always run
+    assert np.allclose(a.q[-1], scene.goal)
+    assert np.isclose(sa.time_to_goal, a.times[-1] - a.times[0])
     assert sa.n_cycles >= 1 and sa.path_length > 0
     vmax = robot.velocity_limit
     assert np.all(np.abs(np.diff(a.q, axis=0)) <= vmax * np.diff(a.times)[:, None] + 1e-9)

@@ -492,19 +492,18 @@ def test_covariance_repair():
 
 # ---------------------------------------------------------------- finding 5: hangs (tracker part)
 
-def _fast(fn, limit=5.0):
-    import time
-
-    t0 = time.perf_counter()
-    out = fn()
-    assert time.perf_counter() - t0 < limit    # a hang shows up as minutes, not as a ratio
-    return out
-
-
-def test_step_far_in_the_future_does_not_loop():
+def test_step_far_in_the_future_does_not_loop(monkeypatch):
+    """A jump of 1e4 s loses the track at O(1) cost instead of predicting through it one filter step
+    T_s at a time (1e5 steps): the predict steps are counted on the real filter."""
     scene, tr = _tracker()
-    _fast(lambda: tr.step(tr.t + 1e4, None))
-    _fast(lambda: tr.step(tr.t + 1e4 + 1e4, [0.0, 0.0, 0.2]) if not tr.initialized else None)
+    steps = []
+    predict = tr._predict
+    monkeypatch.setattr(tr, "_predict", lambda h: (steps.append(h), predict(h))[1])
+    assert tr.initialized
+    assert tr.step(tr.t + 1e4, None) is None
+    assert not tr.initialized and len(tr.restarts) == 1 and steps == []
+    assert tr.step(tr.t + 2e4, [0.0, 0.0, 0.2]) is None          # buffered for the new track
+    assert len(steps) < 100
     with pytest.raises(InputError, match="observation.t"):
         tr.step(1e300, None)
 
@@ -556,7 +555,7 @@ def _expect_scene_error(path, *fragments):
     from fastron_ompl.scene import load_scene
 
     with pytest.raises(SceneError) as e:
-        _fast(lambda: load_scene(path).build_robot())
+        load_scene(path).build_robot()       # the message names the bound that stopped it (below)
     for f in (str(path),) + fragments:
         assert f in str(e.value), str(e.value)
 

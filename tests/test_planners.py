@@ -70,11 +70,13 @@ def test_planners_solve_panda_shelf_with_the_workspace_model(panda, panda_worksp
     the scene's own problem (the hand into the upper compartment) needs longer than 5 s with RRT/PRM."""
     scene, robot, gt = panda
     rng = np.random.default_rng(3)
-    while True:
+    for _ in range(1000):            # ~42 % of configurations collide: a pair is found in a few draws
         qa, qb = robot.sample_uniform(2, rng)
         ends_free = not gt.collides([qa, qb]).any() and not panda_workspace.collides([qa, qb]).any()
         if ends_free and gt.collides(np.linspace(qa, qb, 200)).any():
             break
+    else:
+        pytest.fail("no free start/goal pair with a colliding straight line in 1000 draws")
     res = plan(robot, panda_workspace, qa, qb, planner=planner, time_limit=5.0, seed=0, gt_checker=gt)
     _assert_good_path(res, robot, gt, qa, qb)
 
@@ -94,7 +96,14 @@ def test_optimizing_planners(planar4, fastron4, planner):
     scene, robot, gt = planar4
     res = plan(robot, fastron4, scene.start, scene.goal, planner=planner, time_limit=1.0, seed=4, gt_checker=gt)
     _assert_good_path(res, robot, gt, scene.start, scene.goal)
-    assert res.solve_time >= 0.9   # anytime planners use their budget (measured, not a speed assertion)
+    # anytime: the planner goes on after its first solution. With the same seed (one sampling
+    # sequence) and budgets on this thread's CPU clock, five times the budget checks more states and
+    # never returns a longer raw path (the best cost only falls as iterations go on).
+    short, long = (plan(robot, fastron4, scene.start, scene.goal, planner=planner, time_limit=t, seed=4,
+                        simplify=False, cpu_time=True) for t in (0.2, 1.0))
+    assert short.solved and long.solved, (short.status, long.status)
+    assert long.model_checks > short.model_checks
+    assert long.path_length <= short.path_length + 1e-9
 
 
 def test_unreachable_goal_is_reported_not_verified(planar2, fastron2):

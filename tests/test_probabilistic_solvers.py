@@ -6,6 +6,7 @@ import copy
 import numpy as np
 import pytest
 
+from fastron_ompl.errors import InputError
 from fastron_ompl.fastron import Fastron
 from fastron_ompl.probabilistic import (ExpectedRBF, ProbabilisticFastron, expected_rbf_kernel,
                                         feature_gaussian_factors, feature_gaussians)
@@ -75,9 +76,9 @@ def test_warm_start_reaches_the_same_mode(problem):
                                 init_weights=cold.w_ * 0.9).fit(X[:300], y[:300])
     np.testing.assert_allclose(warm.w_, cold.w_, rtol=1e-5, atol=1e-6 * np.abs(cold.w_).max())
     assert warm.n_newton_ < cold.n_newton_
-    with pytest.raises(Exception, match="init_weights"):
+    with pytest.raises(InputError, match="init_weights"):
         ProbabilisticFastron(f, init_weights=np.zeros(3)).fit(X[:300], y[:300])
-    with pytest.raises(Exception, match="solver"):
+    with pytest.raises(InputError, match="solver"):
         ProbabilisticFastron(f, solver="qr")
 
 
