@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import base64
 import json
+import os
 import re
 import shutil
 import socket
@@ -27,7 +28,9 @@ from viz.html import external_references, write_html
 from viz.meshcat_view import MeshcatView, TrackData, densify, ellipsoid_transform, tool_positions
 from viz.server import MeshcatServer
 
-ARTIFACTS = Path(__file__).resolve().parent.parent / "artifacts"
+# Rendered figures stay in pytest's tmp_path (nothing is written into the checkout); set
+# FASTRON_TEST_ARTIFACTS=DIR to get a copy of them in DIR to look at after the run.
+ARTIFACTS = os.environ.get("FASTRON_TEST_ARTIFACTS")
 
 
 def commands(page: str) -> list[dict]:
@@ -41,9 +44,10 @@ def object_color(cmd) -> int:
 
 
 def keep(path: Path) -> None:
-    """Copy a test artifact to artifacts/ (gitignored) so it can be looked at after the run."""
-    ARTIFACTS.mkdir(exist_ok=True)
-    shutil.copy(path, ARTIFACTS / path.name)
+    """Copy a test artifact to $FASTRON_TEST_ARTIFACTS, if set, to look at after the run."""
+    if ARTIFACTS:
+        Path(ARTIFACTS).mkdir(parents=True, exist_ok=True)
+        shutil.copy(path, Path(ARTIFACTS) / path.name)
 
 
 def panda_episode(scene, robot, gt):
