@@ -171,6 +171,7 @@ def simulate_episode(scene, robot=None, settings: LoopSettings | None = None, se
     time the cycle takes on a core of its own, the same on a busy machine as on a quiet one; or
     'wall', its wall-clock time on this machine as it is (other processes' load included). Both are
     recorded per episode (``cycle_ms_*`` is the charged one, ``cycle_wall_ms_mean`` the wall one).
+    ``progress(simulated_seconds, seconds, n_replans)``, if given, is called after every control tick.
     """
     from fastron_ompl.collision import GroundTruthChecker
     from fastron_ompl.scene import Scene, load_scene
@@ -308,7 +309,7 @@ def simulate_episode(scene, robot=None, settings: LoopSettings | None = None, se
                 for o in scene.obstacles:
                     obstacle_poses[o.name].append(o.pose(t))
             if progress is not None:
-                progress(i, n_ticks)
+                progress(t - t0, seconds, max(0, len(plans) - 1))
     finally:
         if mode == "wall":
             loop.stop()

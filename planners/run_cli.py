@@ -4,11 +4,18 @@ Trains the model at the start (against the tracker's estimate), then runs the re
 ``f_P`` while the robot executes the current plan at its joint speed limits among the true moving
 obstacles, and prints the episode summary (goal reached, collision, time to goal, path length,
 replans, time per cycle and stage, minimum clearance). ``--html`` writes the animated episode.
+
+Times in the summary are simulated seconds (the episode's clock), except where a line says wall
+clock; progress goes to stderr (one line rewritten in place on a terminal, a line per simulated
+second otherwise; ``--no-progress`` turns it off).
 """
 from __future__ import annotations
 
 import json
 import logging
+import sys
+import time
+from pathlib import Path
 
 import numpy as np
 
@@ -54,6 +61,55 @@ def add_arguments(p) -> None:
     p.add_argument("--path-risk", type=float, default=0.05, dest="path_risk",
                    help="path-risk budget of --risk-rule path (default 0.05)")
     p.add_argument("-v", "--verbose", action="store_true", help="log failed cycles")
+    p.add_argument("--no-progress", action="store_true", dest="no_progress", help="no progress on stderr")
+
+
+class Progress:
+    """The episode's progress on ``stream``: simulated seconds and replans so far. On a terminal
+    one line is rewritten in place (at most every 0.1 s of wall clock); otherwise (a pipe, a log)
+    a line is written per simulated second, so a log stays short."""
+
+    def __init__(self, stream=None, enabled: bool = True):
+        self.stream = stream if stream is not None else sys.stderr
+        self.enabled = enabled
+        self.tty = enabled and hasattr(self.stream, "isatty") and self.stream.isatty()
+        self.wall0 = time.perf_counter()
+        self._shown = -1.0           # the last simulated second (pipe) or wall time (terminal) shown
+        self._open = False           # a terminal line is waiting for its newline
+
+    def _write(self, text: str, final: bool = False) -> None:
+        if self.tty:
+            self.stream.write("\r\033[K" + text + ("\n" if final else ""))
+            self._open = not final
+        else:
+            self.stream.write(text + "\n")
+        self.stream.flush()
+
+    def phase(self, text: str) -> None:
+        """A step before or after the simulation (set-up, writing the HTML)."""
+        if self.enabled:
+            self._write(f"run: {text}", final=True)
+
+    def __call__(self, sim_seconds: float, seconds: float, n_replans: int) -> None:
+        if not self.enabled:
+            return
+        wall = time.perf_counter() - self.wall0
+        if self.tty:
+            if wall - self._shown < 0.1:
+                return
+            self._shown = wall
+        else:
+            if int(sim_seconds) <= self._shown:
+                return
+            self._shown = int(sim_seconds)
+        self._write(f"run: simulated {sim_seconds:4.1f} s of at most {seconds:g} s, {n_replans} replans "
+                    f"({wall:.0f} s wall clock)")
+
+    def close(self) -> None:
+        if self._open:
+            self.stream.write("\n")
+            self.stream.flush()
+            self._open = False
 
 
 def settings_from_args(args) -> LoopSettings:
@@ -68,6 +124,8 @@ def print_summary(res) -> None:
     print(f"scene {s.scene}, seed {s.seed}, p_max {s.p_max}, variant {s.variant}, model {s.model}, "
           f"clock {s.mode}" + (f" (compute charged: {s.charge} time)" if s.mode == "realtime" else
                                " (compute free: debugging only)" if s.mode == "lockstep" else ""))
+    print("  (times are simulated seconds of the episode unless marked wall clock; each cycle's compute is "
+          "measured and charged to that clock)" if s.mode == "realtime" else "  (times are simulated seconds)")
     print(f"  goal reached   {s.reached_goal}" + (f" in {s.time_to_goal:.2f} s" if s.reached_goal else ""))
     print(f"  collision      {s.collision}" + (f" at t = {s.collision_time:.2f} s" if s.collision else ""))
     print(f"  success        {s.success}")
@@ -96,10 +154,16 @@ def run(args) -> int:
     if not (np.isfinite(args.seconds) and args.seconds > 0):
         raise InputError(f"--seconds: expected a positive number, got {args.seconds}")
     settings = settings_from_args(args)
+    progress = Progress(enabled=not getattr(args, "no_progress", False))
     scene = load_scene(args.scene)
-    res = simulate_episode(scene, settings=settings, seed=args.seed, seconds=args.seconds,
-                           mode=getattr(args, "mode", "realtime"), record=args.html is not None,
-                           charge=getattr(args, "charge", "cpu"))
+    progress.phase(f"{scene.name}: setting up the trackers and the initial model, then simulating up to "
+                   f"{args.seconds:g} s of the episode")
+    try:
+        res = simulate_episode(scene, settings=settings, seed=args.seed, seconds=args.seconds,
+                               mode=getattr(args, "mode", "realtime"), record=args.html is not None,
+                               charge=getattr(args, "charge", "cpu"), progress=progress)
+    finally:
+        progress.close()
     print_summary(res)
     if args.json:
         with open(args.json, "w") as f:
@@ -114,8 +178,10 @@ def run(args) -> int:
     if args.html:
         from viz.episode import write_episode_html
 
+        progress.phase(f"writing {args.html}")
         robot = scene.build_robot()
         out = write_episode_html(res.to_episode(settings.p_max, f"{scene.name}, seed {args.seed}"),
                                  scene.obstacles, robot, args.html)
-        print(f"wrote {out}")
+        print(f"wrote {out} (self-contained: no server needed)")
+        print(f"open it in a browser: {Path(out).resolve().as_uri()}  (or: xdg-open {out}, on macOS: open {out})")
     return 0

@@ -149,8 +149,15 @@ def test_run_cli_html_and_json(tmp_path, capsys):
     out, js = tmp_path / "ep.html", tmp_path / "ep.json"
     rc = main(["run", str(SCENE), "--seconds", "3", "--seed", "2", "--html", str(out), "--json", str(js)])
     assert rc == 0
-    text = capsys.readouterr().out
+    cap = capsys.readouterr()
+    text = cap.out
     assert "goal reached" in text and "min clearance" in text and "replans" in text
+    assert "simulated seconds" in text                           # the summary says which clock it reports
+    assert out.resolve().as_uri() in text and "open it in a browser" in text
+    # progress on stderr (not a terminal here: a line per simulated second, each with the replans so far)
+    lines = [ln for ln in cap.err.splitlines() if ln.startswith("run: simulated")]
+    assert 2 <= len(lines) <= 4 and all("replans" in ln for ln in lines), cap.err
+    assert "writing" in cap.err and str(out) in cap.err
     assert out.stat().st_size > 10_000 and "<html" in out.read_text()[:2000].lower()
     data = json.loads(js.read_text())
     assert data["summary"]["model"] == "field" and len(data["cycles"]) == data["summary"]["n_cycles"]
