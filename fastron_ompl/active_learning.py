@@ -325,11 +325,19 @@ def load_model(path, robot, scene=None):
                     raise InputError(f"{where}: balls: trained for a ball cover of "
                                      f"{balls.get('n_balls') if isinstance(balls, dict) else balls!r} balls "
                                      f"(digest {balls.get('digest') if isinstance(balls, dict) else '?'}), this robot "
-                                     f"and ball_spacing give {mine['n_balls']} balls (digest {mine['digest']})")
+                                     f"and ball_spacing give {mine['n_balls']} balls (digest {mine['digest']}); "
+                                     f"{RETRAIN}")
             if "ball_order" in data:            # files written before the order existed keep the default
                 order = data["ball_order"]
-                if order.shape != (model.n_balls,) or order.dtype.kind not in "iu":
-                    raise InputError(f"{where}: ball_order: expected {model.n_balls} ball indices, got {order.shape} {order.dtype}")
+                if order.ndim == 1 and order.size != model.n_balls:
+                    # format 1 has no ball fingerprint: a cover of another size is the first sign
+                    raise InputError(f"{where}: ball_order: the model's ball cover ({order.size} balls) is not this "
+                                     f"robot's ({model.n_balls} balls): trained for another robot or ball_spacing; "
+                                     f"{RETRAIN}")
+                if order.shape != (model.n_balls,) or order.dtype.kind not in "iu" or \
+                        sorted(order.tolist()) != list(range(model.n_balls)):
+                    raise InputError(f"{where}: ball_order: expected a permutation of the {model.n_balls} ball "
+                                     f"indices, got {order.shape} {order.dtype} (a damaged file)")
                 model.set_ball_order(order)
             keys = _part_keys(parts, model.models_, where)
             if set(keys) != set(model.models_):
@@ -397,13 +405,15 @@ def _check_fingerprint(meta, robot, scene, where):
     if not isinstance(fp, dict):
         raise InputError(f"{where}: robot: missing fingerprint of the robot the model was trained for")
     if fp.get("joint_names") != mine["joint_names"]:
-        raise InputError(f"{where}: model trained for robot {fp.get('name')!r} with joints {fp.get('joint_names')}, "
-                         f"this robot {mine['name']!r} has joints {mine['joint_names']}")
+        raise InputError(f"{where}: model trained for another robot: {fp.get('name')!r} with joints "
+                         f"{fp.get('joint_names')}, this robot {mine['name']!r} has joints {mine['joint_names']}; "
+                         f"{RETRAIN}")
     for key in ("lower", "upper"):
         theirs = fp.get(key)
         if not isinstance(theirs, list) or len(theirs) != len(mine[key]) or \
                 not np.allclose(np.asarray(theirs, dtype=float), mine[key], rtol=0, atol=1e-9):
-            raise InputError(f"{where}: model trained for joint limits {key} {theirs}, this robot's are {mine[key]}")
+            raise InputError(f"{where}: model trained for joint limits {key} {theirs}, this robot's are {mine[key]}; "
+                             f"{RETRAIN}")
     if scene is None:
         return
     sfp = meta.get("scene")
@@ -413,9 +423,26 @@ def _check_fingerprint(meta, robot, scene, where):
     if not isinstance(sfp, dict):
         raise InputError(f"{where}: scene: malformed fingerprint {sfp!r}")
     if sfp.get("obstacle_digest") != now["obstacle_digest"]:
-        what = "the same obstacle names, other shapes, sizes, poses or motions" \
-            if sfp.get("obstacles") == now["obstacles"] else f"obstacles {sfp.get('obstacles')} vs {now['obstacles']}"
-        raise InputError(f"{where}: model trained for {sfp.get('name')} ({what}), scene is {now['name']}")
+        theirs = sfp.get("obstacles") if isinstance(sfp.get("obstacles"), list) else []
+        if theirs == now["obstacles"]:
+            what = "the same obstacle names, other shapes, sizes, poses or motions"
+        else:
+            extra = [n for n in now["obstacles"] if n not in theirs]
+            missing = [n for n in theirs if n not in now["obstacles"]]
+            what = f"{len(theirs)} obstacles against this scene's {len(now['obstacles'])}" + \
+                (f"; not in the model's scene: {_names(extra)}" if extra else "") + \
+                (f"; missing here: {_names(missing)}" if missing else "")
+        raise InputError(f"{where}: model trained for another scene: {sfp.get('name')} (scene fingerprint "
+                         f"{sfp.get('obstacle_digest')}), this scene is {now['name']} (fingerprint "
+                         f"{now['obstacle_digest']}): {what}; {RETRAIN}")
+
+
+RETRAIN = "train a model for this robot and scene (`fastron-ompl train SCENE --out MODEL.npz`) or load this one " \
+          "with the scene it was trained for"
+
+
+def _names(names, most=5) -> str:
+    return ", ".join(names[:most]) + (f" and {len(names) - most} more" if len(names) > most else "")
 
 
 def _params(meta, key, where):

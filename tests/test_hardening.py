@@ -255,7 +255,8 @@ def test_model_for_another_scene_is_refused(planar4, tmp_path):
     m = Fastron(gamma=10.0, features=FKFeatures(robot)).fit(Q, gt.labels(Q))
     path, _ = _saved(m, tmp_path, scene=crossing)
     assert load_model(path, robot, scene=crossing).n_support_ == m.n_support_
-    with pytest.raises(InputError, match=r"model trained for planar_4dof_crossing .*scene is planar_4dof"):
+    with pytest.raises(InputError, match=r"model trained for another scene: planar_4dof_crossing .*"
+                                          r"this scene is planar_4dof .*train a model for this robot and scene"):
         load_model(path, robot, scene=scene)
 
 
@@ -270,6 +271,31 @@ def test_model_for_another_robot_is_refused(planar2, planar4, planar2_models, tm
     _rewrite(path, data, meta)
     with pytest.raises(InputError, match="joint limits"):
         load_model(path, planar2[1])
+
+
+@pytest.mark.parametrize("fmt", [1, 2])
+def test_workspace_model_for_another_ball_cover_says_so(planar2, tmp_path, fmt):
+    """A workspace model whose ball cover is not this robot's (another ball_spacing, another arm):
+    the message says it was trained for another robot or cover and how to get a right one, in
+    format 2 (the ball fingerprint) and in format 1 (no fingerprint: the ball order's size)."""
+    from fastron_ompl.active_learning import load_model
+    from fastron_ompl.workspace import WorkspaceFastron
+
+    scene, robot, gt = planar2
+    Q = robot.sample_uniform(400, np.random.default_rng(0))
+    fine = WorkspaceFastron(robot, ball_spacing=0.02, gamma=1000.0, max_updates=500)
+    fine.fit(Q, fine.labels_from_checker(gt, Q))
+    path, data = _saved(fine, tmp_path)
+    meta = _meta(data)
+    meta["workspace"]["ball_spacing"] = 0.04            # what the loader rebuilds: a coarser cover
+    if fmt == 1:
+        del meta["format"], meta["balls"]
+    _rewrite(path, data, meta)
+    with pytest.raises(InputError, match="balls") as e:
+        load_model(path, robot)
+    msg = str(e.value)
+    assert ("another robot or ball_spacing" in msg if fmt == 1 else "ball cover of" in msg), msg
+    assert "train a model for this robot and scene" in msg and "permutation" not in msg
 
 
 @pytest.mark.parametrize("gamma,beta", [(1e30, 100.0), (30.0, 1e300)])
