@@ -176,6 +176,47 @@ def test_episode_animation_switches_paths_at_each_replan(planar2, tmp_path):
         Episode(times=times, q=q, obstacle_poses={"rectangle": poses["rectangle"][:3]}).check(robot)
 
 
+def _in_view(page: str, points: np.ndarray, aspect: float = 1000 / 700) -> np.ndarray:
+    """Where ``points`` (world) land in the written view: (N, 2) in units of the half-height of
+    meshcat's 75 deg view (|y| <= 1 is on screen; |x| <= aspect for a window that wide)."""
+    cmds = {c["path"]: c for c in commands(page) if c["type"] in ("set_transform", "set_property")
+            and c["path"] in ("/meshcat", "/Cameras/default/rotated/<object>")}
+    shift = np.asarray(cmds["/meshcat"]["matrix"], dtype=float).reshape(4, 4).T[:3, 3]
+    p = np.asarray(cmds["/Cameras/default/rotated/<object>"]["value"], dtype=float)
+    eye = np.array([p[0], -p[2], p[1]])               # meshcat's y-up camera frame back to z up
+    fwd = -eye / np.linalg.norm(eye)                  # the orbit controls look at the viewer's origin
+    right = np.cross(fwd, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, fwd)
+    v = points + shift - eye
+    depth = v @ fwd
+    assert np.all(depth > 0)
+    return np.stack([v @ right, v @ up], axis=1) / (depth[:, None] * np.tan(np.radians(37.5)))
+
+
+@pytest.mark.parametrize("name", ["planar_2dof", "planar_2dof_crossing"])
+def test_planar_view_frames_the_whole_path_and_the_legend_lists_the_obstacles_there_are(name, tmp_path):
+    """Written HTML, read back: every state of the path (the tool tip) and the arm's base lie inside
+    a 1000x700 view, shifted right (the legend sits at the top left); the legend names only the
+    kinds of obstacle the scene has (planar_2dof: static only; the crossing: moving only)."""
+    from fastron_ompl.scene import load_scene
+
+    scene = load_scene(scenes_dir() / f"{name}.yaml")
+    robot = scene.build_robot()
+    path = np.vstack([scene.start, 0.5 * (scene.start + scene.goal) + [0.6, -0.4], scene.goal])
+    ep = episode_from_path(scene, robot, path, None, p_max=0.05, title=name)
+    out = write_episode_html(ep, scene.obstacles, robot, tmp_path / "v.html")
+    page = out.read_text()
+    Qd, _ = densify(path)
+    xy = _in_view(page, np.vstack([tool_positions(robot, Qd), np.zeros((1, 3))]))
+    aspect = 1000 / 700
+    assert np.all(np.abs(xy[:, 1]) < 0.95) and np.all(np.abs(xy[:, 0]) < 0.95 * aspect), xy
+    assert np.median(xy[:, 0]) > 0                    # shifted right, away from the legend
+    legend = page[page.index('id="fastron-legend"'):]
+    static = any(not o.moving for o in scene.obstacles)
+    assert ("static obstacle" in legend) == static and ("moving obstacle" in legend) == (not static)
+
+
 def test_tracks_draw_observations_estimates_and_ellipsoids(tmp_path):
     from fastron_ompl.scene import load_scene
     from viz.viz_cli import scene_tracks
@@ -262,12 +303,13 @@ def test_cli_errors_name_the_problem(tmp_path, capsys):
 
 # ----------------------------------------------------------------------------- headless Chromium
 
-def violet_pixels(png: Path) -> int:
+def violet_pixels(png: Path) -> np.ndarray:
+    """Mask of the pixels in the robot's colour."""
     from PIL import Image
 
     hsv = np.asarray(Image.open(png).convert("RGB").convert("HSV"), dtype=float)
     hue = hsv[..., 0] * 360.0 / 255.0
-    return int(np.sum((np.abs(hue - colors.ROBOT_HUE) < 18) & (hsv[..., 1] > 90) & (hsv[..., 2] > 50)))
+    return (np.abs(hue - colors.ROBOT_HUE) < 18) & (hsv[..., 1] > 90) & (hsv[..., 2] > 50)
 
 
 @pytest.mark.slow
@@ -292,5 +334,8 @@ def test_browser_renders_panda_episode(panda, panda_html, tmp_path):
         vis["robot"].set_property("visible", False)
         write_html(vis, tmp_path / "no_robot.html")
     without = violet_pixels(screenshot(tmp_path / "no_robot.html", tmp_path / "no_robot.png", size=(1000, 700)))
-    assert with_robot > 3000, with_robot
-    assert without < 0.1 * with_robot, (with_robot, without)
+    # the robot's pixels appear only when it is drawn (a few translucent red ghosts over the blue
+    # background blend to violet in both: ~11 % of the robot's count at this framing)
+    only_robot = int(np.sum(with_robot & ~without))
+    assert only_robot > 3000, (only_robot, int(with_robot.sum()), int(without.sum()))
+    assert without.sum() < 0.2 * with_robot.sum(), (int(with_robot.sum()), int(without.sum()))

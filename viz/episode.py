@@ -159,14 +159,18 @@ def _active(starts, t) -> int:
     return max(k, 0)
 
 
-def episode_legend(ep: Episode, tracks: bool | None = None) -> str:
+def episode_legend(ep: Episode, tracks: bool | None = None, obstacles=None) -> str:
+    """The HTML legend; with ``obstacles`` (the scene's), only the kinds of obstacle present."""
     if tracks is None:
         tracks = any(rp.tracks for rp in ep.replans)
+    kinds = {} if obstacles is None else {"static": any(not o.moving for o in obstacles),
+                                          "moving": any(o.moving for o in obstacles)}
     lines = list(ep.lines)
     span = float(ep.times[-1] - ep.times[0])
     lines.append(f"{len(ep.replans)} plan(s), {span:.1f} s animated (meshcat: Open Controls > Animations)"
                  if len(ep.times) > 1 else "static view")
-    return legend_html(ep.p_max if ep.show_scale else None, ep.title, lines, default_items(tracks), ep.prob_label)
+    return legend_html(ep.p_max if ep.show_scale else None, ep.title, lines, default_items(tracks, **kinds),
+                       ep.prob_label)
 
 
 def write_episode_html(episode: Episode, obstacles, robot, out, open_live: bool = False, title: str | None = None,
@@ -185,7 +189,7 @@ def write_episode_html(episode: Episode, obstacles, robot, out, open_live: bool 
         view = MeshcatView(vis, robot, episode.p_max)
         draw_episode(view, episode, obstacles, n_ghosts=n_ghosts, camera_direction=camera_direction)
         if out is not None:
-            written = write_html(vis, out, episode_legend(episode), title or episode.title or "fastron-ompl")
+            written = write_html(vis, out, episode_legend(episode, obstacles=obstacles), title or episode.title or "fastron-ompl")
         if open_live:
             print(f"live meshcat viewer: {server.web_url}  (Enter to stop)", flush=True)
             try:

@@ -66,10 +66,14 @@ def legend_html(p_max: float | None, title: str = "", lines=(), items=(), prob_l
     return "".join(parts)
 
 
-def default_items(tracks: bool = False) -> list[tuple[str, str]]:
-    out = [(colors.to_css(colors.ROBOT_RGBA), "robot (collision geometry)"),
-           (colors.to_css(colors.OBSTACLE_RGBA), "static obstacle"),
-           (colors.to_css(colors.MOVING_RGBA), "moving obstacle")]
+def default_items(tracks: bool = False, static: bool = True, moving: bool = True) -> list[tuple[str, str]]:
+    """Legend swatches: the robot, the kinds of obstacle drawn (``static``, ``moving``) and, with
+    ``tracks``, the tracker's observations, estimates and predicted horizon."""
+    out = [(colors.to_css(colors.ROBOT_RGBA), "robot (collision geometry)")]
+    if static:
+        out.append((colors.to_css(colors.OBSTACLE_RGBA), "static obstacle"))
+    if moving:
+        out.append((colors.to_css(colors.MOVING_RGBA), "moving obstacle"))
     if tracks:
         out += [(colors.to_css(colors.OBSERVATION_RGB), "observations"),
                 (colors.to_css(colors.ESTIMATE_RGB), "filtered estimate"),

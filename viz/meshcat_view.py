@@ -322,16 +322,27 @@ class MeshcatView:
 
     # ---- camera and background
     def set_camera(self, target, eye) -> None:
-        """Look at ``target`` from ``eye`` (world coordinates, z up)."""
+        """Look at ``target`` from ``eye`` (world coordinates, z up).
+
+        meshcat's orbit controls always look at the viewer's origin (a translated camera node is
+        moved, not re-aimed), so the drawing -- with the grid and axes -- is shifted by ``-target``
+        and the camera placed at ``eye - target``."""
         target = np.asarray(target, dtype=float)
         rel = np.asarray(eye, dtype=float) - target
-        self.vis["/Cameras/default"].set_transform(mtf.translation_matrix(target))
+        shift = mtf.translation_matrix(-target)
+        for node in (self.vis, self.vis["/Grid"], self.vis["/Axes"]):
+            node.set_transform(shift)
+        self.vis["/Cameras/default"].set_transform(np.eye(4))
         # the camera object lives in meshcat's y-up 'rotated' frame: (x, y, z) -> (x, z, -y)
         self.vis["/Cameras/default/rotated/<object>"].set_property("position", [rel[0], rel[2], -rel[1]])
 
-    def frame_scene(self, points, direction=None, distance: float = 1.0) -> None:
+    def frame_scene(self, points, direction=None, distance: float = 0.9, legend_shift: float = 0.12) -> None:
         """Point the camera at the bounding box of ``points`` (N, 3); ``direction`` from the centre to
-        the eye (default: from above for flat scenes, else from the front-left, above)."""
+        the eye (default: from above for flat scenes, else from the front-left, above). The eye is
+        ``distance`` box diagonals away: at 0.9, meshcat's 75 deg vertical field of view shows 1.4
+        diagonals, so the box's bounding sphere fits with a 10 % margin. ``legend_shift`` (a fraction
+        of the view height) moves the box right on the screen, out from under the legend at the top
+        left."""
         P = np.asarray(points, dtype=float).reshape(-1, 3)
         lo, hi = P.min(axis=0), P.max(axis=0)
         c = 0.5 * (lo + hi)
@@ -340,4 +351,11 @@ class MeshcatView:
         if direction is None:
             direction = [0.1, -0.3, 1.0] if planar else [-1.0, -0.55, 0.75]
         direction = np.asarray(direction, dtype=float)
-        self.set_camera(c, c + distance * size * direction / np.linalg.norm(direction))
+        direction = direction / np.linalg.norm(direction)
+        right = np.cross(-direction, [0.0, 0.0, 1.0])     # the screen's right, in the world
+        if np.linalg.norm(right) < 1e-9:                  # looking straight down: the screen's right is +x
+            right = np.array([1.0, 0.0, 0.0])
+        right /= np.linalg.norm(right)
+        view_height = 2.0 * distance * size * np.tan(np.radians(75.0) / 2)
+        target = c - legend_shift * view_height * right
+        self.set_camera(target, target + distance * size * direction)
