@@ -47,8 +47,26 @@ def _band_text(values: list, dim: int) -> str:
         return "n/a"
     lo, hi = chi2_band(dim, len(values))
     avg = float(np.mean(values))
-    ok = "in" if lo <= avg <= hi else "OUT"
+    # below the band: the filter's covariance is larger than its errors (cautious); above: smaller
+    # (over-confident, the dangerous side for collision probabilities)
+    ok = "in" if lo <= avg <= hi else "OUT low" if avg < lo else "OUT high"
     return f"{avg:.2f} [{lo:.2f}, {hi:.2f}] {ok}"
+
+
+LEGEND = """\
+RMSE@f_P  error (m, 3-D position) of the estimate at every prediction tick (rate f_P)
+h=Ns      error (m) of the prediction N seconds ahead, against where the obstacle really was
+NIS       normalised innovation squared: each observation's surprise under the filter's predicted
+          observation covariance; a consistent filter averages the observation's dimension (3, or
+          4 with a heading: the band sits around it)
+NEES      normalised estimation error squared: the true error under the filter's state covariance;
+          a consistent filter averages the state's dimension (needs the true state)
+[band]    95 % chi-square band of the average of that many independent values (the values are
+          time-correlated here, so the band is indicative); "in": consistent, "OUT low": the
+          covariance is larger than the errors (cautious), "OUT high": smaller (over-confident)
+outliers  rejected/injected: of the outliers the simulated sensor injected (sensor.outlier), how
+          many the NIS gate rejected; all rejected: every observation the gate rejected, outliers
+          and genuine ones (the difference: genuine observations gated, e.g. in a sharp turn)"""
 
 
 def run(args) -> int:
@@ -87,8 +105,7 @@ def run(args) -> int:
         tr = scores["ukf"][name].track
         if tr.restarts:
             print(f"  {name}: UKF track restarted at t = {', '.join(f'{t:.2f}' for t in tr.restarts)}")
-    print("\nRMSE in m (3-D position). Bands: 95 % chi-square band of the average of that many "
-          "independent values (time-correlated here, so indicative).")
+    print("\n" + LEGEND)
     if args.png:
         plot_tracks(scene, frames, scores, args.png, horizon=max(horizons))
         print(f"wrote {args.png}")

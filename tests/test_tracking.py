@@ -1,6 +1,7 @@
 """Obstacle motion (setpoint, waypoints), simulated sensor, UKF / CV-KF trackers, ``track`` CLI."""
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -285,6 +286,11 @@ def test_track_cli_runs_on_a_shipped_scene(tmp_path, capsys):
     assert png.is_file() and png.stat().st_size > 10_000
     for word in ("manoeuvring", "patrol", "ukf", "cv", "NIS", "NEES"):
         assert word in out
+    # every consistency flag printed is one the legend below the table explains
+    table, legend = out.split("RMSE@f_P  error")
+    flags = set(re.findall(r"\] (in|OUT low|OUT high)", table))
+    assert flags and all(f'"{f}"' in legend for f in flags), (flags, legend)
+    assert "rejected/injected" in legend and "all rejected" in legend
     assert main(["track", str(SCENES / "planar_2dof.yaml"), "--seconds", "1"]) == 2   # nothing moves
     assert "no moving obstacle" in capsys.readouterr().err
 
