@@ -1,4 +1,8 @@
-"""``fastron-ompl train SCENE``: active-learning training with a progress bar, held-out accuracy."""
+"""``fastron-ompl train SCENE``: active-learning training with a progress bar, held-out accuracy.
+
+Trained as ``fastron-ompl plan`` trains a model it is not given (the scene's start and goal as focus),
+so ``plan SCENE --model-file`` with the written file plans the scene's problem.
+"""
 from __future__ import annotations
 
 import time
@@ -47,9 +51,12 @@ def run(args) -> int:
     checker = GroundTruthChecker.from_scene(scene, robot)
     rng = np.random.default_rng(args.seed)
     ms = scene.model
-    cb, bar = progress_bar(ms.n_initial + ms.rounds * ms.allowance)
+    # the scene's start and goal are queried for sure (as `plan` trains it): label them and their
+    # neighbourhoods, so a model from here plans that problem (`plan --model-file`)
+    focus = np.vstack([scene.start, scene.goal])
+    cb, bar = progress_bar(ms.n_initial + len(focus) * 101 + ms.rounds * ms.allowance)
     t0 = time.perf_counter()
-    model = train_model(ms, robot, checker, rng, progress=cb)
+    model = train_model(ms, robot, checker, rng, progress=cb, focus=focus, n_focus=100)
     bar.close()
     dt = time.perf_counter() - t0
     ev = evaluate(model, checker, robot, args.test, np.random.default_rng(args.seed + 1))

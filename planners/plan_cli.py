@@ -99,6 +99,27 @@ def model_size(model) -> int:
     return int(len(getattr(model, "alpha_", [])))
 
 
+def _blocked_ends(model, gt, scene, p_max: float) -> str:
+    """Why a start or goal is invalid, when the model (not the ground truth) says so: a
+    conservative model (a ball cover wider than the arm) can refuse a state the ground truth has
+    clear by millimetres."""
+    Q = np.vstack([scene.start, scene.goal])
+    p = np.asarray(model.collision_probability(Q), dtype=float)
+    gt.set_poses(scene.obstacle_poses(0.0))
+    d = gt.distances(Q).distance
+    out = []
+    for k, name in enumerate(("start", "goal")):
+        if p[k] > p_max:
+            out.append(f"the model gives the {name} P(collision) {p[k]:.2f} > p_max {p_max:g}; the ground truth has it "
+                       + (f"{d[k] * 1e3:.1f} mm clear" if d[k] > 0 else "in collision"))
+    if out and all(v > 0 for v in d):
+        tol = getattr(model, "cover_tolerance_", None)
+        out.append("a conservative model refuses states this close to an obstacle" +
+                   (f" (its ball cover reaches {tol * 1e3:.0f} mm beyond the arm)" if tol else "") +
+                   ": pick a start and goal further from the obstacles")
+    return "; ".join(out)
+
+
 def run(args) -> int:
     from ompl import util as ou
 
@@ -133,6 +154,7 @@ def run(args) -> int:
                repair=not args.no_repair, path_risk=getattr(args, "path_risk", None),
                risk_weight=getattr(args, "risk_weight", None))
     first = res.first_verification
+    blocked = _blocked_ends(model, gt, scene, args.p_max) if not res.solved else ""
     if not res.solved:
         verdict = "not verified (no exact solution)"
     elif res.verified and not res.repaired:
@@ -145,6 +167,8 @@ def run(args) -> int:
     print(f"model      {type(model).__name__}, {model_size(model)} support points, {source} in {t_model:.2f} s")
     print(f"planner    {res.planner}, p_max {args.p_max:g}, seed {args.seed}")
     print(f"solved     {res.solved} ({res.status})")
+    if blocked:
+        print(f"           {blocked}")
     print(f"time       solve {res.solve_time * 1e3:.1f} ms, simplify {res.simplify_time * 1e3:.1f} ms, "
           f"repair {res.repair_time * 1e3:.1f} ms")
     if res.solved:
