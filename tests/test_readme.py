@@ -27,7 +27,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from fastron_ompl.cli import main
+from fastron_ompl.cli.main import main
 
 ROOT = Path(__file__).resolve().parent.parent
 README = ROOT / "README.md"
