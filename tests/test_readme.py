@@ -106,7 +106,8 @@ def _run(command: str, tmp: Path, capsys) -> None:
     argv = fast_variant(command, tmp)
     rc = main(argv)
     cap = capsys.readouterr()
-    assert rc == 0, f"{command}\n  ran as: fastron-ompl {shlex.join(argv)}\n  exit {rc}\n{cap.out[-2000:]}\n{cap.err[-2000:]}"
+    assert rc == 0, (f"{command}\n  ran as: fastron-ompl {shlex.join(argv)}\n  exit {rc}\n"
+                     f"{cap.out[-2000:]}\n{cap.err[-2000:]}")
 
 
 def _commands():

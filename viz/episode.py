@@ -189,7 +189,8 @@ def write_episode_html(episode: Episode, obstacles, robot, out, open_live: bool 
         view = MeshcatView(vis, robot, episode.p_max)
         draw_episode(view, episode, obstacles, n_ghosts=n_ghosts, camera_direction=camera_direction)
         if out is not None:
-            written = write_html(vis, out, episode_legend(episode, obstacles=obstacles), title or episode.title or "fastron-ompl")
+            written = write_html(vis, out, episode_legend(episode, obstacles=obstacles),
+                                 title or episode.title or "fastron-ompl")
         if open_live:
             print(f"live meshcat viewer: {server.web_url}  (Enter to stop)", flush=True)
             try:
