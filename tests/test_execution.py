@@ -62,9 +62,9 @@ def test_episode_judged_by_the_ground_truth(crossing):
     assert sa.collision == any(hit)
     assert np.isclose(sa.min_clearance, min(clear))
     assert sa.success == (sa.reached_goal and not sa.collision)
-    if sa.reached_goal:
-        assert np.allclose(a.q[-1], scene.goal)
-        assert np.isclose(sa.time_to_goal, a.times[-1] - a.times[0])
+    assert sa.reached_goal            # seed 1 arrives at ~3 s of the 4: the goal checks below always run
+    assert np.allclose(a.q[-1], scene.goal)
+    assert np.isclose(sa.time_to_goal, a.times[-1] - a.times[0])
     assert sa.n_cycles >= 1 and sa.path_length > 0
     vmax = robot.velocity_limit
     assert np.all(np.abs(np.diff(a.q, axis=0)) <= vmax * np.diff(a.times)[:, None] + 1e-9)
@@ -149,8 +149,15 @@ def test_run_cli_html_and_json(tmp_path, capsys):
     out, js = tmp_path / "ep.html", tmp_path / "ep.json"
     rc = main(["run", str(SCENE), "--seconds", "3", "--seed", "2", "--html", str(out), "--json", str(js)])
     assert rc == 0
-    text = capsys.readouterr().out
+    cap = capsys.readouterr()
+    text = cap.out
     assert "goal reached" in text and "min clearance" in text and "replans" in text
+    assert "simulated seconds" in text                           # the summary says which clock it reports
+    assert out.resolve().as_uri() in text and "open it in a browser" in text
+    # progress on stderr (not a terminal here: a line per simulated second, each with the replans so far)
+    lines = [ln for ln in cap.err.splitlines() if ln.startswith("run: simulated")]
+    assert 2 <= len(lines) <= 4 and all("replans" in ln for ln in lines), cap.err
+    assert "writing" in cap.err and str(out) in cap.err
     assert out.stat().st_size > 10_000 and "<html" in out.read_text()[:2000].lower()
     data = json.loads(js.read_text())
     assert data["summary"]["model"] == "field" and len(data["cycles"]) == data["summary"]["n_cycles"]

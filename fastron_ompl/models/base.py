@@ -140,6 +140,10 @@ class LearnedModel:
             mine[k].set_support(Q, alpha, labels, X)
 
 
+# the end of every "trained for something else" error: what to do about it
+RETRAIN = "train a model for this robot and scene (`fastron-ompl train SCENE --out MODEL.npz`) or load this one " \
+          "with the scene it was trained for"
+
 def check_params(params, where: str) -> dict:
     """Hyperparameters from a file: a mapping of finite numbers within the scene loader's bounds."""
     if not isinstance(params, dict):

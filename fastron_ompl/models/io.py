@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from fastron_ompl.errors import InputError
-from fastron_ompl.models.base import MODEL_TYPES, LearnedModel, digest, robot_fingerprint
+from fastron_ompl.models.base import MODEL_TYPES, RETRAIN, LearnedModel, digest, robot_fingerprint
 # the model classes register their file type on import
 from fastron_ompl.models import fastron, per_link, workspace  # noqa: F401
 
@@ -123,13 +123,15 @@ def _check_fingerprint(meta, robot, scene, where):
     if not isinstance(fp, dict):
         raise InputError(f"{where}: robot: missing fingerprint of the robot the model was trained for")
     if fp.get("joint_names") != mine["joint_names"]:
-        raise InputError(f"{where}: model trained for robot {fp.get('name')!r} with joints {fp.get('joint_names')}, "
-                         f"this robot {mine['name']!r} has joints {mine['joint_names']}")
+        raise InputError(f"{where}: model trained for another robot: {fp.get('name')!r} with joints "
+                         f"{fp.get('joint_names')}, this robot {mine['name']!r} has joints {mine['joint_names']}; "
+                         f"{RETRAIN}")
     for key in ("lower", "upper"):
         theirs = fp.get(key)
         if not isinstance(theirs, list) or len(theirs) != len(mine[key]) or \
                 not np.allclose(np.asarray(theirs, dtype=float), mine[key], rtol=0, atol=1e-9):
-            raise InputError(f"{where}: model trained for joint limits {key} {theirs}, this robot's are {mine[key]}")
+            raise InputError(f"{where}: model trained for joint limits {key} {theirs}, this robot's are {mine[key]}; "
+                             f"{RETRAIN}")
     if scene is None:
         return
     sfp = meta.get("scene")
@@ -139,8 +141,21 @@ def _check_fingerprint(meta, robot, scene, where):
     if not isinstance(sfp, dict):
         raise InputError(f"{where}: scene: malformed fingerprint {sfp!r}")
     if sfp.get("obstacle_digest") != now["obstacle_digest"]:
-        what = "the same obstacle names, other shapes, sizes, poses or motions" \
-            if sfp.get("obstacles") == now["obstacles"] else f"obstacles {sfp.get('obstacles')} vs {now['obstacles']}"
-        raise InputError(f"{where}: model trained for {sfp.get('name')} ({what}), scene is {now['name']}")
+        theirs = sfp.get("obstacles") if isinstance(sfp.get("obstacles"), list) else []
+        if theirs == now["obstacles"]:
+            what = "the same obstacle names, other shapes, sizes, poses or motions"
+        else:
+            extra = [n for n in now["obstacles"] if n not in theirs]
+            missing = [n for n in theirs if n not in now["obstacles"]]
+            what = f"{len(theirs)} obstacles against this scene's {len(now['obstacles'])}" + \
+                (f"; not in the model's scene: {_names(extra)}" if extra else "") + \
+                (f"; missing here: {_names(missing)}" if missing else "")
+        raise InputError(f"{where}: model trained for another scene: {sfp.get('name')} (scene fingerprint "
+                         f"{sfp.get('obstacle_digest')}), this scene is {now['name']} (fingerprint "
+                         f"{now['obstacle_digest']}): {what}; {RETRAIN}")
+
+
+def _names(names, most=5) -> str:
+    return ", ".join(names[:most]) + (f" and {len(names) - most} more" if len(names) > most else "")
 
 

@@ -25,7 +25,7 @@ from fastron_ompl.errors import InputError
 from fastron_ompl.geometry import kinematics
 from fastron_ompl.geometry.balls import _robot_cover, ball_chain, reach_box
 from fastron_ompl.models import kernels
-from fastron_ompl.models.base import LearnedModel, check_params, digest, restore_flag
+from fastron_ompl.models.base import RETRAIN, LearnedModel, check_params, digest, restore_flag
 from fastron_ompl.models.fastron import Fastron
 
 _EPS = 1e-3          # the margin's eps (as in Fastron.margin)
@@ -228,9 +228,14 @@ class WorkspaceFastron(LearnedModel):
             theirs = balls if isinstance(balls, dict) else {}
             raise InputError(f"{where}: balls: the model was trained for another robot or ball cover "
                              f"({theirs.get('n_balls', balls)!r} balls, digest {theirs.get('digest', '?')}); this robot "
-                             f"and ball_spacing give {mine['n_balls']} balls (digest {mine['digest']})")
+                             f"and ball_spacing give {mine['n_balls']} balls (digest {mine['digest']}); {RETRAIN}")
         if "ball_order" in data:            # files written before the order existed keep the default
             order = data["ball_order"]
+            if order.ndim == 1 and order.size != model.n_balls:
+                # format 1 has no ball fingerprint: a cover of another size is the first sign
+                raise InputError(f"{where}: ball_order: the model's ball cover ({order.size} balls) is not this "
+                                 f"robot's ({model.n_balls} balls): trained for another robot or ball_spacing; "
+                                 f"{RETRAIN}")
             if order.shape != (model.n_balls,) or order.dtype.kind not in "iu":
                 raise InputError(f"{where}: ball_order: expected {model.n_balls} ball indices, got {order.shape} {order.dtype}")
             try:
