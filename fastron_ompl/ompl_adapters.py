@@ -123,7 +123,7 @@ def state_to_array(state, nq: int) -> np.ndarray:
     return np.array([state[i] for i in range(nq)], dtype=float)
 
 
-def array_to_state(space, q) -> "ob.State":
+def array_to_state(space, q) -> ob.State:
     """A freshly allocated OMPL state holding ``q``."""
     s = space.allocState()
     for i, v in enumerate(np.asarray(q, dtype=float).reshape(-1)):

@@ -26,9 +26,19 @@ from ompl import tools as ot
 from ompl import util as ou
 
 from fastron_ompl.errors import InputError
-
-from fastron_ompl.planners.setup import (DEFAULT_RESOLUTION, DEFAULT_VERIFY_FACTOR, make_planner, make_setup, max_extent, path_length,
-                    path_to_array, planner_name, repair_path, seed_ompl, verify_path)
+from fastron_ompl.planners.setup import (
+    DEFAULT_RESOLUTION,
+    DEFAULT_VERIFY_FACTOR,
+    make_planner,
+    make_setup,
+    max_extent,
+    path_length,
+    path_to_array,
+    planner_name,
+    repair_path,
+    seed_ompl,
+    verify_path,
+)
 
 CSV_FIELDS = ["experiment", "scene", "planner", "run", "solved", "exact", "time", "status", "length",
               "simplified_length", "waypoints", "model_checks", "model_calls", "motions", "invalid_motions",
@@ -187,9 +197,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args) -> int:
     from fastron_ompl.geometry.collision import GroundTruthChecker
-    from fastron_ompl.world.scene import load_scene
-
     from fastron_ompl.models.training import get_model
+    from fastron_ompl.world.scene import load_scene
 
 
     ou.setLogLevel(ou.LOG_WARN)

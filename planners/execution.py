@@ -31,14 +31,13 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from fastron_ompl.errors import InputError
-
 from fastron_ompl.planners.replanning import LoopSettings, ReplanningLoop, RobotState
 
 SUMMARY_FIELDS = ("scene", "seed", "p_max", "variant", "model", "mode", "reached_goal", "collision", "success",
                   "time_to_goal", "path_length", "n_replans", "n_cycles", "failed_cycles", "stale_cycles",
                   "plan_ms_mean", "plan_ms_max", "update_ms_mean", "cycle_ms_mean", "cycle_ms_p95", "cycle_ms_max",
-                  "deadline_misses", "realtime_factor", "charge", "cycle_wall_ms_mean", "min_clearance", "hold_seconds", "train_seconds",
-                  "wall_seconds")
+                  "deadline_misses", "realtime_factor", "charge", "cycle_wall_ms_mean", "min_clearance", "hold_seconds",
+                  "train_seconds", "wall_seconds")
 
 
 @dataclass
@@ -102,7 +101,7 @@ class EpisodeResult:
         replans = [Replan(t=t, path=P, probabilities=p, label=reason) for t, P, p, reason in self.plans if len(P) >= 1]
         s = self.summary
         lines = [f"p_max {p_max}, {s.variant}, {s.model}: "
-                 f"{'goal reached in %.2f s' % s.time_to_goal if s.reached_goal else 'goal not reached'}"
+                 f"{f'goal reached in {s.time_to_goal:.2f} s' if s.reached_goal else 'goal not reached'}"
                  f"{', COLLISION' if s.collision else ''}; {s.n_replans} replans; min clearance {s.min_clearance:.3f} m"]
         return Episode(times=self.times, q=self.q, obstacle_poses=self.obstacle_poses, replans=replans, p_max=p_max,
                        title=title or s.scene, lines=lines)

@@ -13,11 +13,9 @@ object), so a script exits without nanobind leak warnings. Results are plain num
 from __future__ import annotations
 
 import contextlib
-
 import math
 import time
 from dataclasses import dataclass, field
-
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -27,8 +25,14 @@ from ompl import geometric as og
 from ompl import util as ou
 
 from fastron_ompl.errors import InputError
-from fastron_ompl.ompl_adapters import (BatchedMotionValidator, GroundTruthModel, ProbabilisticValidityChecker,
-                                        array_to_state, check_p_max, dense_path, segment_states)
+from fastron_ompl.ompl_adapters import (
+    BatchedMotionValidator,
+    GroundTruthModel,
+    ProbabilisticValidityChecker,
+    array_to_state,
+    check_p_max,
+    segment_states,
+)
 
 if TYPE_CHECKING:                    # path_risk is imported where it is used
     from fastron_ompl.path_risk import PathRisk

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from fastron_ompl.geometry.collision import GroundTruthChecker
 from fastron_ompl.errors import InputError
+from fastron_ompl.geometry.collision import GroundTruthChecker
 from fastron_ompl.world.scene import load_scene, scenes_dir
 
 

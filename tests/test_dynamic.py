@@ -3,12 +3,12 @@ import numpy as np
 import pytest
 
 from fastron_ompl.cli import main as cli
-from fastron_ompl.geometry.collision import GroundTruthChecker
 from fastron_ompl.dynamic.updater import CycleSettings, DynamicUpdater, initial_model, make_world, score, support_set
 from fastron_ompl.errors import InputError
-from fastron_ompl.world.scene import load_scene, scenes_dir
+from fastron_ompl.geometry.collision import GroundTruthChecker
 from fastron_ompl.geometry.transforms import inverse
 from fastron_ompl.tracking.worlds import CrossingMotion, TrackedWorld, TruthWorld
+from fastron_ompl.world.scene import load_scene, scenes_dir
 
 SCENE2 = scenes_dir() / "planar_2dof_moving.yaml"
 
@@ -165,8 +165,8 @@ def test_cli_dynamic(capsys):
 
 
 def test_orbit_motion_keeps_radius_and_speed():
-    from fastron_ompl.tracking.worlds import OrbitMotion
     from fastron_ompl.geometry.transforms import make_pose
+    from fastron_ompl.tracking.worlds import OrbitMotion
 
     m = OrbitMotion(make_pose((0.6, 0.0, 0.2)), (0.0, 0.0, 0.0), speed=0.3, spin=0.0)
     P = np.array([m.pose(t)[:3, 3] for t in np.linspace(0, 2, 21)])

@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from fastron_ompl.geometry.collision import GroundTruthChecker
 from fastron_ompl.errors import InputError
+from fastron_ompl.geometry.balls import ball_chain
+from fastron_ompl.geometry.collision import GroundTruthChecker
 from fastron_ompl.geometry.exact_balls import ExactBallChecker
+from fastron_ompl.models.workspace import WorkspaceFastron
 from fastron_ompl.world.motion import parse_motion
 from fastron_ompl.world.scene import Obstacle, scenes_dir
-from fastron_ompl.models.workspace import WorkspaceFastron
-from fastron_ompl.geometry.balls import ball_chain
 
 SHAPES = ("box", "sphere", "cylinder", "capsule")
 

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 
 from fastron_ompl.cli.main import main
-from fastron_ompl.geometry.collision import GroundTruthChecker
 from fastron_ompl.errors import InputError
-from fastron_ompl.world.scene import load_scene, scenes_dir
+from fastron_ompl.geometry.collision import GroundTruthChecker
 from fastron_ompl.planners.execution import PathFollower, simulate_episode
 from fastron_ompl.planners.replanning import LoopSettings
+from fastron_ompl.world.scene import load_scene, scenes_dir
 
 SCENE = scenes_dir() / "planar_2dof_crossing.yaml"
 

@@ -3,13 +3,12 @@ import dataclasses
 import numpy as np
 import pytest
 
-from fastron_ompl.models.io import load_model, save_model
-
-from fastron_ompl.models.training import train_model
 from fastron_ompl.errors import InputError
 from fastron_ompl.models.fastron import Fastron, kernel_matrix
 from fastron_ompl.models.features import FKFeatures, JointFeatures
+from fastron_ompl.models.io import load_model, save_model
 from fastron_ompl.models.per_link import PerLinkFastron
+from fastron_ompl.models.training import train_model
 
 
 def _accuracy(model, checker, robot, n=4000, seed=99):

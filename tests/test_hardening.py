@@ -11,15 +11,14 @@ import pytest
 from ompl import base as ob
 from ompl import util as ou
 
-from fastron_ompl.models.training import train_model
 from fastron_ompl.errors import InputError
 from fastron_ompl.models.fastron import Fastron
 from fastron_ompl.models.features import FKFeatures
-from fastron_ompl.ompl_adapters import (BatchedMotionValidator, GroundTruthModel, ProbabilisticValidityChecker,
-                                        array_to_state)
 from fastron_ompl.models.per_link import PerLinkFastron
-from fastron_ompl.probabilistic.laplace import ProbabilisticFastron
+from fastron_ompl.models.training import train_model
+from fastron_ompl.ompl_adapters import BatchedMotionValidator, GroundTruthModel, ProbabilisticValidityChecker, array_to_state
 from fastron_ompl.planners.setup import make_space
+from fastron_ompl.probabilistic.laplace import ProbabilisticFastron
 
 ou.setLogLevel(ou.LOG_WARN)
 
@@ -395,9 +394,9 @@ MANOEUVRE = {"type": "setpoint", "speed": 0.4, "heading": 0.3, "time_constant": 
 
 
 def _tracker(method="ukf", heading=False, seconds=2.0):
+    from fastron_ompl.tracking.ukf import SceneTracker
     from fastron_ompl.world.scene import scene_from_dict, scenes_dir
     from fastron_ompl.world.sensor import SimulatedSensor, sensor_rng
-    from fastron_ompl.tracking.ukf import SceneTracker
 
     sensor = {"rate": 10, "position_noise": 0.02}
     if heading:
@@ -492,7 +491,6 @@ def test_huge_or_nan_nis_observation_is_not_fused(heading):
 
 def test_nan_nis_is_a_rejection(monkeypatch):
     scene, tr = _tracker()
-    x = tr.x.copy()
     monkeypatch.setattr(tr, "_update", lambda z: float("nan"))
     assert tr.step(tr.t + 0.1, _truth(scene, tr.t + 0.1)) is False
     assert tr.rejected and np.isnan(tr.rejected[-1].nis)

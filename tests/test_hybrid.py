@@ -1,11 +1,10 @@
 import numpy as np
-
-from fastron_ompl.geometry.collision import GroundTruthChecker
-from fastron_ompl.models.fastron import Fastron
-from fastron_ompl.models.features import FKFeatures
 import pytest
 
 from fastron_ompl.errors import InputError
+from fastron_ompl.geometry.collision import GroundTruthChecker
+from fastron_ompl.models.fastron import Fastron
+from fastron_ompl.models.features import FKFeatures
 from fastron_ompl.models.hybrid import HybridChecker, band_checker
 
 

@@ -9,10 +9,17 @@ from ompl import base as ob
 from ompl import geometric as og
 from ompl import util as ou
 
-from fastron_ompl.geometry.collision import GroundTruthChecker
 from fastron_ompl.errors import InputError
-from fastron_ompl.ompl_adapters import (BatchedMotionValidator, GroundTruthModel, ProbabilisticValidityChecker,
-                                        array_to_state, dense_path, path_risk, segment_states, state_to_array)
+from fastron_ompl.ompl_adapters import (
+    BatchedMotionValidator,
+    GroundTruthModel,
+    ProbabilisticValidityChecker,
+    array_to_state,
+    dense_path,
+    path_risk,
+    segment_states,
+    state_to_array,
+)
 from fastron_ompl.planners.setup import make_space, seed_ompl
 
 ou.setLogLevel(ou.LOG_WARN)
@@ -46,6 +53,7 @@ class CountingModel:
 @pytest.fixture(scope="module")
 def planar4_fastron(planar4):
     import dataclasses
+
     from fastron_ompl.models.training import train_model
     scene, robot, gt = planar4
     settings = dataclasses.replace(scene.model, n_initial=2000, rounds=2)

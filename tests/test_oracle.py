@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 from scipy.stats import ncx2, norm
 
-from fastron_ompl.probabilistic.calibration import brier, ece, reliability
 from fastron_ompl.errors import InputError
 from fastron_ompl.geometry.exact_balls import ExactBallChecker
-from fastron_ompl.world.motion import parse_motion
+from fastron_ompl.probabilistic.calibration import brier, ece, reliability
 from fastron_ompl.probabilistic.oracle import MonteCarloOracle
+from fastron_ompl.world.motion import parse_motion
 from fastron_ompl.world.scene import Obstacle
 
 BALL = ([2], [[0.0, 0.0, 0.0]], [0.05])    # one ball on the planar arm's elbow (joint 2 origin)

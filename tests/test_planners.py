@@ -9,14 +9,12 @@ import numpy as np
 import pytest
 from ompl import util as ou
 
-from fastron_ompl.models.io import save_model
-
-from fastron_ompl.models.training import train_model
-from fastron_ompl.geometry.collision import GroundTruthChecker
 from fastron_ompl.errors import InputError
+from fastron_ompl.geometry.collision import GroundTruthChecker
+from fastron_ompl.models.io import save_model
+from fastron_ompl.models.training import train_model
 from fastron_ompl.ompl_adapters import GroundTruthModel
-from fastron_ompl.planners.setup import (Verification, available_planners, max_extent, plan, planner_name, repair_path,
-                            verify_path)
+from fastron_ompl.planners.setup import available_planners, max_extent, plan, planner_name, repair_path, verify_path
 
 ou.setLogLevel(ou.LOG_WARN)
 
@@ -267,8 +265,8 @@ def test_plan_cli_uses_cached_model_file(tmp_path, capsys, planar4, fastron4):
 # ---------------------------------------------------------------------- benchmark
 
 def test_benchmark_writes_ompl_log_csv_and_database(tmp_path, planar4, fastron4):
-    from fastron_ompl.planners.benchmark import CSV_FIELDS, run_benchmark, summarize
     from fastron_ompl.models.training import model_size
+    from fastron_ompl.planners.benchmark import CSV_FIELDS, run_benchmark, summarize
 
     scene, robot, gt = planar4
     log, csvp, db = tmp_path / "b.log", tmp_path / "b.csv", tmp_path / "b.db"

@@ -6,12 +6,22 @@ from ompl import base as ob
 from fastron_ompl.errors import InputError
 from fastron_ompl.models.fastron import Fastron, kernel_matrix
 from fastron_ompl.models.features import FKFeatures, JointFeatures
-from fastron_ompl.probabilistic.mc_labels import (PoseDistribution, collision_frequencies, majority_labels,
-                                    sample_support_points, support_point_frequencies)
 from fastron_ompl.ompl_adapters import ProbabilisticValidityChecker, array_to_state
-from fastron_ompl.probabilistic.laplace import (ProbabilisticFastron, expected_rbf_kernel, feature_gaussians,
-                                        predictive_probability, unscented_kernel_moments)
 from fastron_ompl.planners.setup import make_space
+from fastron_ompl.probabilistic.laplace import (
+    ProbabilisticFastron,
+    expected_rbf_kernel,
+    feature_gaussians,
+    predictive_probability,
+    unscented_kernel_moments,
+)
+from fastron_ompl.probabilistic.mc_labels import (
+    PoseDistribution,
+    collision_frequencies,
+    majority_labels,
+    sample_support_points,
+    support_point_frequencies,
+)
 
 
 @pytest.fixture(scope="module")
@@ -295,8 +305,8 @@ def test_ompl_checker_thresholds_probability(separable):
 
 
 def test_make_probability_model_kinds(planar2):
-    from fastron_ompl.probabilistic.gp import SignedDistanceGP
     from fastron_ompl.models.per_link import PerLinkFastron
+    from fastron_ompl.probabilistic.gp import SignedDistanceGP
     from fastron_ompl.probabilistic.laplace import make_probability_model
     scene, robot, gt = planar2
     rng = np.random.default_rng(9)

@@ -8,9 +8,14 @@ import pytest
 
 from fastron_ompl.errors import InputError
 from fastron_ompl.models.fastron import Fastron
-from fastron_ompl.probabilistic.laplace import (ExpectedRBF, ProbabilisticFastron, expected_rbf_kernel,
-                                        feature_gaussian_factors, feature_gaussians)
 from fastron_ompl.planners.spacetime import HorizonModel
+from fastron_ompl.probabilistic.laplace import (
+    ExpectedRBF,
+    ProbabilisticFastron,
+    expected_rbf_kernel,
+    feature_gaussian_factors,
+    feature_gaussians,
+)
 
 
 @pytest.fixture(scope="module")

@@ -6,16 +6,26 @@ import time
 import numpy as np
 import pytest
 
-from fastron_ompl.geometry.collision import GroundTruthChecker
 from fastron_ompl.errors import InputError
+from fastron_ompl.geometry.collision import GroundTruthChecker
 from fastron_ompl.models.fastron import Fastron
 from fastron_ompl.models.features import JointFeatures
 from fastron_ompl.ompl_adapters import GroundTruthModel
-from fastron_ompl.world.scene import load_scene, scenes_dir
-from fastron_ompl.tracking.worlds import TruthWorld
-from fastron_ompl.planners.replanning import (STAGES, AllUnsafe, LoopSettings, ModelHandle, Outcome, Replan, ReplanningLoop,
-                                             RobotState, Trigger, freeze)
+from fastron_ompl.planners.replanning import (
+    STAGES,
+    AllUnsafe,
+    LoopSettings,
+    ModelHandle,
+    Outcome,
+    Replan,
+    ReplanningLoop,
+    RobotState,
+    Trigger,
+    freeze,
+)
 from fastron_ompl.planners.spacetime import HorizonModel, path_times
+from fastron_ompl.tracking.worlds import TruthWorld
+from fastron_ompl.world.scene import load_scene, scenes_dir
 
 
 @pytest.fixture(scope="module")
@@ -149,7 +159,7 @@ def test_bounded_queue_and_clean_start_stop(crossing):
     with pytest.raises(InputError, match="already started"):
         loop.start().start()
     try:
-        for k in range(100):
+        for _ in range(100):
             loop.submit(RobotState(1.0, scene.start, scene.start[None, :]))
         assert loop.n_dropped >= 96 - 4                       # bounded: the oldest states were dropped
         for k in range(1, 6):                                 # advance the clock: one cycle per period

@@ -111,8 +111,8 @@ def test_model_labels_setting_is_read_and_used_by_train_model(tmp_path, base):
     exact ball checker's labels spend no check of the given checker)."""
     import dataclasses
 
-    from fastron_ompl.models.training import train_model
     from fastron_ompl.geometry.collision import GroundTruthChecker
+    from fastron_ompl.models.training import train_model
 
     assert load_scene(_write(tmp_path, base)).model.labels == "auto"
     base["model"]["labels"] = "octree"

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import yaml
 
-from fastron_ompl.geometry.collision import GroundTruthChecker
 from fastron_ompl.errors import SceneError
+from fastron_ompl.geometry.collision import GroundTruthChecker
 from fastron_ompl.ompl_adapters import dense_path
 from fastron_ompl.world.scene import load_scene, scenes_dir
 
@@ -297,8 +297,8 @@ def test_cloud_ball_labels_and_margin(small_cloud, panda_robot):
 
 
 def test_other_consumers_refuse_a_cloud_clearly():
-    from fastron_ompl.geometry.collision import coal_shape
     from fastron_ompl.errors import InputError
+    from fastron_ompl.geometry.collision import coal_shape
 
     with pytest.raises(InputError, match="point cloud"):
         coal_shape("points", {"points": np.zeros((1, 3)), "radius": 0.01})

@@ -8,11 +8,18 @@ import numpy as np
 import pytest
 
 from fastron_ompl.errors import InputError, SceneError
+from fastron_ompl.tracking.ukf import (
+    ConstantVelocityKF,
+    ObstacleUKF,
+    SceneTracker,
+    TrackConfig,
+    chi2_band,
+    score_run,
+    track_config,
+)
 from fastron_ompl.world.motion import wrap_angle
 from fastron_ompl.world.scene import load_scene, scene_from_dict
 from fastron_ompl.world.sensor import SimulatedSensor, sensor_rng
-from fastron_ompl.tracking.ukf import (ConstantVelocityKF, ObstacleUKF, SceneTracker, TrackConfig, chi2_band,
-                                   score_run, track_config)
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENES = ROOT / "scenes"

@@ -20,13 +20,13 @@ import umsgpack
 
 from fastron_ompl.cli.main import main as cli_main
 from fastron_ompl.errors import InputError
-from fastron_ompl.world.scene import scenes_dir
 from fastron_ompl.viz import colors
 from fastron_ompl.viz.browser import find_chromium, screenshot
 from fastron_ompl.viz.episode import Episode, Replan, draw_episode, episode_from_path, write_episode_html
 from fastron_ompl.viz.html import external_references, write_html
-from fastron_ompl.viz.meshcat_view import MeshcatView, TrackData, densify, ellipsoid_transform, tool_positions
+from fastron_ompl.viz.meshcat_view import MeshcatView, densify, ellipsoid_transform, tool_positions
 from fastron_ompl.viz.server import MeshcatServer
+from fastron_ompl.world.scene import scenes_dir
 
 # Rendered figures stay in pytest's tmp_path (nothing is written into the checkout); set
 # FASTRON_TEST_ARTIFACTS=DIR to get a copy of them in DIR to look at after the run.
@@ -218,8 +218,8 @@ def test_planar_view_frames_the_whole_path_and_the_legend_lists_the_obstacles_th
 
 
 def test_tracks_draw_observations_estimates_and_ellipsoids(tmp_path):
-    from fastron_ompl.world.scene import load_scene
     from fastron_ompl.viz.tracks import scene_tracks
+    from fastron_ompl.world.scene import load_scene
 
     scene = load_scene(scenes_dir() / "tracking_demo.yaml")
     robot = scene.build_robot()

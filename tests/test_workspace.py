@@ -5,14 +5,13 @@ import time
 import numpy as np
 import pytest
 
-from fastron_ompl.models.io import load_model, save_model
-
-from fastron_ompl.models.training import make_model, train_model
-from fastron_ompl.geometry.collision import GroundTruthChecker
 from fastron_ompl.errors import InputError, SceneError
-from fastron_ompl.world.scene import load_scene, scene_from_dict, scenes_dir
-from fastron_ompl.models.workspace import WorkspaceFastron, collision_first_order
 from fastron_ompl.geometry.balls import ball_chain
+from fastron_ompl.geometry.collision import GroundTruthChecker
+from fastron_ompl.models.io import load_model, save_model
+from fastron_ompl.models.training import train_model
+from fastron_ompl.models.workspace import WorkspaceFastron, collision_first_order
+from fastron_ompl.world.scene import scene_from_dict, scenes_dir
 
 
 def _inside_primitive(p, n, rng):
@@ -102,7 +101,7 @@ def test_tabulated_margin_matches_the_dense_models(planar2):
     rng = np.random.default_rng(1)
     for g, m in model.models_.items():
         lo, shape, h = model._grid_lo[g], model._grid_shape[g], model.grid_spacing
-        def dense(X):   # (F - eps) / (M + eps) summed over every support point
+        def dense(X, m=m):   # (F - eps) / (M + eps) summed over every support point
             K = np.exp(-model.gamma * ((X[:, None] - m.support_features_[None]) ** 2).sum(-1))
             return (K @ m.alpha_ - 1e-3) / (K @ np.abs(m.alpha_) + 1e-3)
         # at grid nodes the table is the dense margin

@@ -25,10 +25,9 @@ from pathlib import Path
 import numpy as np
 
 from fastron_ompl.errors import InputError
-
 from fastron_ompl.viz import colors
 from fastron_ompl.viz.html import default_items, legend_html, write_html
-from fastron_ompl.viz.meshcat_view import MeshcatView, TrackData, densify, tool_positions
+from fastron_ompl.viz.meshcat_view import MeshcatView, TrackData, tool_positions
 
 
 @dataclass
@@ -52,7 +51,7 @@ class Episode:
     prob_label: str = "P(collision)"
     show_scale: bool = True                              # legend: the probability colour bar
 
-    def check(self, robot=None) -> "Episode":
+    def check(self, robot=None) -> Episode:
         self.times = np.asarray(self.times, dtype=float).reshape(-1)
         self.q = np.atleast_2d(np.asarray(self.q, dtype=float))
         if len(self.times) == 0:

@@ -12,7 +12,6 @@ from pathlib import Path
 import numpy as np
 
 from fastron_ompl.errors import InputError
-
 from fastron_ompl.viz import colors
 from fastron_ompl.viz.meshcat_view import densify
 
@@ -145,7 +144,7 @@ def plot_cspace(robot, model=None, path=None, p_max: float = 0.05, checker=None,
     if title is None:
         title = f"C-space of {robot.name}"
     if robot.nq > 2:
-        title += f"\n(slice: other joints at the path's first state; support points projected)"
+        title += "\n(slice: other joints at the path's first state; support points projected)"
     ax.set_title(title, fontsize=11)
     if legend:
         ax.legend(handles=legend, loc="upper left", fontsize=7.5, framealpha=0.85)

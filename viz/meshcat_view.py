@@ -32,7 +32,6 @@ import meshcat.transformations as mtf
 import numpy as np
 
 from fastron_ompl.errors import InputError
-
 from fastron_ompl.viz import colors
 
 if TYPE_CHECKING:                 # imported where it is used
@@ -153,7 +152,7 @@ class TrackData:
     horizon_times: np.ndarray | None = None
 
     @classmethod
-    def from_tracker(cls, name, track, horizon=None, observations=None, until: float | None = None) -> "TrackData":
+    def from_tracker(cls, name, track, horizon=None, observations=None, until: float | None = None) -> TrackData:
         """From a :mod:`fastron_ompl.tracking.ukf` track (its filtered history, through ``track.estimate``),
         an optional :class:`~fastron_ompl.tracking.ukf.Horizon` and observations (positions (N, 3), or
         :class:`~fastron_ompl.world.sensor.Observation` objects, ``None`` entries skipped)."""

@@ -42,7 +42,7 @@ def plot_tracks(scene, frames, scores, path, horizon=1.0, ellipse_every=1.0) -> 
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     t_end = frames[-1].t
     tt = np.linspace(0, t_end, max(2, int(t_end * 50)))
-    for i, (name, s) in enumerate(scores["ukf"].items()):
+    for i, name in enumerate(scores["ukf"]):
         c = colors[i % len(colors)]
         o = next(o for o in scene.obstacles if o.name == name)
         true = np.array([o.pose(t)[:3, 3] for t in tt])

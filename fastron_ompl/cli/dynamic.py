@@ -6,10 +6,18 @@ import time
 
 import numpy as np
 
-from fastron_ompl.geometry.collision import GroundTruthChecker
-from fastron_ompl.dynamic.updater import COST_KEYS, CycleSettings, DynamicUpdater, gt_check_seconds, initial_model, make_world, score
-from fastron_ompl.errors import InputError
 from fastron_ompl.dynamic.exploitation import HEURISTICS, TARGET_MODES
+from fastron_ompl.dynamic.updater import (
+    COST_KEYS,
+    CycleSettings,
+    DynamicUpdater,
+    gt_check_seconds,
+    initial_model,
+    make_world,
+    score,
+)
+from fastron_ompl.errors import InputError
+from fastron_ompl.geometry.collision import GroundTruthChecker
 from fastron_ompl.world.scene import load_scene
 
 

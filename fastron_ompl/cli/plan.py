@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
@@ -75,7 +74,6 @@ def run(args) -> int:
     from ompl import util as ou
 
     from fastron_ompl.geometry.collision import GroundTruthChecker
-
     from fastron_ompl.planners.setup import DEFAULT_RESOLUTION, check_risk_options, plan, planner_name
 
     ou.setLogLevel(ou.LOG_WARN)

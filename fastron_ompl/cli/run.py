@@ -20,7 +20,6 @@ from pathlib import Path
 import numpy as np
 
 from fastron_ompl.errors import InputError
-
 from fastron_ompl.planners.replanning import MODEL_KINDS, SPACETIME, STAGES, VARIANTS, LoopSettings
 
 
@@ -145,9 +144,8 @@ def print_summary(res) -> None:
 
 
 def run(args) -> int:
-    from fastron_ompl.world.scene import load_scene
-
     from fastron_ompl.planners.execution import simulate_episode
+    from fastron_ompl.world.scene import load_scene
 
     if args.verbose:
         logging.basicConfig(level=logging.INFO)

@@ -7,14 +7,12 @@ ellipses and the final horizon prediction (the report's Figure 3).
 """
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
 from fastron_ompl.errors import InputError, SceneError
+from fastron_ompl.tracking.ukf import chi2_band, score_run
 from fastron_ompl.world.scene import load_scene, read_yaml, resolve_scene, scene_from_dict
 from fastron_ompl.world.sensor import SimulatedSensor, sensor_rng
-from fastron_ompl.tracking.ukf import chi2_band, score_run
 
 
 def add_arguments(p) -> None:

@@ -9,10 +9,9 @@ import time
 
 import numpy as np
 
-from fastron_ompl.models.io import save_model
-
-from fastron_ompl.models.training import held_out_scores, train_model
 from fastron_ompl.geometry.collision import GroundTruthChecker
+from fastron_ompl.models.io import save_model
+from fastron_ompl.models.training import held_out_scores, train_model
 from fastron_ompl.world.scene import load_scene
 
 

@@ -78,7 +78,6 @@ def load_input(args):
 
 def run(args) -> int:
     from fastron_ompl.geometry.collision import GroundTruthChecker
-
     from fastron_ompl.viz import colors
     from fastron_ompl.viz.episode import Episode, Replan, episode_from_path, write_episode_html
     from fastron_ompl.viz.meshcat_view import densify

@@ -30,10 +30,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fastron_ompl.models.training import train_model
-from fastron_ompl.geometry.collision import bounding_radius
-from fastron_ompl.errors import InputError
 from fastron_ompl.dynamic.exploitation import NearestPairs, exploitation_samples, make_heuristic
+from fastron_ompl.errors import InputError
+from fastron_ompl.geometry.collision import bounding_radius
+from fastron_ompl.models.training import train_model
 from fastron_ompl.tracking.worlds import TrackedWorld, TruthWorld
 
 SHIFT_MODES = ("all", "sampled")
@@ -194,7 +194,8 @@ class DynamicUpdater:
     """Runs the cycle update on a fitted model (``Fastron`` or ``PerLinkFastron``).
 
     After each :meth:`step`: ``support_`` (M, nq) the support set the cycle started from,
-    ``support_parts_`` the ``(key, slice)`` parts of a per-link model (``[(None, all)]`` otherwise), ``shift_index_`` the rows that
+    ``support_parts_`` the ``(key, slice)`` parts of a per-link model (``[(None, all)]`` otherwise),
+    ``shift_index_`` the rows that
     were shifted, ``shifted_support_`` (len(shift_index_), nq) the centres ``theta + dtheta``,
     ``dtheta_``, and ``shift_covariance_`` (len(shift_index_), nq, nq) ``Cov(dtheta)`` in joint units
     (tracker-driven world; ``None`` when the motion is exact or for the Gaussian heuristic).

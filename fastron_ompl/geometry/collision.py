@@ -263,7 +263,7 @@ class GroundTruthChecker:
         robot = robot if robot is not None else scene.build_robot()
         return cls(robot, scene.obstacles, backend=backend, poses=scene.obstacle_poses(t))
 
-    def with_margin(self, margin: float) -> "GroundTruthChecker":
+    def with_margin(self, margin: float) -> GroundTruthChecker:
         """A checker of the same world that reports collision closer than ``margin`` (metres)."""
         return GroundTruthChecker(self.robot, self.obstacles, backend=self.backend, poses=self.poses,
                                   margin=margin)

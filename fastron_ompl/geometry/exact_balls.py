@@ -46,10 +46,10 @@ from typing import Any
 
 import numpy as np
 
-from fastron_ompl.geometry import kinematics
 from fastron_ompl.errors import InputError
-from fastron_ompl.validation import check_balls
+from fastron_ompl.geometry import kinematics
 from fastron_ompl.geometry.balls import ball_chain, cover_primitives, reach_box
+from fastron_ompl.validation import check_balls
 
 try:
     import numba as _nb
@@ -299,7 +299,8 @@ def _unpack_clouds(ci, cf):
 def fk_ball_check_packed(Q, ib, fb, ci, cf, gi, margin, mode, hit, balls, dist):
     """:func:`fk_ball_check` with its arrays packed into one int64 and one float64 buffer (see
     :meth:`ExactBallChecker._pack`; the clouds' in ``ci``, ``cf``, their poses after the primitives'
-    in ``fb``, then the obstacle grid's (lo, cell); its lists in ``gi``): numba's per-argument dispatch cost (~0.25 us per array on this machine) was most of a
+    in ``fb``, then the obstacle grid's (lo, cell); its lists in ``gi``): numba's per-argument dispatch
+    cost (~0.25 us per array on this machine) was most of a
     one-state call with 23 arguments."""
     nj, nb, ng, nu, no, nq = ib[0], ib[1], ib[2], ib[3], ib[4], Q.shape[1]
     (parents, revolute, idx_q, lower, upper, axes, M_R, M_t), i, f = _unpack_robot(ib, fb, nj, nq)
@@ -766,7 +767,8 @@ class _Cloud:
         if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) == 0:
             raise InputError(f"{where}.dims.points: expected a non-empty (K, 3) array, got shape {pts.shape}")
         if not np.all(np.isfinite(pts)):
-            raise InputError(f"{where}.dims.points: non-finite point at row {int(np.flatnonzero(~np.all(np.isfinite(pts), axis=1))[0])}")
+            row = int(np.flatnonzero(~np.all(np.isfinite(pts), axis=1))[0])
+            raise InputError(f"{where}.dims.points: non-finite point at row {row}")
         if not (np.isfinite(self.radius) and self.radius >= 0):
             raise InputError(f"{where}.dims.radius: expected a finite point radius >= 0 (m), got {dims['radius']!r}")
         self.tree = cKDTree(pts)
@@ -921,12 +923,12 @@ class ExactBallChecker:
         self.set_poses(poses if poses is not None else [o.pose0 for o in self.obstacles])
 
     @classmethod
-    def from_scene(cls, scene, robot=None, t: float = 0.0, margin: float = 0.0, **kw) -> "ExactBallChecker":
+    def from_scene(cls, scene, robot=None, t: float = 0.0, margin: float = 0.0, **kw) -> ExactBallChecker:
         """The scene's obstacles at time ``t``; ``kw`` as for the constructor (``cover``, ``ball_spacing``...)."""
         robot = robot if robot is not None else scene.build_robot()
         return cls(robot, scene.obstacles, poses=scene.obstacle_poses(t), margin=margin, **kw)
 
-    def with_margin(self, margin: float) -> "ExactBallChecker":
+    def with_margin(self, margin: float) -> ExactBallChecker:
         """The same checker (cover, KD-trees, poses shared) reporting collision closer than ``margin``."""
         if not (np.isfinite(margin) and margin >= 0):
             raise InputError(f"margin: expected a finite distance >= 0 (m), got {margin}")
@@ -936,7 +938,7 @@ class ExactBallChecker:
         other.set_poses(self.poses)          # the obstacle grid and the base depend on the margin
         return other
 
-    def posed(self, poses) -> "ExactBallChecker":
+    def posed(self, poses) -> ExactBallChecker:
         """The same checker (cover, KD-trees shared) at other obstacle poses: cheap, one per
         predicted instant of the replanning loop's horizon."""
         other = copy.copy(self)

@@ -9,14 +9,14 @@ from __future__ import annotations
 import site
 import sys
 from dataclasses import dataclass
-from typing import cast
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 import pinocchio as pin
 
-from fastron_ompl.geometry import kinematics
 from fastron_ompl.errors import InputError, SceneError
+from fastron_ompl.geometry import kinematics
 from fastron_ompl.validation import as_batch
 
 _AXES = {"X": np.array([1.0, 0, 0]), "Y": np.array([0, 1.0, 0]), "Z": np.array([0, 0, 1.0])}
@@ -169,7 +169,7 @@ class Robot:
     # ------------------------------------------------------------------ construction
     @classmethod
     def from_urdf(cls, urdf, locked_joints: dict | None = None, package_dirs=None, srdf=None,
-                  self_collision: bool = False, name: str | None = None) -> "Robot":
+                  self_collision: bool = False, name: str | None = None) -> Robot:
         """Load a URDF's kinematics and collision geometry (primitives and STL/DAE/OBJ meshes).
 
         ``package_dirs``: folders that ``package://`` URIs resolve against; default
@@ -224,7 +224,7 @@ class Robot:
                     gm = pin.buildGeomFromUrdf(self.model, str(self.urdf), pin.VISUAL,
                                                package_dirs=self.package_dirs)
                     self._visual = gm if len(gm.geometryObjects) else None
-                except (ValueError, RuntimeError, IOError):
+                except (OSError, ValueError, RuntimeError):
                     self._visual = None
         return self._visual
 
@@ -398,7 +398,7 @@ def _build_models(urdf: Path, package_dirs: list[str]):
         raise SceneError(f"robot.urdf: {urdf} is not valid XML: {e}") from None
     try:
         return pin.buildModelsFromUrdf(str(urdf), package_dirs=package_dirs, geometry_types=pin.COLLISION)[:2]
-    except (ValueError, RuntimeError, IOError) as e:
+    except (OSError, ValueError, RuntimeError) as e:
         # coal's loader errors start with its source location; keep from its "message:" on
         lines = [ln.strip() for ln in str(e).strip().splitlines() if ln.strip()]
         at = next((i for i, ln in enumerate(lines) if ln.startswith("message:")), None)

@@ -18,8 +18,8 @@ import warnings
 
 import numpy as np
 
-from fastron_ompl.models import kernels
 from fastron_ompl.errors import InputError
+from fastron_ompl.models import kernels
 from fastron_ompl.models.base import LearnedModel, check_params
 from fastron_ompl.models.features import FKFeatures, JointFeatures, apply_features, feature_robot
 from fastron_ompl.validation import as_batch, check_width
@@ -130,7 +130,7 @@ class Fastron(LearnedModel):
         return np.where(y > 0, self.beta, -1.0)
 
     # ------------------------------------------------------------------ training
-    def fit(self, Q, y, X=None) -> "Fastron":
+    def fit(self, Q, y, X=None) -> Fastron:
         """Train from scratch on configurations ``Q`` (N, nq) with labels ``y`` (+1/-1).
 
         ``X``: the features of ``Q`` when the caller already has them (skips the feature map).
@@ -147,7 +147,7 @@ class Fastron(LearnedModel):
         self._train(Q, X, y, alpha, F)
         return self
 
-    def update(self, Q, y, support_labels=None, X=None) -> "Fastron":
+    def update(self, Q, y, support_labels=None, X=None) -> Fastron:
         """Warm-start update on new data (report: ``S_{t+1} = kernel_perceptron(S_t, ...)``).
 
         The current support points keep their weights and join the training set with
@@ -198,7 +198,7 @@ class Fastron(LearnedModel):
         left_out = np.zeros(n, dtype=bool)     # points refused by the conflict rule, for this fit only
         any_left_out = False
         updates = 0
-        for updates in range(1, self.max_updates + 1):
+        for updates in range(1, self.max_updates + 1):  # noqa: B007 - the count is read after the loop
             margin = y * F
             if any_left_out:
                 margin[left_out] = np.inf
@@ -244,7 +244,7 @@ class Fastron(LearnedModel):
         self._set_query_arrays()
         return self
 
-    def set_support(self, Q, alpha, labels, X=None) -> "Fastron":
+    def set_support(self, Q, alpha, labels, X=None) -> Fastron:
         """Install a support set (as :meth:`to_arrays` wrote it): configurations ``Q`` (M, nq), weights,
         labels +1/-1 and, when the features are not a function of ``Q`` alone, their values ``X``."""
         Q = np.asarray(Q, dtype=float)
@@ -270,7 +270,7 @@ class Fastron(LearnedModel):
         return feature_robot(self.features)
 
     @classmethod
-    def from_arrays(cls, robot, meta: dict, data: dict, where: str) -> "Fastron":
+    def from_arrays(cls, robot, meta: dict, data: dict, where: str) -> Fastron:
         parts = meta["parts"]
         if len(parts) != 1 or parts[0].get("key") != 0:
             raise InputError(f"{where}: parts: a Fastron has one part with key 0")

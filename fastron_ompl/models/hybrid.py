@@ -57,7 +57,7 @@ class HybridChecker:
         self.n_queries = 0
         self.n_routed = 0
 
-    def calibrate(self, Q, y, target: float = 0.999) -> "HybridChecker":
+    def calibrate(self, Q, y, target: float = 0.999) -> HybridChecker:
         """Learn the band from held-out configurations ``Q`` with true labels ``y``."""
         F = self._centred_margin(Q)
         y = np.asarray(y)

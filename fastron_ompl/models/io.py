@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 
 from fastron_ompl.errors import InputError
-from fastron_ompl.models.base import MODEL_TYPES, RETRAIN, LearnedModel, digest, robot_fingerprint
+
 # the model classes register their file type on import
 from fastron_ompl.models import fastron, per_link, workspace  # noqa: F401
-
+from fastron_ompl.models.base import MODEL_TYPES, RETRAIN, LearnedModel, digest, robot_fingerprint
 
 # Format 2 (``meta["format"] == 2``): npz of plain arrays (no pickle) plus a JSON ``meta`` entry with
 # the model type, per-part parameters and a *fingerprint* of what the model was trained for: the

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from fastron_ompl.models import kernels
 from fastron_ompl.errors import InputError
+from fastron_ompl.models import kernels
 from fastron_ompl.models.base import LearnedModel, check_params, restore_flag
 from fastron_ompl.models.fastron import Fastron
 from fastron_ompl.models.features import FKFeatures, JointFeatures, apply_features
@@ -92,7 +92,7 @@ class PerLinkFastron(LearnedModel):
             raise InputError(f"y: expected per-link labels of shape {(n, len(self.parts))}, got {Y.shape}")
         return Y
 
-    def fit(self, Q, Y) -> "PerLinkFastron":
+    def fit(self, Q, Y) -> PerLinkFastron:
         Q = self.robot.check_q(Q, "Q", check_limits=False)
         Y = self._check_Y(Y, len(Q))
         X = self.all_features(Q)
@@ -100,7 +100,7 @@ class PerLinkFastron(LearnedModel):
             self.models_[k].fit(Q, Y[:, k], X=X[:, self._columns[k]])
         return self
 
-    def update(self, Q, Y, support_labels=None) -> "PerLinkFastron":
+    def update(self, Q, Y, support_labels=None) -> PerLinkFastron:
         """Warm-start update; ``support_labels``: dict part -> labels of that part's support points."""
         Q = Fastron._phi_input(Q, None, self.robot.nq)   # an empty batch is allowed here
         Y = self._check_Y(Y, len(Q))
@@ -124,7 +124,7 @@ class PerLinkFastron(LearnedModel):
         return meta, arrays
 
     @classmethod
-    def from_arrays(cls, robot, meta: dict, data: dict, where: str) -> "PerLinkFastron":
+    def from_arrays(cls, robot, meta: dict, data: dict, where: str) -> PerLinkFastron:
         model = cls(robot, **check_params(meta.get("per_link"), f"{where}: per_link"))
         model.restore_parts(meta["parts"], data, robot, where)
         model.base_collides_ = restore_flag(meta, "base_collides", where)

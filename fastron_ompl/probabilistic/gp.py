@@ -8,7 +8,8 @@ model's features (normalised joints or FK points) and Gaussian noise ``s_n^2`` i
     P(collision | q) = P(d < 0) = Phi(-mu_d(q) / sigma_d(q)),   sigma_d^2 = var_f(q) + s_n^2.
 
 ``s_n^2`` is part of ``sigma_d``: trained on distances observed under obstacle poses drawn from the
-tracker's predictive distribution (one pose per configuration, :func:`~fastron_ompl.probabilistic.mc_labels.distances_under_poses`),
+tracker's predictive distribution (one pose per configuration,
+:func:`~fastron_ompl.probabilistic.mc_labels.distances_under_poses`),
 the noise is the scatter of ``d`` caused by the pose uncertainty, which is what the probability has to
 carry. (For a translating obstacle with isotropic position covariance ``S``, ``Var[d] ~ n^T S n`` is
 the same everywhere, so one homoscedastic noise term is a fair model.)
@@ -105,7 +106,7 @@ class SignedDistanceGP:
         return d
 
     # ------------------------------------------------------------------ fitting
-    def fit(self, Q, d) -> "SignedDistanceGP":
+    def fit(self, Q, d) -> SignedDistanceGP:
         """Fit hyperparameters and the sparse posterior on ``(Q, d)`` (the newest ``max_active`` rows)."""
         X = self._phi(Q)
         d = self._check_d(d, len(X))
@@ -115,7 +116,7 @@ class SignedDistanceGP:
         self._fit_hyper()
         return self._refit()
 
-    def update(self, Q, d) -> "SignedDistanceGP":
+    def update(self, Q, d) -> SignedDistanceGP:
         """Add labelled configurations, drop the oldest beyond ``max_active``, refit the posterior
         (hyperparameters kept)."""
         if not hasattr(self, "X_"):

@@ -421,7 +421,7 @@ class ProbabilisticFastron:
         return t
 
     # ------------------------------------------------------------------ fit (eq. 36-38)
-    def fit(self, Q=None, targets=None, sample_weight=None, X=None) -> "ProbabilisticFastron":
+    def fit(self, Q=None, targets=None, sample_weight=None, X=None) -> ProbabilisticFastron:
         """Laplace weight posterior on the Fastron's support set.
 
         ``Q`` (N, nq) with ``targets``: labels ``+1/-1`` or soft targets in ``[0, 1]`` (Monte-Carlo
@@ -608,7 +608,7 @@ class ProbabilisticFastron:
         return w, V
 
     # ------------------------------------------------------------------ uncertain support points
-    def set_support_distribution(self, means, covs, method: str = "auto") -> "ProbabilisticFastron":
+    def set_support_distribution(self, means, covs, method: str = "auto") -> ProbabilisticFastron:
         """Treat support point ``j`` as ``N(means[j], covs[j])`` in joint space (report eq. 37).
 
         ``means`` (M, nq): e.g. the IK-shifted support configurations ``theta + E[dtheta]``;
@@ -642,7 +642,7 @@ class ProbabilisticFastron:
             self._uncertain = ("ut",)
         return self
 
-    def clear_support_distribution(self) -> "ProbabilisticFastron":
+    def clear_support_distribution(self) -> ProbabilisticFastron:
         self.support_means_ = self.support_covs_ = None
         self._uncertain = None
         return self

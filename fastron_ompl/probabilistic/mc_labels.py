@@ -23,8 +23,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from fastron_ompl.models.training import reflect_into_limits
 from fastron_ompl.errors import InputError
+from fastron_ompl.models.training import reflect_into_limits
 
 
 def _rz(yaw):
@@ -59,7 +59,7 @@ class PoseDistribution:
             self.gaussians[name] = (m, 0.5 * (C + C.T))
 
     @classmethod
-    def from_horizon(cls, scene, horizon: dict, t: float) -> "PoseDistribution":
+    def from_horizon(cls, scene, horizon: dict, t: float) -> PoseDistribution:
         """From :meth:`SceneTracker.predict_horizon` output (name -> Horizon) at time ``t``."""
         g = {}
         for o in scene.obstacles:

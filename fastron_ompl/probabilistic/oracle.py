@@ -50,7 +50,7 @@ class MonteCarloOracle:
         self.set_pose_samples(np.asarray(checker.poses, dtype=float).reshape(1, checker.n_obs, 4, 4))
 
     # ------------------------------------------------------------------ pose distributions
-    def set_pose_distributions(self, means, covs) -> "MonteCarloOracle":
+    def set_pose_distributions(self, means, covs) -> MonteCarloOracle:
         """Draw ``n_samples`` pose sets: ``means`` one 4x4 per obstacle, ``covs`` one per obstacle:
         None (fixed), (3, 3) position or (6, 6) position + rotation vector covariance (m, rad)."""
         O = self.checker.n_obs
@@ -77,7 +77,7 @@ class MonteCarloOracle:
                 out[:, k, :3, :3] = _exp_so3(x[:, 3:]) @ means[k, :3, :3]
         return self.set_pose_samples(out)
 
-    def set_pose_samples(self, poses) -> "MonteCarloOracle":
+    def set_pose_samples(self, poses) -> MonteCarloOracle:
         """Use the given draws ``poses`` (S, O, 4, 4) as the samples of eq. (1) (S may differ from
         ``n_samples``). Point clouds must be fixed across the samples."""
         P = np.asarray(poses, dtype=float)

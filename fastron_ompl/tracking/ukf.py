@@ -57,8 +57,8 @@ from filterpy.kalman import KalmanFilter, MerweScaledSigmaPoints, UnscentedKalma
 from scipy.stats import chi2
 
 from fastron_ompl.errors import InputError
-from fastron_ompl.world.motion import wrap_angle
 from fastron_ompl.geometry.transforms import yaw_of
+from fastron_ompl.world.motion import wrap_angle
 
 if TYPE_CHECKING:                        # annotation only: no runtime import of the scene loader
     from fastron_ompl.world.scene import Scene
@@ -948,7 +948,7 @@ class SceneTracker:
             out[name] = track.step(frame.t, frame.observations.get(name))
         return out
 
-    def run(self, frames) -> "SceneTracker":
+    def run(self, frames) -> SceneTracker:
         for f in frames:
             self.process(f)
         return self

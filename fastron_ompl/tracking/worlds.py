@@ -24,8 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from fastron_ompl.errors import InputError
-from fastron_ompl.world.motion import Motion
 from fastron_ompl.geometry.transforms import inverse, rotation_from_rotvec, yaw_of
+from fastron_ompl.world.motion import Motion
 
 
 @dataclass
@@ -107,7 +107,7 @@ class TruthWorld:
         self.obstacles = list(obstacles)
 
     @classmethod
-    def from_scene(cls, scene) -> "TruthWorld":
+    def from_scene(cls, scene) -> TruthWorld:
         return cls(scene.obstacles)
 
     def advance(self, t: float) -> None:
@@ -153,8 +153,8 @@ class TrackedWorld:
     source = "estimate"
 
     def __init__(self, scene, rng: np.random.Generator, sensor=None, tracker=None):
-        from fastron_ompl.world.sensor import SimulatedSensor
         from fastron_ompl.tracking.ukf import SceneTracker
+        from fastron_ompl.world.sensor import SimulatedSensor
 
         if not isinstance(rng, np.random.Generator):
             raise InputError(f"rng: expected a numpy.random.Generator, got {type(rng).__name__}")

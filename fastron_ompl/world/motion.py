@@ -6,7 +6,7 @@ that name to a parser ``parse(block, pose0, where, seed) -> Motion``.
 """
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 

@@ -19,8 +19,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fastron_ompl.errors import InputError
-from fastron_ompl.world.motion import wrap_angle
 from fastron_ompl.geometry.transforms import yaw_of
+from fastron_ompl.world.motion import wrap_angle
 
 
 @dataclass
