@@ -19,6 +19,7 @@ baseline paths are verified the same way (they were checked at the planning reso
     .venv/bin/python bench/bench_planning.py --pairs 50 --planners RRTConnect RRT PRM
     .venv/bin/python bench/bench_planning.py --planners RRTConnect --variants fastron exact_balls coal \
         --out bench/results/planning_exact_balls.json
+    .venv/bin/python bench/bench_planning.py --table bench/results/planning_exact_balls.json   # tables only
 """
 from __future__ import annotations
 
@@ -91,7 +92,12 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--model-file", default=str(ROOT / "bench" / ".cache" / "panda_shelf_model.npz"), dest="model_file")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "planning.json"))
+    ap.add_argument("--table", metavar="JSON", default=None,
+                    help="print the tables of a results file (no run)")
     args = ap.parse_args(argv)
+    if args.table:
+        print_tables(json.loads(Path(args.table).read_text()), args.table)
+        return 0
 
     ou.setLogLevel(ou.LOG_ERROR)
     load0 = os.getloadavg()
@@ -184,19 +190,9 @@ def main(argv=None) -> int:
                 def e2e(w):
                     return np.array([x["end_to_end"] for x in runs if x["planner"] == planner and x["variant"] == w])
                 summary[planner][v]["coal_over_it_end_to_end_median_paired"] = float(np.median(e2e("coal") / e2e(v)))
-    print("\nplanner    variant       solved  median ms   p95 ms  end-to-end median / p95 ms  repaired  verified")
-    for planner, s in summary.items():
-        for v in args.variants:
-            x = s[v]
-            print(f"{planner:<10} {v:<13} {x['solved']:>3}/{x['runs']:<3} {x['time']['median'] * 1e3:>9.1f} "
-                  f"{x['time']['p95'] * 1e3:>8.1f} {x['end_to_end']['median'] * 1e3:>13.1f} / "
-                  f"{x['end_to_end']['p95'] * 1e3:<9.1f} {x['repaired']:>9} {x['verified']:>9}")
-        if "speedup_median" in s:
-            print(f"{planner:<10} coal/fastron median {s['speedup_median']:.2f}x, p95 {s['speedup_p95']:.2f}x, "
-                  f"paired median {s['speedup_median_paired']:.2f}x")
     out = {"scene": scene.name, "pairs": args.pairs, "time_limit": args.time, "p_max": args.p_max,
            "resolution": args.resolution, "seed": args.seed, "machine": platform.platform(),
-           "cpu_count": os.cpu_count(), "date": time.strftime("%Y-%m-%d %H:%M"), "variants": args.variants,
+           "cpu_count": os.cpu_count(), "date": time.strftime("%Y-%m-%d %H:%M", time.gmtime()), "variants": args.variants,
            "command": "bench/bench_planning.py " + " ".join(sys.argv[1:] if argv is None else argv),
            "load_average_start": load0, "load_average_end": os.getloadavg(),
            "exact_balls": {"balls": exact.n_balls, "cover_tolerance_m": exact.cover_tolerance_},
@@ -205,8 +201,52 @@ def main(argv=None) -> int:
            "per_state_cost_s": cost, "scene_pair_included": scene_pair, "model_rejected_free_states": rejected, "summary": summary, "runs": runs}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=1))
+    print_tables(out, args.out)
     print(f"wrote {args.out}")
     return 0
+
+
+def paired_median(runs, planner, key, num, den):
+    """median over pairs of ``num``'s ``key`` over ``den``'s (same pair, same planner)."""
+    a = {x["pair"]: x[key] for x in runs if x["planner"] == planner and x["variant"] == num}
+    b = {x["pair"]: x[key] for x in runs if x["planner"] == planner and x["variant"] == den}
+    return float(np.median([a[k] / b[k] for k in a if k in b]))
+
+
+def print_tables(out, path):
+    """The BENCHMARKS.md table of a results file: solve time (OMPL's planner only) beside end-to-end
+    time (the whole ``plan`` call a user makes: set-up, solve, simplify, ground-truth verification
+    at the finer resolution, repair), with the paired coal / variant ratios of both."""
+    runs = out["runs"]
+    print(f"\nSource: `.venv/bin/python {out['command']}` -> `{path}`, {out['date']} UTC, load average "
+          f"{out['load_average_start'][0]:.1f} at the start, {out['load_average_end'][0]:.1f} at the end "
+          f"({out['cpu_count']} cores).\n")
+    print("| planner | variant | solved | solve median / p95 ms | end-to-end median / p95 / mean ms | "
+          "simplify / repair / rest median ms | repaired | verified before / after repair |")
+    print("|---|---|---|---|---|---|---|---|")
+    for planner, s in out["summary"].items():
+        for v in out["variants"]:
+            x = s[v]
+            rs = [r for r in runs if r["planner"] == planner and r["variant"] == v]
+            rest = [r["end_to_end"] - r["raw_time"] - r["simplify_time"] - r["repair_time"] for r in rs]
+            t, e = x["time"], x["end_to_end"]
+            print(f"| {planner} | {v} | {x['solved']}/{x['runs']} | {t['median'] * 1e3:.1f} / {t['p95'] * 1e3:.1f} | "
+                  f"{e['median'] * 1e3:.1f} / {e['p95'] * 1e3:.1f} / {e['mean'] * 1e3:.1f} | "
+                  f"{x['simplify_time']['median'] * 1e3:.1f} / {x['repair_time']['median'] * 1e3:.1f} / "
+                  f"{np.median(rest) * 1e3:.1f} | {x['repaired']} | "
+                  f"{x['verified_before_repair']} / {x['verified']} |")
+    if "coal" in out["variants"]:
+        print("\nPaired medians over the pairs, coal / variant:\n")
+        print("| planner | variant | solve | end to end |")
+        print("|---|---|---|---|")
+        for planner in out["summary"]:
+            for v in out["variants"]:
+                if v != "coal":
+                    print(f"| {planner} | {v} | {paired_median(runs, planner, 'time', 'coal', v):.2f}x | "
+                          f"{paired_median(runs, planner, 'end_to_end', 'coal', v):.2f}x |")
+    print(f"\nPer-state cost in batches of 20 (same run): " + ", ".join(
+        f"{v} {c * 1e6:.1f} µs" for v, c in out["per_state_cost_s"].items()) +
+        f"; model: {out['model']['type']}, {out['model']['support_points']} support points.")
 
 
 if __name__ == "__main__":
