@@ -3,12 +3,15 @@ checker, coal and fcl; the Monte-Carlo oracle's cost.
 
     .venv/bin/python bench/bench_model.py [--scenes planar_2dof planar_4dof panda_shelf] [--test 20000] [--quick]
         [--no-growth] [--out bench/results/model.json]
+    .venv/bin/python bench/bench_model.py --table bench/results/model.json    # the tables of a results file
 
 Trains each scene's model with its own settings (seeded), scores it and the exact ball checker
 (``fastron_ompl.exact_balls``, the arm's ``ball_spacing`` cover) on held-out uniform random
 configurations against the coal checker, calibrates the hybrid band on a separate held-out set,
 and times batched and one-state-per-call queries of the model, the exact ball checker, coal and
-python-fcl on the same configurations in the same run; then the Monte-Carlo oracle (1000 pose
+python-fcl on the same configurations in the same run (the protocol is ``N_TIME`` ... ``REPEAT`` below,
+recorded in the JSON's ``timing``: batched on 5000, python-fcl on the first 1000 of them, one state
+per call on 500, each the best of 3); then the Monte-Carlo oracle (1000 pose
 samples) with every obstacle, or only the last one, uncertain (2 cm position std-dev). Prints
 markdown tables and writes everything to ``--out`` (default bench/results/model.json).
 ``--quick``: 5000 test and calibration configurations, the scene's training budget quartered, no
@@ -35,7 +38,14 @@ from fastron_ompl.oracle import MonteCarloOracle
 from fastron_ompl.scene import load_scene, scenes_dir
 
 
-def per_config_us(fn, Q, repeat=3):
+# Timing protocol, the same for every scene and recorded in the JSON (``timing``): batched queries of
+# the model, the exact ball checker, the hybrids and coal on the first N_TIME test configurations,
+# python-fcl (10x slower than coal) on the first N_FCL of them, one state per call on the first
+# N_SINGLE; every timing the best of REPEAT passes; the Monte-Carlo oracle one pass on N_ORACLE.
+N_TIME, N_FCL, N_SINGLE, N_ORACLE, REPEAT = 5000, 1000, 500, 500, 3
+
+
+def per_config_us(fn, Q, repeat=REPEAT):
     best = np.inf
     for _ in range(repeat):
         t = time.perf_counter()
@@ -95,16 +105,16 @@ def bench_scene(name, n_test, seed, n_calibration, quick=False):
             row[f"hybrid_{key}"] = (np.mean(h.predict(Qt) == yt), h.routed_share)
             hybrids[key] = h
     # speed, same configurations, same run
-    Qs = Qt[:5000]
+    Qs = Qt[:N_TIME]
     row["model_us"] = per_config_us(model.collides, Qs)
     row["exact_us"] = per_config_us(exact.collides, Qs)
-    row["model_single_us"] = per_config_us(lambda Z: [model.collides(z[None]) for z in Z], Qs[:500])
-    row["exact_single_us"] = per_config_us(lambda Z: [exact.collides(z[None]) for z in Z], Qs[:500])
-    row["coal_single_us"] = per_config_us(lambda Z: [coal.collides(z[None]) for z in Z], Qs[:500])
+    row["model_single_us"] = per_config_us(lambda Z: [model.collides(z[None]) for z in Z], Qs[:N_SINGLE])
+    row["exact_single_us"] = per_config_us(lambda Z: [exact.collides(z[None]) for z in Z], Qs[:N_SINGLE])
+    row["coal_single_us"] = per_config_us(lambda Z: [coal.collides(z[None]) for z in Z], Qs[:N_SINGLE])
     for key, h in hybrids.items():
         row[f"hybrid_us_{key}"] = per_config_us(h.collides, Qs)
-    row["coal_us"] = per_config_us(coal.collides, Qs, repeat=2)
-    row["fcl_us"] = per_config_us(fcl.collides, Qs[:1000], repeat=1)
+    row["coal_us"] = per_config_us(coal.collides, Qs)
+    row["fcl_us"] = per_config_us(fcl.collides, Qs[:N_FCL])
     # Monte-Carlo oracle: 1000 pose samples (2 cm position std-dev), every obstacle or only the last uncertain
     # (a point cloud is sensed in the world frame, so it has no pose to be uncertain about: only the
     # primitives get a pose distribution)
@@ -117,7 +127,8 @@ def bench_scene(name, n_test, seed, n_calibration, quick=False):
         oracle = MonteCarloOracle(exact, n_samples=1000, rng=np.random.default_rng(seed + 3))
         oracle.set_pose_distributions(scene.obstacle_poses(0.0), covs)
         oracle.collision_probability(Qs[:2])
-        row[f"oracle_{key}_us"] = per_config_us(oracle.collision_probability, Qs[:200 if quick else 500], repeat=1)
+        row[f"oracle_{key}_us"] = per_config_us(oracle.collision_probability, Qs[:200 if quick else N_ORACLE],
+                                                repeat=1)
     if hasattr(model, "radii_"):
         row["support_by_part"] = ("ball radius", {f"{r * 1e3:.1f} mm": model.models_[g].n_support_
                                                   for g, r in enumerate(model.radii_)})
@@ -151,13 +162,13 @@ def workspace_cost_growth(n_fit: int = 3000):
     robot = scene.build_robot()
     coal = GroundTruthChecker.from_scene(scene, robot)
     Q = robot.sample_uniform(n_fit, np.random.default_rng(5))
-    Qs = robot.sample_uniform(5000, np.random.default_rng(6))
+    Qs = robot.sample_uniform(N_TIME, np.random.default_rng(6))
     rows = []
     for spacing in (0.06, 0.04, 0.02, 0.01):
         m = WorkspaceFastron(robot, gamma=scene.model.gamma, ball_spacing=spacing)
         m.fit(Q, m.labels_from_checker(coal, Q))
         m.collides(Qs[:10])
-        rows.append((spacing, m.n_balls, per_config_us(m.collides, Qs), per_config_us(coal.collides, Qs, repeat=2)))
+        rows.append((spacing, m.n_balls, per_config_us(m.collides, Qs), per_config_us(coal.collides, Qs)))
     return rows
 
 
@@ -171,13 +182,18 @@ def main():
                     help="reduced run: 5000 test / calibration configurations, training budget / 4, no cost growth")
     ap.add_argument("--no-growth", action="store_true", help="skip the cost-growth tables (panda_shelf, synthetic)")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "model.json"))
+    ap.add_argument("--table", metavar="JSON", default=None, help="print the tables of a results file (no run)")
     args = ap.parse_args()
+    if args.table:
+        print_tables(json.loads(Path(args.table).read_text()), args.table)
+        return
     if args.quick:
         args.test, args.calibration = min(args.test, 5000), min(args.calibration, 5000)
     load0 = os.getloadavg()
     t_start = time.perf_counter()
-    print(f"# bench_model  {time.strftime('%Y-%m-%d %H:%M')}  {platform.processor() or platform.machine()}, "
-          f"python {platform.python_version()}, load average {load0[0]:.2f}", flush=True)
+    print(f"# bench_model  {time.strftime('%Y-%m-%d %H:%M', time.gmtime())} UTC  "
+          f"{platform.processor() or platform.machine()}, python {platform.python_version()}, "
+          f"load average {load0[0]:.2f}", flush=True)
     rows = []
     for s in args.scenes:
         rows.append(bench_scene(s, args.test, args.seed, args.calibration, quick=args.quick))
@@ -185,6 +201,39 @@ def main():
         print(f"{s}: trained in {r['train_s']:.0f} s, accuracy {r['accuracy']:.4f}, recall {r['recall']:.4f}; "
               f"model {r['model_us']:.2f} / exact balls {r['exact_us']:.2f} / coal {r['coal_us']:.1f} µs/q "
               f"(load {os.getloadavg()[0]:.1f})", flush=True)
+    out = {"command": _command(vars(args)), "args": vars(args),
+           "date": time.strftime("%Y-%m-%d %H:%M", time.gmtime()), "machine": platform.machine(),
+           "cpus": os.cpu_count(), "load_average_start": load0,
+           "timing": dict(batched_configs=N_TIME, fcl_configs=N_FCL, single_configs=N_SINGLE,
+                          oracle_configs=200 if args.quick else N_ORACLE, best_of=REPEAT, oracle_passes=1),
+           "reduced_run": bool(args.quick), "rows": rows}
+    if not (args.quick or args.no_growth):
+        out.update(workspace_cost_growth=workspace_cost_growth(), dense_cost_growth=cost_growth())
+    out["load_average_end"] = os.getloadavg()
+    out["wall_s"] = time.perf_counter() - t_start
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(out, indent=1, default=_jsonable))
+    print_tables(json.loads(json.dumps(out, default=_jsonable)), args.out)
+    print(f"\nwrote {args.out} ({out['wall_s']:.0f} s)")
+
+
+def _command(args: dict) -> str:
+    """the command line of a run, from its parsed arguments (defaults included)."""
+    return "bench/bench_model.py " + " ".join(
+        f"--{k.replace('_', '-')}" + ("" if v is True else f" {' '.join(v) if isinstance(v, list) else v}")
+        for k, v in args.items() if v is not False and v is not None and k not in ("table", "out")) + f" --out {args['out']}"
+
+
+def print_tables(out, path):
+    """The BENCHMARKS.md tables of a results file (a run's own, or ``--table FILE``)."""
+    rows = out["rows"]
+    tm = out.get("timing") or dict(batched_configs=5000, fcl_configs=1000, single_configs=500, best_of=None)
+    best = (f"best of {tm['best_of']}" if tm.get("best_of")
+            else "model, exact balls, hybrids best of 3, coal best of 2, python-fcl one pass (the code of that run)")
+    print(f"\nSource: `.venv/bin/python {_command(dict(out['args'], out=path))}` -> `{path}`, {out['date']} UTC, load average "
+          f"{out['load_average_start'][0]:.1f} at the start, {out['load_average_end'][0]:.1f} at the end "
+          f"({out['cpus']} cores). Timing: batched on {tm['batched_configs']} held-out configurations "
+          f"(python-fcl on the first {tm['fcl_configs']}), one state per call on {tm['single_configs']}; {best}.")
     print("\n| scene | DOF | colliding | accuracy | recall | specificity | support pts | labels | train s |")
     print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
@@ -196,13 +245,21 @@ def main():
     for r in rows:
         print(f"| {r['scene']} | {r['exact_balls']} | {r['exact_tolerance_m'] * 1e3:.1f} | {r['exact_accuracy']:.4f} | "
               f"{r['exact_recall']:.4f} | {r['exact_specificity']:.4f} | {r['exact_missed']} |")
+    print("\nBatched µs per configuration:")
     print("\n| scene | model µs/q | exact balls µs/q | coal µs/q | fcl µs/q | exact/model | coal/model | fcl/model |")
     print("|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['scene']} | {r['model_us']:.2f} | {r['exact_us']:.2f} | {r['coal_us']:.2f} | {r['fcl_us']:.1f} | "
               f"{r['exact_us'] / r['model_us']:.2f}x | {r['coal_us'] / r['model_us']:.1f}x | "
               f"{r['fcl_us'] / r['model_us']:.1f}x |")
-    print(f"\nHybrid exact mode, band calibrated on {args.calibration} other held-out configurations per target:")
+    print("\nOne state per call (what an OMPL isValid costs):")
+    print("\n| scene | model µs | exact balls µs | coal µs | coal/model | coal/exact |")
+    print("|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['scene']} | {r['model_single_us']:.1f} | {r['exact_single_us']:.1f} | {r['coal_single_us']:.1f} | "
+              f"{r['coal_single_us'] / r['model_single_us']:.2f}x | {r['coal_single_us'] / r['exact_single_us']:.2f}x |")
+    print(f"\nHybrid exact mode, band calibrated on {out['args']['calibration']} other held-out configurations "
+          "per target (agreement with coal on the test configurations):")
     print("\n| scene | band checker | band target | agreement with coal | routed to the band | hybrid µs/q | "
           "coal/hybrid |")
     print("|---|---|---|---|---|---|---|")
@@ -210,6 +267,8 @@ def main():
         for band in ("coal", "auto"):
             for target in TARGETS:
                 key = f"{target}" if band == "coal" else f"{band}_{target}"
+                if f"hybrid_{key}" not in r:      # results of runs before the "auto" band
+                    continue
                 agree, routed = r[f"hybrid_{key}"]
                 us = r[f"hybrid_us_{key}"]
                 name = "coal" if band == "coal" else f"auto: {r['hybrid_auto_band']}"
@@ -218,39 +277,27 @@ def main():
     for r in rows:
         if "support_by_part" in r:
             print(f"\n{r['scene']}: support points by {r['support_by_part'][0]}: {r['support_by_part'][1]}")
-    print("\n| scene | model µs, one state per call | exact balls µs, one per call | coal µs, one per call | "
-          "coal/model | coal/exact |")
-    print("|---|---|---|---|---|---|")
-    for r in rows:
-        print(f"| {r['scene']} | {r['model_single_us']:.1f} | {r['exact_single_us']:.1f} | {r['coal_single_us']:.1f} | "
-              f"{r['coal_single_us'] / r['model_single_us']:.2f}x | {r['coal_single_us'] / r['exact_single_us']:.2f}x |")
-    print("\nMonte-Carlo oracle (exact balls, 1000 pose samples, 2 cm position std-dev):")
+    print("\nMonte-Carlo oracle (exact balls, 1000 pose samples, 2 cm position std-dev, one pass):")
     print("\n| scene | every obstacle uncertain µs/q | only the last one µs/q | exact balls µs/q (one pose) |")
     print("|---|---|---|---|")
     for r in rows:
         print(f"| {r['scene']} | {r['oracle_all_us']:.0f} | {r['oracle_one_us']:.0f} | {r['exact_us']:.2f} |")
-    out = {"command": "bench/bench_model.py " + " ".join(f"--{k} {v}" for k, v in vars(args).items()),
-           "args": vars(args), "date": time.strftime("%Y-%m-%d %H:%M"), "machine": platform.machine(),
-           "cpus": os.cpu_count(), "load_average_start": load0, "load_average_end": os.getloadavg(),
-           "reduced_run": bool(args.quick), "rows": rows}
-    if not (args.quick or args.no_growth):
-        print("\nWorkspace model (panda_shelf), cost against the number of balls:")
+    if "workspace_cost_growth" in out:
+        print("\nWorkspace model (panda_shelf), cost against the number of balls (each fitted on 3000 labelled "
+              "configurations; coal on the same configurations):")
         print("\n| ball_spacing m | balls | model µs/q | coal µs/q | coal/model |")
         print("|---|---|---|---|---|")
-        growth = workspace_cost_growth()
-        for spacing, nb, mu, cu in growth:
+        for spacing, nb, mu, cu in out["workspace_cost_growth"]:
             print(f"| {spacing} | {nb} | {mu:.2f} | {cu:.2f} | {cu / mu:.1f}x |")
-        print("\nDense kernel (per-link and single models), cost against support points and feature dimension:")
-        print("\n| feature dim | support pts | ns per query |")
-        print("|---|---|---|")
-        dense = cost_growth()
-        for d, m, ns in dense:
-            print(f"| {d} | {m} | {ns:.0f} |")
-        out.update(workspace_cost_growth=growth, dense_cost_growth=dense)
-    out["wall_s"] = time.perf_counter() - t_start
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(out, indent=1, default=_jsonable))
-    print(f"\nwrote {args.out} ({out['wall_s']:.0f} s)")
+    if "dense_cost_growth" in out:
+        print("\nDense kernel (per-link and single models), ns per query against support points (columns) and "
+              "feature dimension (rows); uniform random support sets, gamma 10:")
+        dense = out["dense_cost_growth"]
+        ms = sorted({m for _, m, _ in dense})
+        print("\n| feature dim | " + " | ".join(str(m) for m in ms) + " |")
+        print("|---" * (len(ms) + 1) + "|")
+        for d in sorted({d for d, _, _ in dense}):
+            print(f"| {d} | " + " | ".join(f"{ns:.0f}" for dd, m, ns in dense if dd == d) + " |")
 
 
 def _jsonable(v):
