@@ -18,10 +18,15 @@ separate seeds (lowest 0.5 s RMSE on manoeuvring motion) and then held fixed.
 
     .venv/bin/python bench/bench_tracking.py            # 100 runs per case (~5 min on 2 cores)
     .venv/bin/python bench/bench_tracking.py --runs 20  # quicker
+    .venv/bin/python bench/bench_tracking.py --table bench/results/tracking.json   # the table of a results file
+
+Writes the summary (one row per motion, rate case and filter) to ``--out`` (default
+bench/results/tracking.json) and prints the BENCHMARKS.md table from it.
 """
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import time
@@ -115,14 +120,65 @@ def tune_cv(runs, seconds, jobs, pool):
     return best
 
 
+def summarise(results, cv_q) -> list[dict]:
+    """one row per (motion, rate case, filter): RMSEs, consistency, outliers -- what the JSON keeps."""
+    rows = []
+    for (motion, case), res in results.items():
+        for method in ("ukf", "cv"):
+            rs = [r[method] for r in res]
+            row = dict(motion=motion, case=case, filter="UKF" if method == "ukf" else "CV-KF",
+                       rmse={f"{h:g}": rmse([r["h"][h] for r in rs]) for h in HORIZONS},
+                       rmse_at_f_P=rmse([r["tick"] for r in rs]), runs=len(rs),
+                       outliers=sum(r["outliers"] for r in rs), rejected_outliers=sum(r["rejected_outliers"] for r in rs),
+                       restarts=sum(r["restarts"] for r in rs), cv_accel_noise=cv_q[case] if method == "cv" else None)
+            if motion == "manoeuvring":     # NEES needs the model's state: only the setpoint motion has one
+                a, band, f = consistency([r["nees"] for r in rs], rs[0]["dim_x"])
+                row["anees"] = dict(value=a, n=rs[0]["dim_x"], band=list(band), steps_in_band=f)
+            a, band, f = consistency([r["nis"] for r in rs], rs[0]["dim_z"])
+            row["anis"] = dict(value=a, m=rs[0]["dim_z"], band=list(band), steps_in_band=f)
+            rows.append(row)
+    return rows
+
+
+def print_tables(out, path):
+    """The BENCHMARKS.md table of a results file."""
+    print(f"\nSource: `.venv/bin/python {out['command']}` -> `{path}`, {out['date']} UTC, load average "
+          f"{out['load_average_start'][0]:.1f} at the start, {out['load_average_end'][0]:.1f} at the end "
+          f"({out['cpus']} cores, {out['jobs']} processes, {out['wall_s']:.0f} s); {out['runs']} runs per case, "
+          f"CV-KF accel noise {out['cv_accel_noise']} m/s^2 (tuned on {out['tune_runs']} other seeds).\n")
+    hs = list(out["rows"][0]["rmse"])
+    print("| motion | case | filter | " + " | ".join(f"RMSE {h} s" for h in hs)
+          + " | ANEES [95 % band] | steps in band | ANIS [95 % band] | steps in band | outliers rejected |")
+    print("|---" * (len(hs) + 8) + "|")
+    for r in out["rows"]:
+        ne = r.get("anees")
+        nees = (f"{ne['value']:.2f} (n={ne['n']}) [{ne['band'][0]:.2f}, {ne['band'][1]:.2f}] | "
+                f"{100 * ne['steps_in_band']:.0f} %") if ne else "n/a | "
+        ni = r["anis"]
+        print(f"| {r['motion']} | {r['case']} | {r['filter']} | " + " | ".join(f"{r['rmse'][h]:.4f}" for h in hs)
+              + f" | {nees} | {ni['value']:.2f} (m={ni['m']}) [{ni['band'][0]:.2f}, {ni['band'][1]:.2f}] | "
+              f"{100 * ni['steps_in_band']:.0f} % | {r['rejected_outliers']}/{r['outliers']} |")
+    by = {(r["motion"], r["case"], r["filter"]): r for r in out["rows"]}
+    print("\nUKF / CV-KF RMSE ratio at " + " / ".join(f"{h} s" for h in hs) + ": " + "; ".join(
+        f"{m} {c} " + " / ".join(f"{by[m, c, 'UKF']['rmse'][h] / by[m, c, 'CV-KF']['rmse'][h]:.2f}" for h in hs)
+        for (m, c, f) in by if f == "UKF") + ". UKF track restarts: "
+        + str(sum(r["restarts"] for r in out["rows"] if r["filter"] == "UKF")) + ".")
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--runs", type=int, default=100)
     p.add_argument("--tune-runs", type=int, default=20)
     p.add_argument("--seconds", type=float, default=12.0)
     p.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1))
+    p.add_argument("--out", default=str(ROOT / "bench" / "results" / "tracking.json"))
+    p.add_argument("--table", metavar="JSON", default=None, help="print the table of a results file (no run)")
     args = p.parse_args(argv)
+    if args.table:
+        print_tables(json.loads(Path(args.table).read_text()), args.table)
+        return 0
     t0 = time.time()
+    load0 = os.getloadavg()
     print(f"tracking benchmark: {args.runs} seeded runs per case, {args.seconds:g} s each, "
           f"sensor {SENSOR}, manoeuvre {MANOEUVRE}")
     with Pool(args.jobs) as pool:
@@ -158,6 +214,16 @@ def main(argv=None) -> int:
         restarts = sum(r["restarts"] for r in ukf)
         print(f"{'':<22}UKF/CV RMSE ratio  {ratios}   (UKF track restarts: {restarts})")
     print(f"\nCV-KF accel noise (m/s^2): {cv_q}.  Wall time {time.time() - t0:.0f} s with {args.jobs} processes.")
+    flags = " ".join(f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items() if k not in ("table", "out"))
+    out = dict(command=f"bench/bench_tracking.py {flags} --out {args.out}",
+               date=time.strftime("%Y-%m-%d %H:%M", time.gmtime()), cpus=os.cpu_count(), jobs=args.jobs,
+               load_average_start=load0, load_average_end=os.getloadavg(), wall_s=time.time() - t0,
+               runs=args.runs, tune_runs=args.tune_runs, seconds=args.seconds, sensor=SENSOR, manoeuvre=MANOEUVRE,
+               cv_accel_noise=cv_q, rows=summarise(results, cv_q))
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(out, indent=1))
+    print_tables(out, args.out)
+    print(f"wrote {args.out}")
     return 0
 
 
