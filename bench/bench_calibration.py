@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import time
 from pathlib import Path
@@ -194,8 +195,13 @@ def main(argv=None):
     ap.add_argument("--gp-inducing", type=int, default=400, dest="gp_inducing")
     ap.add_argument("--n-speed", type=int, default=2000, dest="n_speed")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "calibration.json"))
+    ap.add_argument("--table", metavar="JSON", default=None, help="print the tables of a results file (no run)")
     args = ap.parse_args(argv)
+    if args.table:
+        print_tables(json.loads(Path(args.table).read_text()), args.table)
+        return
     print(f"machine: {platform.machine()}, {platform.processor() or platform.platform()}; args {vars(args)}")
+    load0, date = os.getloadavg(), time.strftime("%Y-%m-%d %H:%M", time.gmtime())
     results = []
     for name in args.scenes:
         t0 = time.perf_counter()
@@ -205,7 +211,21 @@ def main(argv=None):
         print(f"\n(scene wall time {res['wall_s']:.0f} s)")
         results.append(res)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps({"args": vars(args), "results": results}, indent=1))
+    flags = " ".join(f"--{k.replace('_', '-')} {' '.join(v) if isinstance(v, list) else v}"
+                     for k, v in vars(args).items() if k not in ("table", "out"))
+    out = {"command": f"bench/bench_calibration.py {flags} --out {args.out}", "date": date, "cpus": os.cpu_count(),
+           "load_average_start": load0, "load_average_end": os.getloadavg(), "args": vars(args), "results": results}
+    Path(args.out).write_text(json.dumps(out, indent=1))
+    print_tables(out, args.out)
+
+
+def print_tables(out, path):
+    """The BENCHMARKS.md tables of a results file: per scene the scores and the reliability bins."""
+    print(f"\nSource: `.venv/bin/python {out['command']}` -> `{path}`, {out['date']} UTC, load average "
+          f"{out['load_average_start'][0]:.1f} at the start, {out['load_average_end'][0]:.1f} at the end "
+          f"({out['cpus']} cores).")
+    for res in out["results"]:
+        print_scene(res)
 
 
 if __name__ == "__main__":
