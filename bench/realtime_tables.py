@@ -16,17 +16,23 @@ sys.path.insert(0, str(ROOT))
 from planners.sweep import read_rows, summarise  # noqa: E402
 
 RESULTS = ROOT / "bench" / "results"
-SWEEPS = {   # file -> what it is
-    "sweep_realtime_panda.csv": "Panda scenes, workspace variant, p_max 0.01 / 0.05 / 0.1 (charged: CPU time)",
-    "sweep_realtime_panda_side.csv": "panda_moving side by side at p_max 0.05: workspace and exact (charged: CPU time)",
-    "sweep_realtime_panda_side_cspace.csv": "panda_moving at p_max 0.05: the report's C-space Fastron (charged: CPU time)",
-    "sweep_realtime_planar_cpu.csv": "planar arms, workspace variant (charged: CPU time)",
-    "sweep_realtime_planar.csv": "planar arms, workspace variant (charged: wall time at load 5-10, an earlier build)",
+SWEEPS = {   # file -> what it is, when it ran (the CSVs carry no date)
+    "sweep_realtime_panda.csv": ("Panda scenes, workspace variant, p_max 0.01 / 0.05 / 0.1 (charged: CPU time)",
+                                 "2026-12-17 (build of 18:04-18:06), load average 5-12"),
+    "sweep_realtime_panda_side.csv": ("panda_moving side by side at p_max 0.05: workspace and exact (charged: CPU time)",
+                                      "2026-12-17 (build of 17:45), load average 5-12"),
+    "sweep_realtime_panda_side_cspace.csv": ("panda_moving at p_max 0.05: the report's C-space Fastron "
+                                             "(charged: CPU time)", "2026-12-17 (build of 18:04-18:06), load average 5-12"),
+    "sweep_realtime_planar_cpu.csv": ("planar arms, workspace variant (charged: CPU time)",
+                                      "2026-12-17 (build of 18:04-18:06), load average 5-12"),
+    "sweep_realtime_planar.csv": ("planar arms, workspace variant (charged: wall time at load 5-10, an earlier build)",
+                                  "2026-12-17 (build of 17:08), load average 5-10"),
 }
+TABLES = "`.venv/bin/python bench/realtime_tables.py` -> `bench/results/realtime_sweeps.json`"
 
 
 def loop_table(rt) -> str:
-    out = [f"`python bench/bench_realtime.py --seeds 3 --variants workspace,exact,exact-balls` -> "
+    out = [f"`.venv/bin/python bench/bench_realtime.py --seeds 3 --variants workspace,exact,exact-balls` -> "
            f"`bench/results/realtime.json`, {rt['date']}, load {rt['load_before'][0]:.1f} -> {rt['load_after'][0]:.1f} "
            f"on 2 cores; cycles charged with CPU time (wall time per cycle beside it).", "",
            "| scene | variant | episodes | cycle mean ms | p95 ms | max ms | deadline misses | reached goal | "
@@ -39,7 +45,8 @@ def loop_table(rt) -> str:
                    f"{c['max']:.1f} | {e['deadline_misses']}/{e['cycles']} | {e['reached_goal']} | {e['collisions']} | "
                    f"{e.get('wall_cycle_ms_mean', float('nan')):.0f} | {top} {e['stage_ms_p95'][top]:.1f} ms |")
     out += ["", "Model cost per configuration, same configurations and run (µs, wall time as loaded; ratios are what "
-            "to read):", "", "| scene | field, known poses | field, tracker covariance | field, 6-step horizon | "
+            f"to read). Source: the same run, `bench/results/realtime.json`, {rt['date']}, load "
+            f"{rt['load_before'][0]:.1f} -> {rt['load_after'][0]:.1f}; tables: {TABLES}.", "", "| scene | field, known poses | field, tracker covariance | field, 6-step horizon | "
             "exact balls | coal | python-fcl | field accuracy vs coal | missed collisions |",
             "|---|---|---|---|---|---|---|---|---|"]
     for m in rt["models"]:
@@ -70,7 +77,7 @@ def main() -> int:
     rt = json.loads((RESULTS / "realtime.json").read_text())
     print(loop_table(rt))
     cells = {}
-    for name, what in SWEEPS.items():
+    for name, (what, when) in SWEEPS.items():
         path = RESULTS / name
         if not path.is_file():
             continue
@@ -78,7 +85,8 @@ def main() -> int:
         n_err = sum(1 for r in read_rows(path) if r.get("error"))
         summary = summarise(rows)
         cells[name] = summary
-        print(f"\n**{what}**: `bench/results/{name}` ({len(rows)} episodes, {n_err} error rows).\n")
+        print(f"\n**{what}**: `bench/results/{name}` ({len(rows)} episodes, {n_err} error rows; the `fastron-ompl "
+              f"sweep` command above with `--csv bench/results/{name}`), run {when}; table: {TABLES}.\n")
         print(sweep_table(summary))
     (RESULTS / "realtime_sweeps.json").write_text(json.dumps(cells, indent=1, default=float))
     return 0
