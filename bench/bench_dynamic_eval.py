@@ -423,6 +423,35 @@ def tables(runs, tuning, memory_ref="0") -> str:
     return "\n".join(L)
 
 
+def middle(runs, memory="0") -> str:
+    """Accuracy at the middle grid budget, one row per scene / motion / speed: mean accuracy over the
+    cycles of the seed-mean curve per heuristic on both test sets, the paired IK - Gaussian difference
+    of the per-seed means (accuracy points +- s.e.), and the uniform-set collision recall."""
+    runs = [r for r in runs if r["memory"] == memory]
+    keys = sorted({(r["scene"], r["omega"]) for r in runs}, key=lambda k: (list(DEFAULTS).index(k[0]), k[1]))
+    L = ["| scene | motion | speed m/s | budget | uniform: Gaussian / IK / oracle | IK - Gaussian | "
+         "boundary: Gaussian / IK / oracle | IK - Gaussian | recall (uniform) Gaussian / IK |",
+         "|---|---|---|---|---|---|---|---|---|"]
+    for scene, omega in keys:
+        rs = _sel(runs, scene=scene, omega=omega)
+        bs = sorted({r["budget"] for r in rs})
+        budget = bs[(len(bs) - 1) // 2]
+        for speed in sorted({r["speed"] for r in rs}):
+            sel = {h: _sel(rs, speed=speed, budget=budget, heuristic=h) for h in ("gaussian", "ik", "oracle")}
+            if not (sel["gaussian"] and sel["ik"]):
+                continue
+            cells = []
+            for test in ("uniform", "boundary"):
+                accs = [f"{_curve(sel[h], test).mean():.4f}" if sel[h] else "-" for h in ("gaussian", "ik", "oracle")]
+                per = {h: {r["seed"]: np.mean(r["accuracy"][test]) for r in sel[h]} for h in ("gaussian", "ik")}
+                d = 100 * np.array([per["ik"][k] - per["gaussian"][k] for k in per["gaussian"] if k in per["ik"]])
+                cells += [" / ".join(accs), f"{d.mean():+.2f} ± {d.std(ddof=1) / np.sqrt(len(d)):.2f} pts"]
+            rec = " / ".join(f"{np.nanmean([np.nanmean(r['recall']['uniform']) for r in sel[h]]):.3f}"
+                             for h in ("gaussian", "ik"))
+            L.append(f"| {scene} | {_motion(omega)} | {speed:g} | {budget} | " + " | ".join(cells) + f" | {rec} |")
+    return "\n".join(L)
+
+
 def summary(runs, memory="0") -> str:
     """One row per scene / motion / speed: budget to the target accuracy, and the budget ratio at equal
     mean accuracy against the Gaussian heuristic at each grid budget B (IK, and the oracle if run)."""
@@ -552,13 +581,14 @@ def main(argv=None) -> int:
     p.add_argument("--table", action="store_true")
     p.add_argument("--plot", action="store_true")
     p.add_argument("--summary", action="store_true", help="print the one-row-per-case summary table")
+    p.add_argument("--middle", action="store_true", help="print the accuracy table at the middle grid budget")
     p.add_argument("--glob", default="dynamic_eval_*.json", help="results read by --table / --plot")
     p.add_argument("--png", default=None, help="--plot output (default bench/results/dynamic_eval.png)")
     args = p.parse_args(argv)
     for m in args.memory:
         parse_memory(m)
     RESULTS.mkdir(parents=True, exist_ok=True)
-    if args.table or args.plot or args.summary:
+    if args.table or args.plot or args.summary or args.middle:
         runs, tuning = [], []
         for f in sorted(RESULTS.glob(args.glob)):
             d = json.loads(f.read_text())
@@ -569,6 +599,8 @@ def main(argv=None) -> int:
             print(tables(runs, tuning))
         if args.summary:
             print(summary(runs))
+        if args.middle:
+            print(middle(runs))
         if args.plot:
             plot(runs, Path(args.png) if args.png else RESULTS / "dynamic_eval.png")
         return 0
