@@ -429,12 +429,23 @@ def main(argv=None) -> int:
     p.add_argument("--boundary", type=int, default=1000, help="boundary test configurations per cycle")
     p.add_argument("--band", type=float, default=0.02, help="boundary test set: |signed distance| <= band (m)")
     p.add_argument("--out", default=None, help="json file (default bench/results/dynamic_sigma_<scene>.json)")
+    p.add_argument("--diagnose-table", action="store_true", dest="diagnose_table",
+                   help="print the table of dynamic_sigma_diagnose.json (no run)")
     p.add_argument("--diagnose", action="store_true", help="signed distance of unshifted / shifted support "
                    "points at t + dt (seed 0, 20 cycles, per scene and speed); writes dynamic_sigma_diagnose.json")
     p.add_argument("--table", action="store_true")
     p.add_argument("--plot", action="store_true")
     args = p.parse_args(argv)
     RESULTS.mkdir(parents=True, exist_ok=True)
+    if args.diagnose_table:
+        print("| scene | speed m/s | support point at t | unshifted at t + dt (Gaussian centre) | "
+              "IK-shifted at t + dt (IK centre) | n |")
+        print("|---|---|---|---|---|---|")
+        for d in json.loads((RESULTS / "dynamic_sigma_diagnose.json").read_text()):
+            cells = [f"{100 * d[k]['median']:.1f} cm / {d[k]['within_2cm']:.2f}"
+                     for k in ("support at t", "unshifted at t+dt", "IK-shifted at t+dt")]
+            print(f"| {d['scene']} | {d['speed']:g} | " + " | ".join(cells) + f" | {d['support at t']['n']} |")
+        return 0
     if args.diagnose:
         res = []
         for name in args.scenes:
