@@ -39,7 +39,12 @@ def main(argv=None) -> int:
     p.add_argument("--model", default="auto")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=str(ROOT / "bench" / "results" / "loop.json"))
+    p.add_argument("--table", nargs="+", metavar="JSON", default=None,
+                   help="print the BENCHMARKS.md table of these results files (no run)")
     a = p.parse_args(argv)
+    if a.table:
+        print_table(a.table)
+        return 0
     scene = load_scene(a.scene)
     robot = scene.build_robot()
     t0 = 1.0
@@ -91,6 +96,20 @@ def main(argv=None) -> int:
     Path(a.out).write_text(json.dumps(res, indent=1))
     print(f"wrote {a.out}")
     return 0
+
+
+def print_table(paths) -> None:
+    """one row per results file: lock-step and threaded rates, each stage's share and ms per cycle."""
+    cols = ("shift", "label", "update", "posterior", "horizon", "replan")
+    print("| model | date | cycles/s lock-step | threaded (target 10 Hz) | " + " | ".join(cols) + " | file |")
+    print("|---" * (len(cols) + 5) + "|")
+    for path in paths:
+        r = json.loads(Path(path).read_text())
+        ls = r["lockstep"]
+        cells = [f"{100 * ls['stage_share'][k]:.1f} % ({ls['stage_ms_per_cycle'][k]:.0f} ms)"
+                 if ls["stage_share"][k] >= 0.001 else f"{100 * ls['stage_share'][k]:.1f} %" for k in cols]
+        print(f"| {r['model']} | {r['date']} | {ls['cycles_per_second']:.2f} | {r['threaded']['cycles_per_second']:.2f} | "
+              + " | ".join(cells) + f" | `{path}` |")
 
 
 if __name__ == "__main__":
