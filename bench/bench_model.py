@@ -79,7 +79,7 @@ def bench_scene(name, n_test, seed, n_calibration, quick=False):
     yt = coal.labels(Qt)
     p = model.predict(Qt)
     coll = yt == 1
-    row = dict(scene=name, dof=robot.nq, colliding=coll.mean(), accuracy=np.mean(p == yt),
+    row = dict(scene=name, dof=robot.nq, model_type=type(model).__name__, colliding=coll.mean(), accuracy=np.mean(p == yt),
                recall=np.mean(p[coll] == 1), specificity=np.mean(p[~coll] == -1), support=model.n_support_,
                train_s=train_s, labels=model.n_labels_, label_source=getattr(model, "label_source_", "coal"),
                n_initial=settings.n_initial, allowance=settings.allowance, rounds=settings.rounds)
@@ -217,6 +217,10 @@ def main():
     print(f"\nwrote {args.out} ({out['wall_s']:.0f} s)")
 
 
+def _x(ratio: float) -> str:
+    return f"{ratio:.1f}x" if ratio >= 10 else f"{ratio:.2f}x"
+
+
 def _command(args: dict) -> str:
     """the command line of a run, from its parsed arguments (defaults included)."""
     return "bench/bench_model.py " + " ".join(
@@ -234,32 +238,32 @@ def print_tables(out, path):
           f"{out['load_average_start'][0]:.1f} at the start, {out['load_average_end'][0]:.1f} at the end "
           f"({out['cpus']} cores). Timing: batched on {tm['batched_configs']} held-out configurations "
           f"(python-fcl on the first {tm['fcl_configs']}), one state per call on {tm['single_configs']}; {best}.")
-    print("\n| scene | DOF | colliding | accuracy | recall | specificity | support pts | labels | train s |")
-    print("|---|---|---|---|---|---|---|---|---|")
-    for r in rows:
-        print(f"| {r['scene']} | {r['dof']} | {r['colliding']:.3f} | {r['accuracy']:.4f} | {r['recall']:.4f} | "
-              f"{r['specificity']:.4f} | {r['support']} | {r['labels']} | {r['train_s']:.1f} |")
-    print("\nExact ball checker (the arm's ball cover, exact tests) against coal, same test configurations:")
-    print("\n| scene | balls | cover tolerance mm | accuracy | recall | specificity | missed collisions |")
+    ref = (f"Source: `{path}` of the `bench/bench_model.py` run above ({out['date']} UTC, load "
+           f"{out['load_average_start'][0]:.1f} -> {out['load_average_end'][0]:.1f}).")
+    print("\n| scene | DOF | colliding | model | support pts | labels | train s |")
     print("|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['scene']} | {r['exact_balls']} | {r['exact_tolerance_m'] * 1e3:.1f} | {r['exact_accuracy']:.4f} | "
-              f"{r['exact_recall']:.4f} | {r['exact_specificity']:.4f} | {r['exact_missed']} |")
-    print("\nBatched µs per configuration:")
-    print("\n| scene | model µs/q | exact balls µs/q | coal µs/q | fcl µs/q | exact/model | coal/model | fcl/model |")
-    print("|---|---|---|---|---|---|---|---|")
+        print(f"| {r['scene']} | {r['dof']} | {r['colliding']:.3f} | {r.get('model_type') or 'not recorded'} | {r['support']} | "
+              f"{r['labels']} ({r['label_source']} labels) | {r['train_s']:.1f} |")
+    print("\nCheckers side by side, scored against coal on the same held-out configurations and timed on the "
+          f"same configurations in the same run. {ref}")
+    print("\n| scene | checker | accuracy | recall | specificity | batched µs/q | one state per call µs | "
+          "coal / it, batched | exact balls / it, batched |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['scene']} | {r['model_us']:.2f} | {r['exact_us']:.2f} | {r['coal_us']:.2f} | {r['fcl_us']:.1f} | "
-              f"{r['exact_us'] / r['model_us']:.2f}x | {r['coal_us'] / r['model_us']:.1f}x | "
-              f"{r['fcl_us'] / r['model_us']:.1f}x |")
-    print("\nOne state per call (what an OMPL isValid costs):")
-    print("\n| scene | model µs | exact balls µs | coal µs | coal/model | coal/exact |")
-    print("|---|---|---|---|---|---|")
-    for r in rows:
-        print(f"| {r['scene']} | {r['model_single_us']:.1f} | {r['exact_single_us']:.1f} | {r['coal_single_us']:.1f} | "
-              f"{r['coal_single_us'] / r['model_single_us']:.2f}x | {r['coal_single_us'] / r['exact_single_us']:.2f}x |")
+        exact = f"exact balls ({r['exact_balls']}, tolerance {r['exact_tolerance_m'] * 1e3:.1f} mm)"
+        checkers = (("model", r["accuracy"], r["recall"], r["specificity"], r["model_us"], r["model_single_us"]),
+                    (exact, r["exact_accuracy"], r["exact_recall"], r["exact_specificity"], r["exact_us"],
+                     r["exact_single_us"]),
+                    ("coal", 1, 1, 1, r["coal_us"], r["coal_single_us"]),
+                    ("python-fcl", 1, 1, 1, r["fcl_us"], None))
+        for name, acc, rec, spec, us, single in checkers:
+            missed = f" ({r['exact_missed']} missed)" if name == exact else ""
+            print(f"| {r['scene']} | {name} | {acc:.4f} | {rec:.4f}{missed} | {spec:.4f} | {us:.2f} | "
+                  f"{'' if single is None else format(single, '.1f')} | {_x(r['coal_us'] / us)} | "
+                  f"{_x(r['exact_us'] / us)} |")
     print(f"\nHybrid exact mode, band calibrated on {out['args']['calibration']} other held-out configurations "
-          "per target (agreement with coal on the test configurations):")
+          f"per target (agreement with coal on the test configurations). {ref}")
     print("\n| scene | band checker | band target | agreement with coal | routed to the band | hybrid µs/q | "
           "coal/hybrid |")
     print("|---|---|---|---|---|---|---|")
@@ -277,21 +281,21 @@ def print_tables(out, path):
     for r in rows:
         if "support_by_part" in r:
             print(f"\n{r['scene']}: support points by {r['support_by_part'][0]}: {r['support_by_part'][1]}")
-    print("\nMonte-Carlo oracle (exact balls, 1000 pose samples, 2 cm position std-dev, one pass):")
+    print(f"\nMonte-Carlo oracle (exact balls, 1000 pose samples, 2 cm position std-dev, one pass). {ref}")
     print("\n| scene | every obstacle uncertain µs/q | only the last one µs/q | exact balls µs/q (one pose) |")
     print("|---|---|---|---|")
     for r in rows:
         print(f"| {r['scene']} | {r['oracle_all_us']:.0f} | {r['oracle_one_us']:.0f} | {r['exact_us']:.2f} |")
     if "workspace_cost_growth" in out:
         print("\nWorkspace model (panda_shelf), cost against the number of balls (each fitted on 3000 labelled "
-              "configurations; coal on the same configurations):")
+              f"configurations; coal on the same configurations). {ref}")
         print("\n| ball_spacing m | balls | model µs/q | coal µs/q | coal/model |")
         print("|---|---|---|---|---|")
         for spacing, nb, mu, cu in out["workspace_cost_growth"]:
             print(f"| {spacing} | {nb} | {mu:.2f} | {cu:.2f} | {cu / mu:.1f}x |")
     if "dense_cost_growth" in out:
         print("\nDense kernel (per-link and single models), ns per query against support points (columns) and "
-              "feature dimension (rows); uniform random support sets, gamma 10:")
+              f"feature dimension (rows); uniform random support sets, gamma 10. {ref}")
         dense = out["dense_cost_growth"]
         ms = sorted({m for _, m, _ in dense})
         print("\n| feature dim | " + " | ".join(str(m) for m in ms) + " |")

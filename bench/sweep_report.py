@@ -1,7 +1,11 @@
 """Summary of a sweep CSV without running anything (safe while the sweep is still appending to it):
 the Markdown table of ``fastron-ompl sweep`` plus the issue's two checks per cell, and the plot.
 
-    .venv/bin/python bench/sweep_report.py --csv bench/results/sweep.csv --plot bench/results/sweep.png
+    .venv/bin/python bench/sweep_report.py --csv bench/results/sweep.csv --plot bench/results/sweep.png \
+        --when "2026-12-16, load about 2"      # --when: printed in the tables' Source lines
+
+Reads CSVs of every version (those written before the real-time clock have no ``mode`` column: they
+are lock-step).
 
 Checks: ``collision <= p_max`` holds when the upper end of the Wilson 95 % interval of the collision
 rate is at or below ``p_max``; ``success >= 90 %`` is reported on the point estimate and on the
@@ -35,7 +39,9 @@ def checks_table(summary) -> str:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--csv", default=str(ROOT / "bench" / "results" / "sweep.csv"))
-    p.add_argument("--plot", default=str(ROOT / "bench" / "results" / "sweep.png"))
+    p.add_argument("--plot", default=None, help="also write the plot here")
+    p.add_argument("--when", default=None,
+                   help="when the sweep ran and the machine load (the CSV has no dates), for the Source line")
     p.add_argument("--p-max", default=None, help="only these thresholds (comma-separated)")
     p.add_argument("--json", default=None, help="also write the summary (one row per cell) as JSON here")
     a = p.parse_args(argv)
@@ -46,8 +52,13 @@ def main(argv=None) -> int:
     n_err = sum(1 for r in read_rows(a.csv) if r.get("error"))
     summary = summarise(rows)
     print(f"{len(rows)} episodes ({n_err} error rows left out) from {a.csv}\n")
+    flags = f" --p-max {a.p_max}" if a.p_max else ""
+    source = (f"Source: `bench/results/{Path(a.csv).name}` ({len(rows)} episodes), table by "
+              f"`.venv/bin/python bench/sweep_report.py --csv bench/results/{Path(a.csv).name}{flags}`"
+              + (f"; run {a.when}" if a.when else "") + ".")
+    print(source + "\n")
     print(format_table(summary, markdown=True))
-    print()
+    print("\nThe issue's two checks per cell. " + source + "\n")
     print(checks_table(summary))
     if a.plot:
         print(f"\nwrote {plot_summary(summary, a.plot)}")

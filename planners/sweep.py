@@ -109,7 +109,12 @@ def read_rows(path) -> list[dict]:
         return []
     rows = []
     with open(path, newline="") as f:
-        for r in csv.DictReader(f):
+        reader = csv.DictReader(f)
+        # sweeps written before the real-time clock have no ``mode`` column: they ran lock-step
+        lockstep = "mode" not in (reader.fieldnames or ())
+        for r in reader:
+            if lockstep:
+                r["mode"] = "lockstep"
             if r.get("error") is None or any(r.get(k) in (None, "") for k in KEY_FIELDS):
                 continue
             rows.append(r)
