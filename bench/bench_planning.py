@@ -236,7 +236,9 @@ def print_tables(out, path):
                   f"{np.median(rest) * 1e3:.1f} | {x['repaired']} | "
                   f"{x['verified_before_repair']} / {x['verified']} |")
     if "coal" in out["variants"]:
-        print("\nPaired medians over the pairs, coal / variant:\n")
+        print(f"\nPaired medians over the pairs, coal / variant. Source: `{path}` of the `bench/bench_planning.py` "
+              f"run above ({out['date']} UTC, load {out['load_average_start'][0]:.1f} -> "
+              f"{out['load_average_end'][0]:.1f}).\n")
         print("| planner | variant | solve | end to end |")
         print("|---|---|---|---|")
         for planner in out["summary"]:
