@@ -64,7 +64,11 @@ def main(argv=None) -> int:
     p.add_argument("--naive-points", type=int, default=2000, help="points of the naive sphere-per-point model")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=None)
+    p.add_argument("--table", metavar="JSON", default=None, help="print the tables of a results file (no run)")
     a = p.parse_args(argv)
+    if a.table:
+        print_tables(json.loads(Path(a.table).read_text()), a.table)
+        return 0
     rng = np.random.default_rng(a.seed)
     res = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "n": a.n, "seed": a.seed,
            "load_before": round(os.getloadavg()[0], 2), "coal": coal.__version__, "scenes": {}}
@@ -129,6 +133,35 @@ def main(argv=None) -> int:
         Path(a.out).write_text(json.dumps(res, indent=2) + "\n")
         print("wrote", a.out)
     return 0
+
+
+def print_tables(res, path) -> None:
+    """The BENCHMARKS.md tables of a results file: the three Panda scenes on coal and python-fcl, and
+    the point cloud's representations against its exact balls."""
+    src = (f"Source: `.venv/bin/python bench/bench_cloud_checker.py --n {res['n']} --seed {res['seed']} --out {path}` "
+           f"-> `{path}`, {res['date']}, load {res['load_before']} -> {res['load_after']} (coal {res['coal']}).")
+    sc = res["scenes"]
+    shelf = sc["panda_shelf"]["coal"]["collides_us"]
+    print(f"\n{src}\n")
+    print("| scene | obstacles | coal `collides` | python-fcl `collides` | collide rate | coal = fcl |")
+    print("|---|---|---|---|---|---|")
+    for name, r in sc.items():
+        rel = "" if name == "panda_shelf" else f" ({r['coal']['collides_us'] / shelf:.1f}x shelf)"
+        print(f"| {name} | {r['obstacles']} | {r['coal']['collides_us']:.0f} us{rel} | {r['fcl']['collides_us']:.0f} us | "
+              f"{100 * r['coal']['collision_rate']:.1f} % | {'yes' if r['coal_fcl_agree'] else 'no'} |")
+    cl, nv = sc["panda_cloud"]["coal"], res["naive_spheres"]
+    print(f"\nRepresentations of panda_cloud (coal, the same configurations). {src}\n")
+    print("| representation | per configuration | build | against the exact balls |")
+    print("|---|---|---|---|")
+    print(f"| balls in one DynamicAABBTree + KD-tree broad phase (shipped) | {cl['collides_us']:.0f} us | "
+          f"{cl['build_s']:.1f} s | exact |")
+    for resolution, o in res["octree"].items():
+        print(f"| `coal.makeOctree` {1e3 * float(resolution):g} mm voxels, security margin = point radius, in "
+              f"pinocchio | {o['collides_us']:.0f} us | {o['build_s']:.2f} s | {o['false_collisions']} false "
+              f"collisions ({100 * o['false_collisions'] / res['n']:.2f} %), {o['missed_collisions']} missed |")
+    print(f"| one pinocchio sphere per point ({nv['points']} sampled points, {nv['collision_pairs']} pairs) | "
+          f"{nv['collides_us'] / 1e3:.1f} ms | {nv['build_s']:.0f} s | exact; "
+          f"~{nv['extrapolated_full_cloud_us'] / 1e6:.2f} s extrapolated to the full cloud |")
 
 
 if __name__ == "__main__":

@@ -243,7 +243,11 @@ def main(argv=None) -> int:
     ap.add_argument("--parts", default="bounds,objective,chance", help="also: loop (real-time episodes)")
     ap.add_argument("--loop-seeds", type=int, default=3)
     ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "path_risk.json"))
+    ap.add_argument("--table", metavar="JSON", default=None, help="print the tables of a results file (no run)")
     args = ap.parse_args(argv)
+    if args.table:
+        print_tables(json.loads(Path(args.table).read_text()), args.table)
+        return 0
     ou.setLogLevel(ou.LOG_ERROR)
     scene = load_scene(scenes_dir() / "panda_moving.yaml")
     robot = scene.build_robot()
@@ -279,8 +283,59 @@ def main(argv=None) -> int:
     print(json.dumps(brief, indent=1))
     for o in res.get("objective", []):
         print(f"p_max {o['p_max']}:", json.dumps(o["summary"], indent=1))
+    print_tables(res, args.out)
     print(f"wrote {args.out}")
     return 0
+
+
+def _part_source(res, part, path) -> str:
+    """the command, date and load of one part of a results file (a partial run keeps the others)."""
+    meta = {e["part"]: e for e in res.get("kept_from_earlier_run", [])}.get(part, res)
+    cmd = meta["command"].split("bench/bench_path_risk.py", 1)[-1].strip()
+    return (f"Source: `.venv/bin/python bench/bench_path_risk.py{' ' + cmd if cmd else ''}` -> `{path}` "
+            f"(part `{part}`), {meta['date']}, load {meta['load_before'][0]:.1f} -> {meta['load_after'][0]:.1f}.")
+
+
+def print_tables(res, path) -> None:
+    """The BENCHMARKS.md tables of a results file: bounds against the Monte Carlo, the risk-aware
+    objective, the chance constraint."""
+    if "bounds" in res:
+        b, rows = res["bounds"], res["bounds"]["rows"]
+        n = len(rows)
+        pos = [r for r in rows if r["mc"] > 0]
+        print("\n" + _part_source(res, "bounds", path) + "\n")
+        print("| | union (U) | chain (C) | reported min(U, C) |")
+        print("|---|---|---|---|")
+        print(f"| >= MC upper 95 % limit | {sum(r['union'] >= r['mc_hi95'] for r in rows)} / {n} | "
+              f"{sum(r['chain'] >= r['mc_hi95'] for r in rows)} / {n} | {b['bound_ge_mc_hi95']} / {n} |")
+        print(f"| >= MC estimate | | | {b['bound_ge_mc']} / {n} |")
+        print(f"| below MC lower 95 % limit | {b['union_below_mc_lo95']} / {n} | {b['chain_below_mc_lo95']} / {n} | "
+              f"{b['bound_below_mc_lo95']} / {n} |")
+        print(f"| median ratio to MC ({len(pos)} paths with MC > 0) | {b['median_union_over_mc']:.2f} | "
+              f"{b['median_chain_over_mc']:.2f} | {np.median([r['bound'] / r['mc'] for r in pos]):.2f} "
+              f"(largest state alone: {b['median_max_state_over_mc']:.2f}) |")
+        print(f"| 4x finer resolution, {b['fine_paths']} paths: median ratio fine / default | "
+              f"{b['median_union_fine_over_union']:.2f} | {b['median_chain_fine_over_chain']:.2f} | |")
+    if "objective" in res:
+        print("\n" + _part_source(res, "objective", path) + "\n")
+        print("| p_max | objective | solved | mean length | mean bound | mean MC risk |")
+        print("|---|---|---|---|---|---|")
+        for o in res["objective"]:
+            for r in o["summary"]:
+                name = "OMPL path length" if r["weight"] is None else f"RiskAware, lambda {r['weight']:g}"
+                print(f"| {o['p_max']:g} | {name} | {r['solved']} / {r['of']} | {r['mean_length']:.3f} | "
+                      f"{r['mean_bound']:.2g} | {r['mean_mc']:.2g} |")
+    if "chance" in res:
+        print("\n" + _part_source(res, "chance", path) + "\n")
+        print("| Delta | solved | bounds of the returned paths | rounds |")
+        print("|---|---|---|---|")
+        rows = res["chance"]["rows"]
+        for d in dict.fromkeys(r["delta"] for r in rows):
+            rs = [r for r in rows if r["delta"] == d]
+            ok = [r for r in rs if r["solved"]]
+            bounds = f"{min(r['bound'] for r in ok):.2g} .. {max(r['bound'] for r in ok):.2g}" if ok else "-"
+            print(f"| {d:g} | {len(ok)} / {len(rs)} | {bounds} | "
+                  f"{', '.join(str(len(r['rounds'])) for r in rs)} |")
 
 
 if __name__ == "__main__":
