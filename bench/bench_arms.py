@@ -129,21 +129,27 @@ def bench_scene(name, n_test, n_pairs, time_limit, seed, budget=None):
     runs = []
     for i, (qa, qb) in enumerate(pairs):
         for variant, m, batched in (("fastron", model, True), ("coal", GroundTruthModel(gt), False)):
+            t0 = time.perf_counter()
             r = plan(robot, m, qa, qb, planner="RRTConnect", p_max=p_max, time_limit=time_limit,
                      seed=seed * 100003 + i, gt_checker=gt, batched_motion=batched)
+            end_to_end = time.perf_counter() - t0      # what a user waits for: solve, simplify, verify, repair
             fv = r.first_verification
             runs.append({"pair": i, "variant": variant, "solved": r.solved,
                          "time": r.solve_time if r.solved else time_limit, "verified": r.verified,
-                         "verified_before_repair": bool(fv and fv.valid), "repaired": r.repaired})
+                         "verified_before_repair": bool(fv and fv.valid), "repaired": r.repaired,
+                         "end_to_end": end_to_end})
     plan_summary = {}
     for v in ("fastron", "coal"):
         rs = [x for x in runs if x["variant"] == v]
         solved = [x for x in rs if x["solved"]]
         plan_summary[v] = {"runs": len(rs), "solved": len(solved), "verified": sum(x["verified"] for x in solved),
                            "verified_before_repair": sum(x["verified_before_repair"] for x in solved),
-                           "repaired": sum(x["repaired"] for x in solved), "time": stats([x["time"] for x in rs])}
+                           "repaired": sum(x["repaired"] for x in solved), "time": stats([x["time"] for x in rs]),
+                           "end_to_end": stats([x["end_to_end"] for x in rs])}
     f, c = plan_summary["fastron"]["time"], plan_summary["coal"]["time"]
     plan_summary["speedup_median"] = c["median"] / f["median"]
+    plan_summary["speedup_end_to_end_median"] = (plan_summary["coal"]["end_to_end"]["median"]
+                                                 / plan_summary["fastron"]["end_to_end"]["median"])
     plan_summary["model_rejected_free_states"] = rejected
     row["planning"] = plan_summary
     print(f"{name}: RRTConnect fastron {plan_summary['fastron']['solved']}/{len(pairs)} solved, "
@@ -152,6 +158,34 @@ def bench_scene(name, n_test, n_pairs, time_limit, seed, budget=None):
           f"median {c['median'] * 1e3:.0f} ms ({plan_summary['speedup_median']:.1f}x)", flush=True)
     row["runs"] = runs
     return row
+
+
+def print_tables(out, path) -> None:
+    """The BENCHMARKS.md table of a results file (the scenes' run, or the self-collision report)."""
+    src = (f"Source: `{path}`, {out['date']}, load {out['load_before'][0]:.1f} -> {out['load_after'][0]:.1f}; "
+           f"table by `.venv/bin/python bench/bench_arms.py --table {path}`.")
+    print(f"\n{src}\n")
+    if "robots" in out:
+        print("| robot | pairs checked | coal: self-colliding | ball covers: recall / agreement | cost, covers vs coal |")
+        print("|---|---|---|---|---|")
+        for r in out["robots"]:
+            left = f" ({len(r['unchecked_pairs'])} left out)" if r.get("unchecked_pairs") else ""
+            print(f"| {r['robot']} | {r['pairs']}{left} | {100 * r['colliding']:.2f} % | {100 * r['recall']:.1f} % / "
+                  f"{100 * r['agreement']:.1f} % | {r['balls_us']:.2f} vs {r['coal_us']:.1f} us |")
+        return
+    print(f"| scene | DOF | colliding | balls (radii) | max bound / measured over-approx. | cover labels acc / recall | "
+          f"model acc / recall | batched model vs coal | single | RRTConnect ({out['pairs']} pairs): solved, verified "
+          f"before repair | coal / model, solve | coal / model, end to end |")
+    print("|---" * 12 + "|")
+    for r in out["scenes"]:
+        c, pl = r["cover"], r["planning"]
+        e2e = f"{pl['speedup_end_to_end_median']:.1f}x" if "speedup_end_to_end_median" in pl else "not recorded"
+        print(f"| `{r['scene']}` | {r['dof']} | {100 * r['colliding']:.1f} % | {c['balls']} ({c['radii']}) | "
+              f"{c['max_bound_mm']:.0f} / {c['max_overapprox_mm']:.0f} mm | {100 * c['accuracy']:.2f} % / "
+              f"{100 * c['recall']:.0f} % | {100 * r['accuracy']:.2f} % / {100 * r['recall']:.0f} % | "
+              f"{r['model_us']:.1f} vs {r['coal_us']:.1f} us ({r['speedup']:.1f}x) | {r['speedup_single']:.1f}x | "
+              f"{pl['fastron']['solved']}/{pl['fastron']['runs']}, {pl['fastron']['verified_before_repair']} | "
+              f"{pl['speedup_median']:.1f}x | {e2e} |")
 
 
 def main(argv=None) -> int:
@@ -168,7 +202,13 @@ def main(argv=None) -> int:
                     help="only the self-collision report for these robots (default ur5 xarm7 z1), to "
                          "bench/results/arms_self.json")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "arms.json"))
+    ap.add_argument("--table", nargs="+", metavar="JSON", default=None,
+                    help="print the tables of results files (arms.json, arms_self.json; no run)")
     args = ap.parse_args(argv)
+    if args.table:
+        for path in args.table:
+            print_tables(json.loads(Path(path).read_text()), path)
+        return 0
     ou.setLogLevel(ou.LOG_ERROR)
     if args.self_robots is not None:
         load0 = os.getloadavg()
