@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from planners.sweep import read_rows
+from fastron_ompl.planners.sweep import read_rows
 
 ROOT = Path(__file__).resolve().parent.parent
 DOC = ROOT / "BENCHMARKS.md"
@@ -88,7 +88,7 @@ def test_every_results_file_named_exists_and_json_parses():
         if name.endswith(".json"):
             json.loads(path.read_text(encoding="utf-8"))
         else:   # a sweep CSV: the table tool must still read it (lock-step CSVs predate the `mode` column)
-            assert read_rows(path), f"bench/results/{name}: no sweep rows readable by planners.sweep.read_rows"
+            assert read_rows(path), f"bench/results/{name}: no sweep rows readable by read_rows"
 
 
 def test_every_bench_command_option_exists_in_its_script():
