@@ -62,7 +62,7 @@ def main(argv=None) -> int:
     p.add_argument("--seeds", type=int, nargs="+", default=[3000, 3001])
     p.add_argument("--cycles", type=int, default=60)
     p.add_argument("--test", type=int, default=5000, help="uniform test configurations")
-    p.add_argument("--out", default=str(ROOT / "bench" / "results" / "support_growth.json"))
+    p.add_argument("--out", default="bench/results/support_growth.json")
     p.add_argument("--table", metavar="JSON", default=None, help="print the table of a results file (no run)")
     a = p.parse_args(argv)
     if a.table:

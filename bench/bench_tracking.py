@@ -171,7 +171,7 @@ def main(argv=None) -> int:
     p.add_argument("--tune-runs", type=int, default=20)
     p.add_argument("--seconds", type=float, default=12.0)
     p.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1))
-    p.add_argument("--out", default=str(ROOT / "bench" / "results" / "tracking.json"))
+    p.add_argument("--out", default="bench/results/tracking.json")
     p.add_argument("--table", metavar="JSON", default=None, help="print the table of a results file (no run)")
     args = p.parse_args(argv)
     if args.table:
