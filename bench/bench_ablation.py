@@ -1,6 +1,7 @@
 """What each modelling choice buys on Panda (issue 2): accuracy, recall and query cost per variant.
 
-    .venv/bin/python bench/bench_ablation.py [--variants shipped rbf ...] [--test 20000]
+    .venv/bin/python bench/bench_ablation.py [--variants shipped rbf ...] [--test 20000] [--out FILE]
+    .venv/bin/python bench/bench_ablation.py --table bench/results/ablation.json   # the table of a results file
 
 Every variant is the scene's own model settings (``panda_shelf``: the workspace model) with a few
 overrides (the per-link variants start from :data:`PER_LINK`, the model shipped before), trained with
@@ -13,6 +14,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import platform
 import sys
 import time
@@ -54,8 +56,13 @@ def main(argv=None) -> int:
     ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     ap.add_argument("--test", type=int, default=20000)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "ablation.json"))
+    ap.add_argument("--out", default="bench/results/ablation.json")
+    ap.add_argument("--table", metavar="JSON", default=None, help="print the table of a results file (no run)")
     args = ap.parse_args(argv)
+    if args.table:
+        print_table(json.loads(Path(args.table).read_text()), args.table)
+        return 0
+    load0, date = os.getloadavg(), time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
 
     scene = load_scene(scenes_dir() / f"{args.scene}.yaml")
     robot = scene.build_robot()
@@ -88,9 +95,28 @@ def main(argv=None) -> int:
               f"| {row['support']} | {row['labels']} | {train_s:.0f} | {m_us:.1f} | {c_us:.1f} | "
               f"{c_us / m_us:.2f}x |", flush=True)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps({"scene": args.scene, "test": args.test, "seed": args.seed,
-                                          "date": time.strftime("%Y-%m-%d"), "rows": rows}, indent=1))
+    out = {"scene": args.scene, "test": args.test, "seed": args.seed, "date": date, "cpus": os.cpu_count(),
+           "command": f"bench/bench_ablation.py --variants {' '.join(args.variants)} --test {args.test} "
+                      f"--seed {args.seed} --out {args.out}",
+           "load_average_start": load0, "load_average_end": os.getloadavg(), "rows": rows}
+    Path(args.out).write_text(json.dumps(out, indent=1))
+    print_table(out, args.out)
     return 0
+
+
+def print_table(out, path) -> None:
+    """The BENCHMARKS.md table of a results file."""
+    if "command" in out:      # runs before 2026-12-17 recorded neither command nor load
+        print(f"\nSource: `.venv/bin/python {out['command']}` -> `{path}`, {out['date']}, load "
+              f"{out['load_average_start'][0]:.1f} -> {out['load_average_end'][0]:.1f} ({out['cpus']} cores); "
+              f"{out['scene']}, {out['test']} held-out configurations, seed {out['seed']}.\n")
+    print("| variant | what | accuracy | recall | specificity | support pts | labels | train s "
+          "| model us/q | coal us/q | coal/model |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in out["rows"]:
+        print(f"| {r['variant']} | {r['what']} | {r['accuracy']:.4f} | {r['recall']:.4f} | {r['specificity']:.4f} "
+              f"| {r['support']} | {r['labels']} | {r['train_s']:.0f} | {r['model_us']:.1f} | {r['coal_us']:.1f} | "
+              f"{r['coal_us'] / r['model_us']:.2f}x |")
 
 
 if __name__ == "__main__":
