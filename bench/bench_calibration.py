@@ -153,8 +153,8 @@ def bench_scene(name, args):
                 pos_std=pos_std, pos_err=pos_err, rows=rows, extra=extra)
 
 
-def print_scene(res):
-    print(f"\n### {res['scene']} ({res['dof']} DOF)\n")
+def print_scene(res, ref=""):
+    print(f"\n**{res['scene']} ({res['dof']} DOF).** {ref}\n")
     print(f"test configs {res['n_test']}, in the uncertain band (0 < f < 1) {res['band_share']:.3f}, "
           f"truly colliding (f > 0.5) {res['colliding_share']:.3f}; Fastron {res['support']} support points, "
           f"{res['labels']} labels; {res['n_fit']} fitting configs; predicted position std {res['pos_std']}, "
@@ -166,7 +166,7 @@ def print_scene(res):
         print(f"| {k} | {r['ece']:.4f} | {r['ece_band']:.4f} | {r['brier']:.4f} | {r['brier_band']:.4f} | "
               f"{m['0.01']:.4f} | {m['0.05']:.4f} | {m['0.1']:.4f} | {r['flagged']['0.05']:.3f} | "
               f"{r['us']:.2f} | {r['cost_x']:.1f} | {r['fit_s']:.1f} |")
-    print("\nReliability (bin: count, mean p / mean f):\n")
+    print(f"\nReliability (bin: count, mean p / mean f). {ref}\n")
     keys = list(res["rows"])
     print("| bin | " + " | ".join(keys) + " |")
     print("|---" * (len(keys) + 1) + "|")
@@ -224,8 +224,10 @@ def print_tables(out, path):
     print(f"\nSource: `.venv/bin/python {out['command']}` -> `{path}`, {out['date']} UTC, load average "
           f"{out['load_average_start'][0]:.1f} at the start, {out['load_average_end'][0]:.1f} at the end "
           f"({out['cpus']} cores).")
+    ref = (f"Source: `{path}` of the `bench/bench_calibration.py` run above ({out['date']} UTC, load "
+           f"{out['load_average_start'][0]:.1f} -> {out['load_average_end'][0]:.1f}).")
     for res in out["results"]:
-        print_scene(res)
+        print_scene(res, ref)
 
 
 if __name__ == "__main__":
