@@ -166,14 +166,16 @@ def print_tables(out, path) -> None:
            f"table by `.venv/bin/python bench/bench_arms.py --table {path}`.")
     print(f"\n{src}\n")
     if "robots" in out:
-        print("| robot | pairs checked | coal: self-colliding | ball covers: recall / agreement | cost, covers vs coal |")
+        print("| robot | pairs checked | coal: self-colliding | ball covers: recall / agreement | "
+              "cost, covers vs coal |")
         print("|---|---|---|---|---|")
         for r in out["robots"]:
             left = f" ({len(r['unchecked_pairs'])} left out)" if r.get("unchecked_pairs") else ""
             print(f"| {r['robot']} | {r['pairs']}{left} | {100 * r['colliding']:.2f} % | {100 * r['recall']:.1f} % / "
                   f"{100 * r['agreement']:.1f} % | {r['balls_us']:.2f} vs {r['coal_us']:.1f} us |")
         return
-    print(f"| scene | DOF | colliding | balls (radii) | max bound / measured over-approx. | cover labels acc / recall | "
+    print(f"| scene | DOF | colliding | balls (radii) | max bound / measured over-approx. | "
+          f"cover labels acc / recall | "
           f"model acc / recall | batched model vs coal | single | RRTConnect ({out['pairs']} pairs): solved, verified "
           f"before repair | coal / model, solve | coal / model, end to end |")
     print("|---" * 12 + "|")

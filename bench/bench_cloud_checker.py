@@ -147,7 +147,8 @@ def print_tables(res, path) -> None:
     print("|---|---|---|---|---|---|")
     for name, r in sc.items():
         rel = "" if name == "panda_shelf" else f" ({r['coal']['collides_us'] / shelf:.1f}x shelf)"
-        print(f"| {name} | {r['obstacles']} | {r['coal']['collides_us']:.0f} us{rel} | {r['fcl']['collides_us']:.0f} us | "
+        print(f"| {name} | {r['obstacles']} | {r['coal']['collides_us']:.0f} us{rel} | "
+              f"{r['fcl']['collides_us']:.0f} us | "
               f"{100 * r['coal']['collision_rate']:.1f} % | {'yes' if r['coal_fcl_agree'] else 'no'} |")
     cl, nv = sc["panda_cloud"]["coal"], res["naive_spheres"]
     print(f"\nRepresentations of panda_cloud (coal, the same configurations). {src}\n")

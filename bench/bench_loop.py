@@ -108,7 +108,8 @@ def print_table(paths) -> None:
         ls = r["lockstep"]
         cells = [f"{100 * ls['stage_share'][k]:.1f} % ({ls['stage_ms_per_cycle'][k]:.0f} ms)"
                  if ls["stage_share"][k] >= 0.001 else f"{100 * ls['stage_share'][k]:.1f} %" for k in cols]
-        print(f"| {r['model']} | {r['date']} | {ls['cycles_per_second']:.2f} | {r['threaded']['cycles_per_second']:.2f} | "
+        print(f"| {r['model']} | {r['date']} | {ls['cycles_per_second']:.2f} | "
+              f"{r['threaded']['cycles_per_second']:.2f} | "
               + " | ".join(cells) + f" | `{path}` |")
 
 

@@ -79,7 +79,8 @@ def bench_scene(name, n_test, seed, n_calibration, quick=False):
     yt = coal.labels(Qt)
     p = model.predict(Qt)
     coll = yt == 1
-    row = dict(scene=name, dof=robot.nq, model_type=type(model).__name__, colliding=coll.mean(), accuracy=np.mean(p == yt),
+    row = dict(scene=name, dof=robot.nq, model_type=type(model).__name__, colliding=coll.mean(),
+               accuracy=np.mean(p == yt),
                recall=np.mean(p[coll] == 1), specificity=np.mean(p[~coll] == -1), support=model.n_support_,
                train_s=train_s, labels=model.n_labels_, label_source=getattr(model, "label_source_", "coal"),
                n_initial=settings.n_initial, allowance=settings.allowance, rounds=settings.rounds)
@@ -225,7 +226,8 @@ def _command(args: dict) -> str:
     """the command line of a run, from its parsed arguments (defaults included)."""
     return "bench/bench_model.py " + " ".join(
         f"--{k.replace('_', '-')}" + ("" if v is True else f" {' '.join(v) if isinstance(v, list) else v}")
-        for k, v in args.items() if v is not False and v is not None and k not in ("table", "out")) + f" --out {args['out']}"
+        for k, v in args.items() if v is not False and v is not None and k not in ("table", "out")
+    ) + f" --out {args['out']}"
 
 
 def print_tables(out, path):
@@ -234,7 +236,8 @@ def print_tables(out, path):
     tm = out.get("timing") or dict(batched_configs=5000, fcl_configs=1000, single_configs=500, best_of=None)
     best = (f"best of {tm['best_of']}" if tm.get("best_of")
             else "model, exact balls, hybrids best of 3, coal best of 2, python-fcl one pass (the code of that run)")
-    print(f"\nSource: `.venv/bin/python {_command(dict(out['args'], out=path))}` -> `{path}`, {out['date']} UTC, load average "
+    print(f"\nSource: `.venv/bin/python {_command(dict(out['args'], out=path))}` -> `{path}`, {out['date']} UTC, "
+          f"load average "
           f"{out['load_average_start'][0]:.1f} at the start, {out['load_average_end'][0]:.1f} at the end "
           f"({out['cpus']} cores). Timing: batched on {tm['batched_configs']} held-out configurations "
           f"(python-fcl on the first {tm['fcl_configs']}), one state per call on {tm['single_configs']}; {best}.")
@@ -243,7 +246,8 @@ def print_tables(out, path):
     print("\n| scene | DOF | colliding | model | support pts | labels | train s |")
     print("|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['scene']} | {r['dof']} | {r['colliding']:.3f} | {r.get('model_type') or 'not recorded'} | {r['support']} | "
+        print(f"| {r['scene']} | {r['dof']} | {r['colliding']:.3f} | {r.get('model_type') or 'not recorded'} | "
+              f"{r['support']} | "
               f"{r['labels']} ({r['label_source']} labels) | {r['train_s']:.1f} |")
     print("\nCheckers side by side, scored against coal on the same held-out configurations and timed on the "
           f"same configurations in the same run. {ref}")

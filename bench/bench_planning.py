@@ -192,7 +192,8 @@ def main(argv=None) -> int:
                 summary[planner][v]["coal_over_it_end_to_end_median_paired"] = float(np.median(e2e("coal") / e2e(v)))
     out = {"scene": scene.name, "pairs": args.pairs, "time_limit": args.time, "p_max": args.p_max,
            "resolution": args.resolution, "seed": args.seed, "machine": platform.platform(),
-           "cpu_count": os.cpu_count(), "date": time.strftime("%Y-%m-%d %H:%M", time.gmtime()), "variants": args.variants,
+           "cpu_count": os.cpu_count(), "date": time.strftime("%Y-%m-%d %H:%M", time.gmtime()),
+           "variants": args.variants,
            "command": "bench/bench_planning.py " + " ".join(sys.argv[1:] if argv is None else argv),
            "load_average_start": load0, "load_average_end": os.getloadavg(),
            "exact_balls": {"balls": exact.n_balls, "cover_tolerance_m": exact.cover_tolerance_},

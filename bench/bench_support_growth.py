@@ -94,10 +94,12 @@ def print_table(out, path):
           f"{out['load_average_start'][0]:.1f} at the start, {out['load_average_end'][0]:.1f} at the end "
           f"({out['cpus']} cores, {out['wall_s']:.0f} s); {out['scene']}, {out['cycles']} cycles, "
           f"max_updates {out['max_updates']}, {out['test']} test configurations.\n")
-    print("| conflict_kernel | seed | support pts | max abs alpha | cycles at max_updates | s per cycle | accuracy | recall |")
+    print("| conflict_kernel | seed | support pts | max abs alpha | cycles at max_updates | s per cycle | "
+          "accuracy | recall |")
     print("|---|---|---|---|---|---|---|---|")
     for r in out["rows"]:
-        print(f"| {r['conflict']:g} | {r['seed']} | {r['support']} | {r['alpha']:.3g} | {r['hits']} / {out['cycles']} | "
+        print(f"| {r['conflict']:g} | {r['seed']} | {r['support']} | {r['alpha']:.3g} | "
+              f"{r['hits']} / {out['cycles']} | "
               f"{r['s_cycle']:.3f} | {r['accuracy']:.4f} | {r['recall']:.4f} |")
 
 

@@ -129,7 +129,8 @@ def summarise(results, cv_q) -> list[dict]:
             row = dict(motion=motion, case=case, filter="UKF" if method == "ukf" else "CV-KF",
                        rmse={f"{h:g}": rmse([r["h"][h] for r in rs]) for h in HORIZONS},
                        rmse_at_f_P=rmse([r["tick"] for r in rs]), runs=len(rs),
-                       outliers=sum(r["outliers"] for r in rs), rejected_outliers=sum(r["rejected_outliers"] for r in rs),
+                       outliers=sum(r["outliers"] for r in rs),
+                       rejected_outliers=sum(r["rejected_outliers"] for r in rs),
                        restarts=sum(r["restarts"] for r in rs), cv_accel_noise=cv_q[case] if method == "cv" else None)
             if motion == "manoeuvring":     # NEES needs the model's state: only the setpoint motion has one
                 a, band, f = consistency([r["nees"] for r in rs], rs[0]["dim_x"])

@@ -19,10 +19,12 @@ RESULTS = ROOT / "bench" / "results"
 SWEEPS = {   # file -> what it is, when it ran (the CSVs carry no date)
     "sweep_realtime_panda.csv": ("Panda scenes, workspace variant, p_max 0.01 / 0.05 / 0.1 (charged: CPU time)",
                                  "2026-12-17 (build of 18:04-18:06), load average 5-12"),
-    "sweep_realtime_panda_side.csv": ("panda_moving side by side at p_max 0.05: workspace and exact (charged: CPU time)",
+    "sweep_realtime_panda_side.csv": ("panda_moving side by side at p_max 0.05: workspace and exact "
+                                      "(charged: CPU time)",
                                       "2026-12-17 (build of 17:45), load average 5-12"),
     "sweep_realtime_panda_side_cspace.csv": ("panda_moving at p_max 0.05: the report's C-space Fastron "
-                                             "(charged: CPU time)", "2026-12-17 (build of 18:04-18:06), load average 5-12"),
+                                             "(charged: CPU time)",
+                                             "2026-12-17 (build of 18:04-18:06), load average 5-12"),
     "sweep_realtime_planar_cpu.csv": ("planar arms, workspace variant (charged: CPU time)",
                                       "2026-12-17 (build of 18:04-18:06), load average 5-12"),
     "sweep_realtime_planar.csv": ("planar arms, workspace variant (charged: wall time at load 5-10, an earlier build)",
@@ -46,7 +48,8 @@ def loop_table(rt) -> str:
                    f"{e.get('wall_cycle_ms_mean', float('nan')):.0f} | {top} {e['stage_ms_p95'][top]:.1f} ms |")
     out += ["", "Model cost per configuration, same configurations and run (µs, wall time as loaded; ratios are what "
             f"to read). Source: the same run, `bench/results/realtime.json`, {rt['date']}, load "
-            f"{rt['load_before'][0]:.1f} -> {rt['load_after'][0]:.1f}; tables: {TABLES}.", "", "| scene | field, known poses | field, tracker covariance | field, 6-step horizon | "
+            f"{rt['load_before'][0]:.1f} -> {rt['load_after'][0]:.1f}; tables: {TABLES}.",
+            "", "| scene | field, known poses | field, tracker covariance | field, 6-step horizon | "
             "exact balls | coal | python-fcl | field accuracy vs coal | missed collisions |",
             "|---|---|---|---|---|---|---|---|---|"]
     for m in rt["models"]:
