@@ -45,7 +45,12 @@ def main(argv=None) -> int:
     p.add_argument("--skip-panda", action="store_true")
     p.add_argument("--skip-episodes", action="store_true")
     p.add_argument("--out", default=None)
+    p.add_argument("--table", nargs="+", metavar="JSON", default=None,
+                   help="BEFORE AFTER [AFTER2]: print the before / after table of results files (no run)")
     a = p.parse_args(argv)
+    if a.table:
+        print_table(*[json.loads(Path(f).read_text()) for f in a.table])
+        return 0
     sys.path.insert(0, str(Path(a.src).resolve()))
     import numpy as np
 
@@ -109,6 +114,29 @@ def main(argv=None) -> int:
         Path(a.out).write_text(json.dumps(res, indent=1))
         print(f"wrote {a.out}")
     return 0
+
+
+def print_table(before, after, *more) -> None:
+    """before / after of the Panda measurements and the planar episodes' CPU; each further file adds
+    a row of the episodes' CPU (the same measurement on another tree)."""
+    def fmt(ms):
+        return f"{ms:.0f} ms" if ms >= 100 else f"{ms:.2g} ms"
+    print("| measurement (best of 3) | before | after | ratio |")
+    print("|---|---|---|---|")
+    rows = [("panda_fit_ms", f"Panda: weight-posterior fit of one cycle ({after.get('panda_support')} support points, "
+                             f"300 labels)"),
+            ("panda_horizon_1_states_ms", f"Panda: P(collision) from the horizon ({after.get('panda_horizon_models')} "
+                                          f"models), 1 state"),
+            ("panda_horizon_8_states_ms", "Panda: the same, 8 states (a typical motion check)"),
+            ("panda_horizon_300_states_ms", "Panda: the same, 300 states")]
+    for key, what in rows:
+        if key in before and key in after:
+            print(f"| {what} | {fmt(before[key])} | {fmt(after[key])} | {before[key] / after[key]:.0f}x |")
+    for r in (after, *more):
+        if "planar_cpu_seconds_total" in r and "planar_cpu_seconds_total" in before:
+            b, c = before["planar_cpu_seconds_total"], r["planar_cpu_seconds_total"]
+            print(f"| planar 2-DOF: CPU of {len(r['planar_episodes'])} whole episodes, tree `{r['src']}` "
+                  f"({r['date']}) | {b:.1f} s | {c:.1f} s | {b / c:.1f}x |")
 
 
 if __name__ == "__main__":

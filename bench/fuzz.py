@@ -1157,6 +1157,19 @@ def print_table(summary) -> None:
         print(f"{a:14s}" + "".join(f"{row[c]:>18d}" for c in cols))
 
 
+def print_markdown(out, path) -> None:
+    """The BENCHMARKS.md table of a results file."""
+    load = out["load_average"]
+    print(f"Source: `.venv/bin/{out['command'].strip()}` -> `{path}`, {out['date']}, load average "
+          f"{load[0]:.1f}, {load[1]:.1f}, {load[2]:.1f} at the end ({out['cpus']} cores, {out['workers']} workers, "
+          f"{out['seconds']:.0f} s).\n")
+    print("| area | tried | clean error | accepted (valid, right answer) | wrongly accepted | wrongly rejected | "
+          "crash | hang |")
+    print("|---|---|---|---|---|---|---|---|")
+    for a, row in out["summary"].items():
+        print(f"| {a} | " + " | ".join(str(row[c]) for c in ("tried",) + OUTCOMES) + " |")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenes", type=int, default=3000)
@@ -1170,7 +1183,11 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "fuzz.json"))
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--selfcheck", action="store_true", help="check that hangs, crashes and the memory limit are caught")
+    ap.add_argument("--table", metavar="JSON", default=None, help="print the BENCHMARKS.md table of a results file")
     args = ap.parse_args(argv)
+    if args.table:
+        print_markdown(json.loads(Path(args.table).read_text()), args.table)
+        return 0
     if args.worker:
         worker_main(args.memory_mb)
         return 0
