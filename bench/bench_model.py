@@ -230,6 +230,45 @@ def _command(args: dict) -> str:
     ) + f" --out {args['out']}"
 
 
+# issue 2's targets: scene -> least accuracy (and, for the Panda, recall) and the speed-up over coal
+TARGET_ACCURACY = {"planar_2dof": 0.995, "planar_4dof": 0.98, "panda_shelf": 0.96}
+TARGET_RECALL, TARGET_SPEEDUP, TARGET_AGREEMENT, TARGET_HYBRID_SPEEDUP = 0.99, 10.0, 0.999, 3.0
+
+
+def print_targets(out, path):
+    """issue 2's targets against a results file's rows (the scenes it has)."""
+    rows = {r["scene"]: r for r in out["rows"]}
+    print(f"\nAgainst issue 2's targets. Source: `{path}` of the `bench/bench_model.py` run above ({out['date']} "
+          f"UTC, load {out['load_average_start'][0]:.1f} -> {out['load_average_end'][0]:.1f}).\n")
+    print("| target | result | met? |")
+    print("|---|---|---|")
+    for scene, acc in TARGET_ACCURACY.items():
+        if scene not in rows:
+            continue
+        r = rows[scene]
+        if scene == "panda_shelf":
+            ok = r["accuracy"] >= acc and r["recall"] >= TARGET_RECALL
+            print(f"| {scene} accuracy >= {100 * acc:g} % with recall >= {100 * TARGET_RECALL:g} % | "
+                  f"{100 * r['accuracy']:.2f} % with {100 * r['recall']:.2f} % recall | {'yes' if ok else 'no'} |")
+            sp, single = r["coal_us"] / r["model_us"], r["coal_single_us"] / r["model_single_us"]
+            print(f"| {scene} >= {TARGET_SPEEDUP:g}x faster than coal at that accuracy | {sp:.1f}x batched, "
+                  f"{single:.1f}x one state per call | {'yes' if sp >= TARGET_SPEEDUP else 'no'} (batched) |")
+        else:
+            print(f"| {scene} accuracy >= {100 * acc:g} % | {100 * r['accuracy']:.2f} % | "
+                  f"{'yes' if r['accuracy'] >= acc else 'no'} |")
+        cells, met = [], []
+        for target in TARGETS:
+            agree, routed = r[f"hybrid_{target}"]
+            sp = r["coal_us"] / r[f"hybrid_us_{target}"]
+            cells.append(f"{100 * agree:.2f} % at {sp:.1f}x ({100 * routed:.0f} % routed)")
+            met.append(agree >= TARGET_AGREEMENT and (scene != "panda_shelf" or sp >= TARGET_HYBRID_SPEEDUP))
+        need = f", >= {TARGET_HYBRID_SPEEDUP:g}x faster" if scene == "panda_shelf" else ""
+        bands = [str(t) for t, m in zip(TARGETS, met) if m]
+        print(f"| {scene} hybrid agreement >= {100 * TARGET_AGREEMENT:g} %{need} (bands for "
+              f"{' / '.join(map(str, TARGETS))}) | " + "; ".join(cells) + " | "
+              + (f"yes, with the {' / '.join(bands)} band" if bands else "no") + " |")
+
+
 def print_tables(out, path):
     """The BENCHMARKS.md tables of a results file (a run's own, or ``--table FILE``)."""
     rows = out["rows"]
@@ -290,6 +329,8 @@ def print_tables(out, path):
     print("|---|---|---|---|")
     for r in rows:
         print(f"| {r['scene']} | {r['oracle_all_us']:.0f} | {r['oracle_one_us']:.0f} | {r['exact_us']:.2f} |")
+    if any(r["scene"] in TARGET_ACCURACY for r in rows):
+        print_targets(out, path)
     if "workspace_cost_growth" in out:
         print("\nWorkspace model (panda_shelf), cost against the number of balls (each fitted on 3000 labelled "
               f"configurations; coal on the same configurations). {ref}")
