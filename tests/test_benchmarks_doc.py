@@ -5,12 +5,15 @@ A table's context is the text from the previous table or heading, whichever is n
 table, plus the paragraph right after it. That context must name an existing ``bench/*.py`` script and an existing
 ``bench/results/*.json`` (or ``.csv``: sweep tables) file, a date and the load. Every option a
 documented bench command passes must exist in that script, and every results file the document
-names must exist (JSON files must parse).
+names must exist (JSON files must parse). The slow test runs ``bench/tables.py --check``: every
+table is what its command prints from its results file, row for row.
 """
 from __future__ import annotations
 
 import json
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -109,3 +112,12 @@ def test_every_bench_command_option_exists_in_its_script():
                 f"BENCHMARKS.md passes --{flag} to bench/{m.group(1)}, which has no such option: {span.strip()}"
         checked += 1
     assert checked >= 10
+
+
+@pytest.mark.slow
+def test_every_table_is_printed_row_for_row_by_its_command():
+    """The tables are what the committed commands print from the committed results files (about a
+    minute: each table command imports the package), so none is copied by hand or left stale."""
+    r = subprocess.run([sys.executable, str(ROOT / "bench" / "tables.py"), "--check"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
