@@ -25,10 +25,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from fastron_ompl.models.training import train_model  # noqa: E402
-from fastron_ompl.geometry.collision import GroundTruthChecker  # noqa: E402
-from fastron_ompl.world.scene import load_scene, scenes_dir  # noqa: E402
 from bench_model import per_config_us  # noqa: E402  (same timing as the model benchmark)
+
+from fastron_ompl.geometry.collision import GroundTruthChecker  # noqa: E402
+from fastron_ompl.models.training import train_model  # noqa: E402
+from fastron_ompl.world.scene import load_scene, scenes_dir  # noqa: E402
 
 # the per-link model panda_shelf shipped until 2026-12-17 (its rows in BENCHMARKS.md's ablation table)
 PER_LINK = {"features": "fk", "per_link": True, "kernel": "rq", "gamma": 20.0, "beta": 100.0,

@@ -37,15 +37,15 @@ from pathlib import Path
 
 import numpy as np
 
+from fastron_ompl.geometry.collision import GroundTruthChecker
 from fastron_ompl.models.training import active_samples, train_model
 from fastron_ompl.probabilistic.calibration import brier, ece, reliability
-from fastron_ompl.geometry.collision import GroundTruthChecker
 from fastron_ompl.probabilistic.gp import SignedDistanceGP
-from fastron_ompl.probabilistic.mc_labels import PoseDistribution, collision_frequencies, distances_under_poses
 from fastron_ompl.probabilistic.laplace import ProbabilisticFastron
+from fastron_ompl.probabilistic.mc_labels import PoseDistribution, collision_frequencies, distances_under_poses
+from fastron_ompl.tracking.ukf import SceneTracker
 from fastron_ompl.world.scene import load_scene, scenes_dir
 from fastron_ompl.world.sensor import SimulatedSensor, sensor_rng
-from fastron_ompl.tracking.ukf import SceneTracker
 
 P_MAX = (0.01, 0.05, 0.1)
 
@@ -159,7 +159,8 @@ def print_scene(res, ref=""):
           f"truly colliding (f > 0.5) {res['colliding_share']:.3f}; Fastron {res['support']} support points, "
           f"{res['labels']} labels; {res['n_fit']} fitting configs; predicted position std {res['pos_std']}, "
           f"mean error {res['pos_err']}; irreducible Brier {res['irreducible_brier']:.4f}; extra {res['extra']}\n")
-    print("| model | ECE | ECE band | Brier | Brier band | missed @0.01 | @0.05 | @0.1 | flagged @0.05 | µs/q | x Fastron | fit s |")
+    print("| model | ECE | ECE band | Brier | Brier band | missed @0.01 | @0.05 | @0.1 | flagged @0.05 "
+          "| µs/q | x Fastron | fit s |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for k, r in res["rows"].items():
         m = r["missed"]

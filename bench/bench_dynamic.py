@@ -7,7 +7,8 @@ against ground truth on a fixed uniform test set (the same configurations for ev
 every cycle time computed once per scene/motion/speed). The moving obstacles get an
 :class:`~fastron_ompl.tracking.worlds.OrbitMotion`: a circle about the robot's base through their scene
 position at the given tangential speed (so they stay within reach at every speed; without spin a
-pure translation), spinning about their own vertical axis at ``--omega`` rad/s in the rotating case. Truth-driven world (the tracker-driven switch is exercised in the tests).
+pure translation), spinning about their own vertical axis at ``--omega`` rad/s in the rotating case.
+Truth-driven world (the tracker-driven switch is exercised in the tests).
 
 Output: ``bench/results/dynamic.json`` (per-run curves and cost breakdowns) and, with ``--plot``,
 ``bench/results/dynamic.png``; ``--table`` prints the markdown tables from the json.
@@ -30,10 +31,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from fastron_ompl.geometry.collision import GroundTruthChecker  # noqa: E402
 from fastron_ompl.dynamic.updater import COST_KEYS, CycleSettings, DynamicUpdater, gt_check_seconds, initial_model  # noqa: E402
-from fastron_ompl.world.scene import load_scene, scenes_dir  # noqa: E402
+from fastron_ompl.geometry.collision import GroundTruthChecker  # noqa: E402
 from fastron_ompl.tracking.worlds import OrbitMotion, TruthWorld  # noqa: E402
+from fastron_ompl.world.scene import load_scene, scenes_dir  # noqa: E402
 
 RESULTS = ROOT / "bench" / "results"
 DEFAULTS = {   # scene -> (budgets, test-set size, target accuracy or None = accuracy at t0)
@@ -209,7 +210,8 @@ def plot(results, path):
                 bs = sorted({r["budget"] for r in rs})
                 ys = []
                 for b in bs:
-                    sel = [r for r in rs if r["speed"] == speed and r["omega"] == omega and r["budget"] == b and r["heuristic"] == h]
+                    sel = [r for r in rs if r["speed"] == speed and r["omega"] == omega and r["budget"] == b
+                           and r["heuristic"] == h]
                     ys.append(_curve(sel).min() if sel else np.nan)
                 ax.plot(bs, ys, ls, color=col, marker="o", ms=3, label=f"{h} {speed:g} m/s")
         ax.set_xscale("log")

@@ -17,7 +17,8 @@ orbit motions, same initial model per seed, per-run rng ``[seed, budget, 7]``, t
 exploration share of the scene, support re-labelled on top of the budget). Heuristics: ``gaussian``
 and ``ik`` (``N(theta + J^+ dx, sigma^2 I)``, 2 nq samples per support point, the first one at the
 shifted point); ``oracle`` (a reference, not a heuristic: every exploitation label within +-2 cm of
-the true boundary at t + dt, see :class:`OracleBoundary`). Memory specs (``--memory``): ``0`` (none, the reference Fastron), ``stale:k`` (the last k
+the true boundary at t + dt, see :class:`OracleBoundary`). Memory specs (``--memory``): ``0`` (none, the
+reference Fastron), ``stale:k`` (the last k
 cycles' new labels trained on again, labels not refreshed, dropped after k cycles), ``relabel:k``
 (the same, re-labelled against the new world every cycle: extra labels, counted).
 
@@ -44,9 +45,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_dynamic import DEFAULTS, RESULTS, scene_with_motion  # noqa: E402
 from bench_dynamic_sigma import boundary_test_set  # noqa: E402
 
-from fastron_ompl.geometry.collision import GroundTruthChecker  # noqa: E402
-from fastron_ompl.dynamic.updater import COST_KEYS, CycleSettings, DynamicUpdater, gt_check_seconds, initial_model  # noqa: E402
 from fastron_ompl.dynamic.exploitation import GaussianExploitation, IKShiftExploitation, NearestPairs  # noqa: E402
+from fastron_ompl.dynamic.updater import COST_KEYS, CycleSettings, DynamicUpdater, gt_check_seconds, initial_model  # noqa: E402
+from fastron_ompl.geometry.collision import GroundTruthChecker  # noqa: E402
 from fastron_ompl.tracking.worlds import TruthWorld  # noqa: E402
 
 TESTS = ("uniform", "boundary")

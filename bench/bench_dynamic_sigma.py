@@ -46,9 +46,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_dynamic import DEFAULTS, RESULTS, scene_with_motion  # noqa: E402
 
-from fastron_ompl.geometry.collision import GroundTruthChecker  # noqa: E402
-from fastron_ompl.dynamic.updater import CycleSettings, DynamicUpdater, gt_check_seconds, initial_model  # noqa: E402
 from fastron_ompl.dynamic.exploitation import GaussianExploitation, IKShiftExploitation, NearestPairs  # noqa: E402
+from fastron_ompl.dynamic.updater import CycleSettings, DynamicUpdater, gt_check_seconds, initial_model  # noqa: E402
+from fastron_ompl.geometry.collision import GroundTruthChecker  # noqa: E402
 from fastron_ompl.tracking.worlds import TruthWorld  # noqa: E402
 
 VARIANTS = ("gaussian", "ik", "ik_half", "ik_exact")
@@ -276,7 +276,8 @@ def tables(runs) -> str:
                         sig = "" if v == "ik_exact" else f" ({s:g})"
                         cells.append(f"{m:.4f} / {w:.4f} / {rc:.3f}{sig}")
                     diff = _paired_diff(rs, test, speed, budget, [v for v in variants if v != "gaussian"])
-                    n = len(_sel(rs, speed=speed, budget=budget, variant=variants[0], sigma=_sel(rs, variant=variants[0])[0]["sigma"]))
+                    sigma0 = _sel(rs, variant=variants[0])[0]["sigma"]
+                    n = len(_sel(rs, speed=speed, budget=budget, variant=variants[0], sigma=sigma0))
                     L.append(f"| {scene} | {_motion(omega)} | {speed:g} | {budget} | " + " | ".join(cells) +
                              f" | {diff} | {n} |")
         L.append("")

@@ -46,9 +46,10 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
 from bench_dynamic import scene_with_motion  # noqa: E402
+
+from fastron_ompl.dynamic.updater import CycleSettings, DynamicUpdater, initial_model, make_world, score  # noqa: E402
 from fastron_ompl.geometry.collision import GroundTruthChecker  # noqa: E402
 from fastron_ompl.probabilistic.distance_field import Instance, TrackedDistanceModel  # noqa: E402
-from fastron_ompl.dynamic.updater import CycleSettings, DynamicUpdater, initial_model, make_world, score  # noqa: E402
 from fastron_ompl.tracking.worlds import TruthWorld  # noqa: E402
 
 RESULTS = ROOT / "bench" / "results"

@@ -27,8 +27,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from fastron_ompl.world.scene import load_scene  # noqa: E402
 from fastron_ompl.planners.replanning import STAGES, LoopSettings, ReplanningLoop, RobotState  # noqa: E402
+from fastron_ompl.world.scene import load_scene  # noqa: E402
 
 
 def main(argv=None) -> int:

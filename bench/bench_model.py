@@ -29,14 +29,13 @@ from pathlib import Path
 
 import numpy as np
 
-from fastron_ompl.models.training import train_model
 from fastron_ompl.geometry.collision import GroundTruthChecker
 from fastron_ompl.geometry.exact_balls import ExactBallChecker
 from fastron_ompl.models.fastron import Fastron
 from fastron_ompl.models.hybrid import HybridChecker, band_checker
+from fastron_ompl.models.training import train_model
 from fastron_ompl.probabilistic.oracle import MonteCarloOracle
 from fastron_ompl.world.scene import load_scene, scenes_dir
-
 
 # Timing protocol, the same for every scene and recorded in the JSON (``timing``): batched queries of
 # the model, the exact ball checker, the hybrids and coal on the first N_TIME test configurations,

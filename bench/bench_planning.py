@@ -40,10 +40,10 @@ from ompl import util as ou  # noqa: E402
 
 from fastron_ompl.geometry.collision import GroundTruthChecker  # noqa: E402
 from fastron_ompl.geometry.exact_balls import ExactBallChecker  # noqa: E402
-from fastron_ompl.ompl_adapters import GroundTruthModel, segment_states  # noqa: E402
-from fastron_ompl.world.scene import load_scene, scenes_dir  # noqa: E402
 from fastron_ompl.models.training import get_model, model_size  # noqa: E402
+from fastron_ompl.ompl_adapters import GroundTruthModel, segment_states  # noqa: E402
 from fastron_ompl.planners.setup import DEFAULT_RESOLUTION, max_extent, plan  # noqa: E402
+from fastron_ompl.world.scene import load_scene, scenes_dir  # noqa: E402
 
 
 def make_pairs(scene, robot, gt, models, p_max, n: int, rng: np.random.Generator):
@@ -199,7 +199,8 @@ def main(argv=None) -> int:
            "exact_balls": {"balls": exact.n_balls, "cover_tolerance_m": exact.cover_tolerance_},
            "model": {"type": type(model).__name__, "support_points": model_size(model), "source": source,
                      "train_seconds": t_model, "gt_labels": n_train},
-           "per_state_cost_s": cost, "scene_pair_included": scene_pair, "model_rejected_free_states": rejected, "summary": summary, "runs": runs}
+           "per_state_cost_s": cost, "scene_pair_included": scene_pair, "model_rejected_free_states": rejected,
+           "summary": summary, "runs": runs}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=1))
     print_tables(out, args.out)
@@ -247,7 +248,7 @@ def print_tables(out, path):
                 if v != "coal":
                     print(f"| {planner} | {v} | {paired_median(runs, planner, 'time', 'coal', v):.2f}x | "
                           f"{paired_median(runs, planner, 'end_to_end', 'coal', v):.2f}x |")
-    print(f"\nPer-state cost in batches of 20 (same run): " + ", ".join(
+    print("\nPer-state cost in batches of 20 (same run): " + ", ".join(
         f"{v} {c * 1e6:.1f} µs" for v, c in out["per_state_cost_s"].items()) +
         f"; model: {out['model']['type']}, {out['model']['support_points']} support points.")
 

@@ -24,9 +24,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from fastron_ompl.planners.replanning import LoopSettings, ReplanningLoop, RobotState  # noqa: E402
 from fastron_ompl.probabilistic.laplace import ProbabilisticFastron  # noqa: E402
 from fastron_ompl.world.scene import load_scene  # noqa: E402
-from fastron_ompl.planners.replanning import LoopSettings, ReplanningLoop, RobotState  # noqa: E402
 
 
 def main(argv=None) -> int:

@@ -36,10 +36,10 @@ from pathlib import Path
 
 import numpy as np
 
-from fastron_ompl.probabilistic.calibration import brier, ece
-from fastron_ompl.probabilistic.distance_field import Instance, TrackedDistanceModel
 from fastron_ompl.dynamic.updater import make_world
 from fastron_ompl.geometry.exact_balls import ExactBallChecker
+from fastron_ompl.probabilistic.calibration import brier, ece
+from fastron_ompl.probabilistic.distance_field import Instance, TrackedDistanceModel
 from fastron_ompl.probabilistic.oracle import MonteCarloOracle
 from fastron_ompl.world.scene import load_scene, scenes_dir
 

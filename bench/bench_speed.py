@@ -55,11 +55,12 @@ def main(argv=None) -> int:
     import numpy as np
 
     from fastron_ompl.models.training import active_samples
+    from fastron_ompl.planners.replanning import LoopSettings, ReplanningLoop, RobotState, freeze
     from fastron_ompl.probabilistic.laplace import ProbabilisticFastron
     from fastron_ompl.world.scene import load_scene
-    from fastron_ompl.planners.replanning import LoopSettings, ReplanningLoop, RobotState, freeze
 
-    res = {"src": a.src, "date": time.strftime("%Y-%m-%d %H:%M"), "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS", "default"),
+    res = {"src": a.src, "date": time.strftime("%Y-%m-%d %H:%M"),
+           "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS", "default"),
            "load_before": os.getloadavg()[0]}
     scenes = ROOT / "scenes"
     if not a.skip_panda:

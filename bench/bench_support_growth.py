@@ -31,8 +31,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from fastron_ompl.geometry.collision import GroundTruthChecker  # noqa: E402
-from fastron_ompl.world.scene import load_scene  # noqa: E402
 from fastron_ompl.planners.replanning import LoopSettings, ReplanningLoop, RobotState  # noqa: E402
+from fastron_ompl.world.scene import load_scene  # noqa: E402
 
 
 def run(scene, robot, conflict: float, seed: int, cycles: int, n_test: int) -> dict:

@@ -44,7 +44,8 @@ def cli(argv=None) -> int:
     a = p.parse_args(argv)
     args = ["sweep", *a.scenes, "--p-max", a.p_max, "--seeds", str(a.seeds), "--first-seed", str(a.first_seed),
             "--variants", a.variants,
-            "--seconds", str(a.seconds), "--workers", str(a.workers), "--csv", a.csv, "--plot", a.plot, "--markdown"] + (["--no-progress"] if a.no_progress else [])
+            "--seconds", str(a.seconds), "--workers", str(a.workers), "--csv", a.csv, "--plot", a.plot,
+            "--markdown"] + (["--no-progress"] if a.no_progress else [])
     if a.dask:
         args += ["--dask", a.dask]
     return main(args)

@@ -39,9 +39,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from fastron_ompl.tracking.ukf import chi2_band, score_run  # noqa: E402
 from fastron_ompl.world.scene import scene_from_dict  # noqa: E402
 from fastron_ompl.world.sensor import SimulatedSensor, sensor_rng  # noqa: E402
-from fastron_ompl.tracking.ukf import chi2_band, score_run  # noqa: E402
 
 HORIZONS = (0.1, 0.5, 1.0)
 RATES = {"f_P<=f_O": (20.0, 10.0), "f_P>f_O": (5.0, 20.0)}     # case -> (f_O, f_P)

@@ -106,8 +106,8 @@ def _fields(data):
 
 def _bounds_for(path):
     """(lo, hi, kind) of a field path, from the loader's own tables (None when unbounded)."""
-    from fastron_ompl.world.scene import MAX_SEED, MOTION_BOUNDS, OBSTACLE_BOUNDS
     from fastron_ompl.validation import SETTING_BOUNDS
+    from fastron_ompl.world.scene import MAX_SEED, MOTION_BOUNDS, OBSTACLE_BOUNDS
 
     if path[0] in ("model", "sensor", "tracker"):
         b = SETTING_BOUNDS.get(f"{path[0]}.{path[1]}") or SETTING_BOUNDS.get(path[1])
@@ -682,18 +682,18 @@ class Context:
     scene and a directory with the URDFs (scene files are written next to them)."""
 
     def __init__(self):
-        from fastron_ompl.models.io import save_model
         from fastron_ompl.geometry.collision import GroundTruthChecker
         from fastron_ompl.models.fastron import Fastron
         from fastron_ompl.models.features import FKFeatures, JointFeatures
-        from fastron_ompl.probabilistic.gp import SignedDistanceGP
         from fastron_ompl.models.hybrid import HybridChecker
+        from fastron_ompl.models.io import save_model
         from fastron_ompl.models.per_link import PerLinkFastron
-        from fastron_ompl.probabilistic.laplace import ProbabilisticFastron
-        from fastron_ompl.world.scene import load_scene, scenes_dir
         from fastron_ompl.models.workspace import WorkspaceFastron
         from fastron_ompl.planners.replanning import ModelHandle
         from fastron_ompl.planners.spacetime import HorizonModel
+        from fastron_ompl.probabilistic.gp import SignedDistanceGP
+        from fastron_ompl.probabilistic.laplace import ProbabilisticFastron
+        from fastron_ompl.world.scene import load_scene, scenes_dir
 
         self.dir = Path(tempfile.mkdtemp(prefix="fuzz_"))
         for urdf in scenes_dir().glob("*.urdf"):
@@ -728,9 +728,9 @@ class Context:
         self.Qcheck = r.sample_uniform(50, np.random.default_rng(2))
 
     def tracker(self, method, heading, seed):
+        from fastron_ompl.tracking.ukf import SceneTracker
         from fastron_ompl.world.scene import scene_from_dict, scenes_dir
         from fastron_ompl.world.sensor import SimulatedSensor, sensor_rng
-        from fastron_ompl.tracking.ukf import SceneTracker
 
         sensor = {"rate": 10, "position_noise": 0.02, "dropout": 0.05, "outlier": 0.02}
         if heading:
@@ -761,11 +761,11 @@ def _answer_ok(out, n, method) -> bool:
 
 
 def run_scene(case, ctx) -> bool:
-    from fastron_ompl.models.training import make_model
     from fastron_ompl.geometry.collision import GroundTruthChecker
+    from fastron_ompl.models.training import make_model
+    from fastron_ompl.tracking.ukf import SceneTracker
     from fastron_ompl.world.scene import load_scene
     from fastron_ompl.world.sensor import SimulatedSensor, sensor_rng
-    from fastron_ompl.tracking.ukf import SceneTracker
 
     path = ctx.dir / f"{case['id']}.yaml"
     raw = base64.b64decode(case["data"])
@@ -968,7 +968,7 @@ def run_tracker(case, ctx) -> tuple[bool, str]:
                           "same-time") and not tr.initialized and not tr._buffer and tr._last_seen is None:
                     pass                     # nothing observed yet: "no observation yet" is the right answer
                 else:
-                    raise _WronglyRejected(f"op {k} {op}")
+                    raise _WronglyRejected(f"op {k} {op}") from None
         if tr.initialized:
             x, P = tr.x, tr.P
             if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P))):
