@@ -36,13 +36,13 @@ from ompl import util as ou  # noqa: E402
 
 from bench_model import per_config_us  # noqa: E402
 from bench_planning import make_pairs, stats  # noqa: E402
-from fastron_ompl.active_learning import train_model  # noqa: E402
-from fastron_ompl.collision import GroundTruthChecker  # noqa: E402
+from fastron_ompl.models.training import train_model  # noqa: E402
+from fastron_ompl.geometry.collision import GroundTruthChecker  # noqa: E402
 from fastron_ompl.ompl_adapters import GroundTruthModel  # noqa: E402
-from fastron_ompl.scene import load_scene, scenes_dir  # noqa: E402
-from fastron_ompl.exact_balls import ExactBallChecker  # noqa: E402
-from fastron_ompl.workspace import ball_chain, ball_tree, mesh_ball_cover, mesh_tight_cover  # noqa: E402
-from planners.setup import plan  # noqa: E402
+from fastron_ompl.world.scene import load_scene, scenes_dir  # noqa: E402
+from fastron_ompl.geometry.exact_balls import ExactBallChecker  # noqa: E402
+from fastron_ompl.geometry.balls import ball_chain, ball_tree, mesh_ball_cover, mesh_tight_cover  # noqa: E402
+from fastron_ompl.planners.setup import plan  # noqa: E402
 
 
 
@@ -102,9 +102,9 @@ def inflation_report(name, n, seed, deltas_mm=(0, 1, 2, 3, 5, 8, 10, 15, 20, 30)
 def self_collision_report(names, n, seed, spacing=0.02):
     """Per robot: share of uniform configurations that self-collide on coal (meshes), and the
     ball-cover check's recall, agreement and cost on the same configurations."""
-    from fastron_ompl.robot import Robot
-    from fastron_ompl.scene import scene_from_dict
-    from fastron_ompl.workspace import SelfCheck
+    from fastron_ompl.geometry.robot import Robot
+    from fastron_ompl.world.scene import scene_from_dict
+    from fastron_ompl.models.workspace import SelfCheck
 
     rows = []
     for name in names:
@@ -168,21 +168,27 @@ def bench_scene(name, n_test, n_pairs, time_limit, seed, budget=None):
     runs = []
     for i, (qa, qb) in enumerate(pairs):
         for variant, m, batched in (("fastron", model, True), ("coal", GroundTruthModel(gt), False)):
+            t0 = time.perf_counter()
             r = plan(robot, m, qa, qb, planner="RRTConnect", p_max=p_max, time_limit=time_limit,
                      seed=seed * 100003 + i, gt_checker=gt, batched_motion=batched)
+            end_to_end = time.perf_counter() - t0      # what a user waits for: solve, simplify, verify, repair
             fv = r.first_verification
             runs.append({"pair": i, "variant": variant, "solved": r.solved,
                          "time": r.solve_time if r.solved else time_limit, "verified": r.verified,
-                         "verified_before_repair": bool(fv and fv.valid), "repaired": r.repaired})
+                         "verified_before_repair": bool(fv and fv.valid), "repaired": r.repaired,
+                         "end_to_end": end_to_end})
     plan_summary = {}
     for v in ("fastron", "coal"):
         rs = [x for x in runs if x["variant"] == v]
         solved = [x for x in rs if x["solved"]]
         plan_summary[v] = {"runs": len(rs), "solved": len(solved), "verified": sum(x["verified"] for x in solved),
                            "verified_before_repair": sum(x["verified_before_repair"] for x in solved),
-                           "repaired": sum(x["repaired"] for x in solved), "time": stats([x["time"] for x in rs])}
+                           "repaired": sum(x["repaired"] for x in solved), "time": stats([x["time"] for x in rs]),
+                           "end_to_end": stats([x["end_to_end"] for x in rs])}
     f, c = plan_summary["fastron"]["time"], plan_summary["coal"]["time"]
     plan_summary["speedup_median"] = c["median"] / f["median"]
+    plan_summary["speedup_end_to_end_median"] = (plan_summary["coal"]["end_to_end"]["median"]
+                                                 / plan_summary["fastron"]["end_to_end"]["median"])
     plan_summary["model_rejected_free_states"] = rejected
     row["planning"] = plan_summary
     print(f"{name}: RRTConnect fastron {plan_summary['fastron']['solved']}/{len(pairs)} solved, "
@@ -191,6 +197,73 @@ def bench_scene(name, n_test, n_pairs, time_limit, seed, budget=None):
           f"median {c['median'] * 1e3:.0f} ms ({plan_summary['speedup_median']:.1f}x)", flush=True)
     row["runs"] = runs
     return row
+
+
+def _source(out, path, paths) -> str:
+    return (f"Source: `{path}`, {out['date']}, load {out['load_before'][0]:.1f} -> {out['load_after'][0]:.1f}; "
+            f"table by `.venv/bin/python bench/bench_arms.py --table {' '.join(paths)}`.")
+
+
+def print_tight_table(outs, paths) -> None:
+    """One table of the scenes' runs with tight covers (``mesh_tolerance > 0``), one file or several."""
+    print()
+    for out, path in zip(outs, paths):
+        print(_source(out, path, paths))
+    print()
+    print(f"| scene | DOF | colliding | balls: leaves + parents (radii) | tolerance / measured over-approx. | "
+          f"cover labels acc / recall | model acc / recall | batched model vs coal | single | "
+          f"RRTConnect ({outs[0]['pairs']} pairs): solved, verified before repair | coal / model, solve | "
+          f"coal / model, end to end |")
+    print("|---" * 12 + "|")
+    for out in outs:
+        for r in out["scenes"]:
+            c, pl = r["cover"], r["planning"]
+            e2e = f"{pl['speedup_end_to_end_median']:.1f}x" if "speedup_end_to_end_median" in pl else "not recorded"
+            print(f"| `{r['scene']}` | {r['dof']} | {100 * r['colliding']:.1f} % | {c['leaf_balls']} + {c['parents']} "
+                  f"({c['radii']}) | {c['mesh_tolerance_mm']:.0f} / {c['max_overapprox_mm']:.1f} mm | "
+                  f"{100 * c['accuracy']:.2f} % / {100 * c['recall']:.0f} % | {100 * r['accuracy']:.2f} % / "
+                  f"{100 * r['recall']:.2f} % | {r['model_us']:.1f} vs {r['coal_us']:.1f} us ({r['speedup']:.1f}x) | "
+                  f"{r['speedup_single']:.1f}x | {pl['fastron']['solved']}/{pl['fastron']['runs']}, "
+                  f"{pl['fastron']['verified_before_repair']} | {pl['speedup_median']:.1f}x | {e2e} |")
+
+
+def print_tables(out, path) -> None:
+    """The BENCHMARKS.md table of a results file (the scenes' run, the self-collision report, or the
+    uniform-inflation ceiling)."""
+    src = (f"Source: `{path}`, {out['date']}, load {out['load_before'][0]:.1f} -> {out['load_after'][0]:.1f}; "
+           f"table by `.venv/bin/python bench/bench_arms.py --table {path}`.")
+    print(f"\n{src}\n")
+    if out.get("scenes") and "rows" in out["scenes"][0]:
+        deltas = [r["delta_mm"] for r in out["scenes"][0]["rows"]]
+        print("| scene | colliding | " + " | ".join(f"{d} mm" for d in deltas) + " |")
+        print("|---" * (2 + len(deltas)) + "|")
+        for sc in out["scenes"]:
+            print(f"| `{sc['scene']}` | {100 * sc['colliding']:.1f} % | "
+                  + " | ".join(f"{100 * r['accuracy']:.2f} %" for r in sc["rows"]) + " |")
+        return
+    if "robots" in out:
+        print("| robot | pairs checked | coal: self-colliding | ball covers: recall / agreement | "
+              "cost, covers vs coal |")
+        print("|---|---|---|---|---|")
+        for r in out["robots"]:
+            left = f" ({len(r['unchecked_pairs'])} left out)" if r.get("unchecked_pairs") else ""
+            print(f"| {r['robot']} | {r['pairs']}{left} | {100 * r['colliding']:.2f} % | {100 * r['recall']:.1f} % / "
+                  f"{100 * r['agreement']:.1f} % | {r['balls_us']:.2f} vs {r['coal_us']:.1f} us |")
+        return
+    print(f"| scene | DOF | colliding | balls (radii) | max bound / measured over-approx. | "
+          f"cover labels acc / recall | "
+          f"model acc / recall | batched model vs coal | single | RRTConnect ({out['pairs']} pairs): solved, verified "
+          f"before repair | coal / model, solve | coal / model, end to end |")
+    print("|---" * 12 + "|")
+    for r in out["scenes"]:
+        c, pl = r["cover"], r["planning"]
+        e2e = f"{pl['speedup_end_to_end_median']:.1f}x" if "speedup_end_to_end_median" in pl else "not recorded"
+        print(f"| `{r['scene']}` | {r['dof']} | {100 * r['colliding']:.1f} % | {c['balls']} ({c['radii']}) | "
+              f"{c['max_bound_mm']:.0f} / {c['max_overapprox_mm']:.0f} mm | {100 * c['accuracy']:.2f} % / "
+              f"{100 * c['recall']:.0f} % | {100 * r['accuracy']:.2f} % / {100 * r['recall']:.0f} % | "
+              f"{r['model_us']:.1f} vs {r['coal_us']:.1f} us ({r['speedup']:.1f}x) | {r['speedup_single']:.1f}x | "
+              f"{pl['fastron']['solved']}/{pl['fastron']['runs']}, {pl['fastron']['verified_before_repair']} | "
+              f"{pl['speedup_median']:.1f}x | {e2e} |")
 
 
 def main(argv=None) -> int:
@@ -212,7 +285,18 @@ def main(argv=None) -> int:
                     help="only the uniform-inflation ceiling for these scenes (default the three), to "
                          "bench/results/arms_inflation.json")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "arms.json"))
+    ap.add_argument("--table", nargs="+", metavar="JSON", default=None,
+                    help="print the tables of results files (arms.json, arms_self.json; no run)")
     args = ap.parse_args(argv)
+    if args.table:
+        outs = [json.loads(Path(path).read_text()) for path in args.table]
+        tight = [i for i, o in enumerate(outs) if o.get("scenes") and "leaf_balls" in o["scenes"][0].get("cover", {})]
+        if tight:                                   # the tight-cover runs: one table over their files
+            print_tight_table([outs[i] for i in tight], [args.table[i] for i in tight])
+        for i, (out, path) in enumerate(zip(outs, args.table)):
+            if i not in tight:
+                print_tables(out, path)
+        return 0
     ou.setLogLevel(ou.LOG_ERROR)
     if args.self_robots is not None:
         load0 = os.getloadavg()

@@ -30,21 +30,22 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import time
 from pathlib import Path
 
 import numpy as np
 
-from fastron_ompl.active_learning import active_samples, train_model
-from fastron_ompl.calibration import brier, ece, reliability
-from fastron_ompl.collision import GroundTruthChecker
-from fastron_ompl.gp import SignedDistanceGP
-from fastron_ompl.mc_labels import PoseDistribution, collision_frequencies, distances_under_poses
-from fastron_ompl.probabilistic import ProbabilisticFastron
-from fastron_ompl.scene import load_scene, scenes_dir
-from fastron_ompl.sensor import SimulatedSensor, sensor_rng
-from fastron_ompl.tracking import SceneTracker
+from fastron_ompl.geometry.collision import GroundTruthChecker
+from fastron_ompl.models.training import active_samples, train_model
+from fastron_ompl.probabilistic.calibration import brier, ece, reliability
+from fastron_ompl.probabilistic.gp import SignedDistanceGP
+from fastron_ompl.probabilistic.laplace import ProbabilisticFastron
+from fastron_ompl.probabilistic.mc_labels import PoseDistribution, collision_frequencies, distances_under_poses
+from fastron_ompl.tracking.ukf import SceneTracker
+from fastron_ompl.world.scene import load_scene, scenes_dir
+from fastron_ompl.world.sensor import SimulatedSensor, sensor_rng
 
 P_MAX = (0.01, 0.05, 0.1)
 
@@ -152,20 +153,21 @@ def bench_scene(name, args):
                 pos_std=pos_std, pos_err=pos_err, rows=rows, extra=extra)
 
 
-def print_scene(res):
-    print(f"\n### {res['scene']} ({res['dof']} DOF)\n")
+def print_scene(res, ref=""):
+    print(f"\n**{res['scene']} ({res['dof']} DOF).** {ref}\n")
     print(f"test configs {res['n_test']}, in the uncertain band (0 < f < 1) {res['band_share']:.3f}, "
           f"truly colliding (f > 0.5) {res['colliding_share']:.3f}; Fastron {res['support']} support points, "
           f"{res['labels']} labels; {res['n_fit']} fitting configs; predicted position std {res['pos_std']}, "
           f"mean error {res['pos_err']}; irreducible Brier {res['irreducible_brier']:.4f}; extra {res['extra']}\n")
-    print("| model | ECE | ECE band | Brier | Brier band | missed @0.01 | @0.05 | @0.1 | flagged @0.05 | µs/q | x Fastron | fit s |")
+    print("| model | ECE | ECE band | Brier | Brier band | missed @0.01 | @0.05 | @0.1 | flagged @0.05 "
+          "| µs/q | x Fastron | fit s |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for k, r in res["rows"].items():
         m = r["missed"]
         print(f"| {k} | {r['ece']:.4f} | {r['ece_band']:.4f} | {r['brier']:.4f} | {r['brier_band']:.4f} | "
               f"{m['0.01']:.4f} | {m['0.05']:.4f} | {m['0.1']:.4f} | {r['flagged']['0.05']:.3f} | "
               f"{r['us']:.2f} | {r['cost_x']:.1f} | {r['fit_s']:.1f} |")
-    print("\nReliability (bin: count, mean p / mean f):\n")
+    print(f"\nReliability (bin: count, mean p / mean f). {ref}\n")
     keys = list(res["rows"])
     print("| bin | " + " | ".join(keys) + " |")
     print("|---" * (len(keys) + 1) + "|")
@@ -194,8 +196,13 @@ def main(argv=None):
     ap.add_argument("--gp-inducing", type=int, default=400, dest="gp_inducing")
     ap.add_argument("--n-speed", type=int, default=2000, dest="n_speed")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "calibration.json"))
+    ap.add_argument("--table", metavar="JSON", default=None, help="print the tables of a results file (no run)")
     args = ap.parse_args(argv)
+    if args.table:
+        print_tables(json.loads(Path(args.table).read_text()), args.table)
+        return
     print(f"machine: {platform.machine()}, {platform.processor() or platform.platform()}; args {vars(args)}")
+    load0, date = os.getloadavg(), time.strftime("%Y-%m-%d %H:%M", time.gmtime())
     results = []
     for name in args.scenes:
         t0 = time.perf_counter()
@@ -205,7 +212,23 @@ def main(argv=None):
         print(f"\n(scene wall time {res['wall_s']:.0f} s)")
         results.append(res)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps({"args": vars(args), "results": results}, indent=1))
+    flags = " ".join(f"--{k.replace('_', '-')} {' '.join(v) if isinstance(v, list) else v}"
+                     for k, v in vars(args).items() if k not in ("table", "out"))
+    out = {"command": f"bench/bench_calibration.py {flags} --out {args.out}", "date": date, "cpus": os.cpu_count(),
+           "load_average_start": load0, "load_average_end": os.getloadavg(), "args": vars(args), "results": results}
+    Path(args.out).write_text(json.dumps(out, indent=1))
+    print_tables(out, args.out)
+
+
+def print_tables(out, path):
+    """The BENCHMARKS.md tables of a results file: per scene the scores and the reliability bins."""
+    print(f"\nSource: `.venv/bin/python {out['command']}` -> `{path}`, {out['date']} UTC, load average "
+          f"{out['load_average_start'][0]:.1f} at the start, {out['load_average_end'][0]:.1f} at the end "
+          f"({out['cpus']} cores).")
+    ref = (f"Source: `{path}` of the `bench/bench_calibration.py` run above ({out['date']} UTC, load "
+           f"{out['load_average_start'][0]:.1f} -> {out['load_average_end'][0]:.1f}).")
+    for res in out["results"]:
+        print_scene(res, ref)
 
 
 if __name__ == "__main__":

@@ -46,10 +46,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_dynamic import DEFAULTS, RESULTS, scene_with_motion  # noqa: E402
 
-from fastron_ompl.collision import GroundTruthChecker  # noqa: E402
-from fastron_ompl.dynamic import CycleSettings, DynamicUpdater, gt_check_seconds, initial_model  # noqa: E402
-from fastron_ompl.exploitation import GaussianExploitation, IKShiftExploitation, NearestPairs  # noqa: E402
-from fastron_ompl.world import TruthWorld  # noqa: E402
+from fastron_ompl.dynamic.exploitation import GaussianExploitation, IKShiftExploitation, NearestPairs  # noqa: E402
+from fastron_ompl.dynamic.updater import CycleSettings, DynamicUpdater, gt_check_seconds, initial_model  # noqa: E402
+from fastron_ompl.geometry.collision import GroundTruthChecker  # noqa: E402
+from fastron_ompl.tracking.worlds import TruthWorld  # noqa: E402
 
 VARIANTS = ("gaussian", "ik", "ik_half", "ik_exact")
 TESTS = ("uniform", "boundary")
@@ -148,7 +148,7 @@ def diagnose(name, speed, omega=0.0, seed=0, cycles=20, dt=0.1, budget=100, sigm
     obstacle at ``t`` (|signed distance| < ``near``, per-link parts restricted to their link), the
     signed distance at ``t + dt`` of the unshifted and of the IK-shifted support point (the
     Gaussian and the IK centre). Returns per-quantity medians of |d| (m) and the share within 2 cm."""
-    from fastron_ompl.dynamic import support_set
+    from fastron_ompl.dynamic.updater import support_set
     scene = scene_with_motion(name, speed, omega)
     robot = scene.build_robot()
     checker = GroundTruthChecker.from_scene(scene, robot, t=0.0)
@@ -276,7 +276,8 @@ def tables(runs) -> str:
                         sig = "" if v == "ik_exact" else f" ({s:g})"
                         cells.append(f"{m:.4f} / {w:.4f} / {rc:.3f}{sig}")
                     diff = _paired_diff(rs, test, speed, budget, [v for v in variants if v != "gaussian"])
-                    n = len(_sel(rs, speed=speed, budget=budget, variant=variants[0], sigma=_sel(rs, variant=variants[0])[0]["sigma"]))
+                    sigma0 = _sel(rs, variant=variants[0])[0]["sigma"]
+                    n = len(_sel(rs, speed=speed, budget=budget, variant=variants[0], sigma=sigma0))
                     L.append(f"| {scene} | {_motion(omega)} | {speed:g} | {budget} | " + " | ".join(cells) +
                              f" | {diff} | {n} |")
         L.append("")
@@ -429,12 +430,23 @@ def main(argv=None) -> int:
     p.add_argument("--boundary", type=int, default=1000, help="boundary test configurations per cycle")
     p.add_argument("--band", type=float, default=0.02, help="boundary test set: |signed distance| <= band (m)")
     p.add_argument("--out", default=None, help="json file (default bench/results/dynamic_sigma_<scene>.json)")
+    p.add_argument("--diagnose-table", action="store_true", dest="diagnose_table",
+                   help="print the table of dynamic_sigma_diagnose.json (no run)")
     p.add_argument("--diagnose", action="store_true", help="signed distance of unshifted / shifted support "
                    "points at t + dt (seed 0, 20 cycles, per scene and speed); writes dynamic_sigma_diagnose.json")
     p.add_argument("--table", action="store_true")
     p.add_argument("--plot", action="store_true")
     args = p.parse_args(argv)
     RESULTS.mkdir(parents=True, exist_ok=True)
+    if args.diagnose_table:
+        print("| scene | speed m/s | support point at t | unshifted at t + dt (Gaussian centre) | "
+              "IK-shifted at t + dt (IK centre) | n |")
+        print("|---|---|---|---|---|---|")
+        for d in json.loads((RESULTS / "dynamic_sigma_diagnose.json").read_text()):
+            cells = [f"{100 * d[k]['median']:.1f} cm / {d[k]['within_2cm']:.2f}"
+                     for k in ("support at t", "unshifted at t+dt", "IK-shifted at t+dt")]
+            print(f"| {d['scene']} | {d['speed']:g} | " + " | ".join(cells) + f" | {d['support at t']['n']} |")
+        return 0
     if args.diagnose:
         res = []
         for name in args.scenes:

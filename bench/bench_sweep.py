@@ -25,7 +25,7 @@ for _k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from fastron_ompl.cli import main  # noqa: E402
+from fastron_ompl.cli.main import main  # noqa: E402
 
 
 def cli(argv=None) -> int:
@@ -44,7 +44,8 @@ def cli(argv=None) -> int:
     a = p.parse_args(argv)
     args = ["sweep", *a.scenes, "--p-max", a.p_max, "--seeds", str(a.seeds), "--first-seed", str(a.first_seed),
             "--variants", a.variants,
-            "--seconds", str(a.seconds), "--workers", str(a.workers), "--csv", a.csv, "--plot", a.plot, "--markdown"] + (["--no-progress"] if a.no_progress else [])
+            "--seconds", str(a.seconds), "--workers", str(a.workers), "--csv", a.csv, "--plot", a.plot,
+            "--markdown"] + (["--no-progress"] if a.no_progress else [])
     if a.dask:
         args += ["--dask", a.dask]
     return main(args)

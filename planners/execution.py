@@ -31,14 +31,13 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from fastron_ompl.errors import InputError
-
-from .replanning import LoopSettings, ReplanningLoop, RobotState
+from fastron_ompl.planners.replanning import LoopSettings, ReplanningLoop, RobotState
 
 SUMMARY_FIELDS = ("scene", "seed", "p_max", "variant", "model", "mode", "reached_goal", "collision", "success",
                   "time_to_goal", "path_length", "n_replans", "n_cycles", "failed_cycles", "stale_cycles",
                   "plan_ms_mean", "plan_ms_max", "update_ms_mean", "cycle_ms_mean", "cycle_ms_p95", "cycle_ms_max",
-                  "deadline_misses", "realtime_factor", "charge", "cycle_wall_ms_mean", "min_clearance", "hold_seconds", "train_seconds",
-                  "wall_seconds")
+                  "deadline_misses", "realtime_factor", "charge", "cycle_wall_ms_mean", "min_clearance", "hold_seconds",
+                  "train_seconds", "wall_seconds")
 
 
 @dataclass
@@ -96,13 +95,13 @@ class EpisodeResult:
     stage_seconds: dict = field(default_factory=dict)
 
     def to_episode(self, p_max: float, title: str = ""):
-        """The :class:`viz.episode.Episode` of this run (for ``write_episode_html``)."""
-        from viz.episode import Episode, Replan
+        """The :class:`fastron_ompl.viz.episode.Episode` of this run (for ``write_episode_html``)."""
+        from fastron_ompl.viz.episode import Episode, Replan
 
         replans = [Replan(t=t, path=P, probabilities=p, label=reason) for t, P, p, reason in self.plans if len(P) >= 1]
         s = self.summary
         lines = [f"p_max {p_max}, {s.variant}, {s.model}: "
-                 f"{'goal reached in %.2f s' % s.time_to_goal if s.reached_goal else 'goal not reached'}"
+                 f"{f'goal reached in {s.time_to_goal:.2f} s' if s.reached_goal else 'goal not reached'}"
                  f"{', COLLISION' if s.collision else ''}; {s.n_replans} replans; min clearance {s.min_clearance:.3f} m"]
         return Episode(times=self.times, q=self.q, obstacle_poses=self.obstacle_poses, replans=replans, p_max=p_max,
                        title=title or s.scene, lines=lines)
@@ -171,9 +170,10 @@ def simulate_episode(scene, robot=None, settings: LoopSettings | None = None, se
     time the cycle takes on a core of its own, the same on a busy machine as on a quiet one; or
     'wall', its wall-clock time on this machine as it is (other processes' load included). Both are
     recorded per episode (``cycle_ms_*`` is the charged one, ``cycle_wall_ms_mean`` the wall one).
+    ``progress(simulated_seconds, seconds, n_replans)``, if given, is called after every control tick.
     """
-    from fastron_ompl.collision import GroundTruthChecker
-    from fastron_ompl.scene import Scene, load_scene
+    from fastron_ompl.geometry.collision import GroundTruthChecker
+    from fastron_ompl.world.scene import Scene, load_scene
 
     if mode not in MODES:
         raise InputError(f"mode: expected one of {MODES}, got {mode!r}")
@@ -308,7 +308,7 @@ def simulate_episode(scene, robot=None, settings: LoopSettings | None = None, se
                 for o in scene.obstacles:
                     obstacle_poses[o.name].append(o.pose(t))
             if progress is not None:
-                progress(i, n_ticks)
+                progress(t - t0, seconds, max(0, len(plans) - 1))
     finally:
         if mode == "wall":
             loop.stop()

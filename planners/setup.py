@@ -12,11 +12,12 @@ object), so a script exits without nanobind leak warnings. Results are plain num
 """
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from dataclasses import dataclass, field
-
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from ompl import base as ob
@@ -24,8 +25,17 @@ from ompl import geometric as og
 from ompl import util as ou
 
 from fastron_ompl.errors import InputError
-from fastron_ompl.ompl_adapters import (BatchedMotionValidator, GroundTruthModel, ProbabilisticValidityChecker,
-                                        array_to_state, check_p_max, dense_path, segment_states)
+from fastron_ompl.ompl_adapters import (
+    BatchedMotionValidator,
+    GroundTruthModel,
+    ProbabilisticValidityChecker,
+    array_to_state,
+    check_p_max,
+    segment_states,
+)
+
+if TYPE_CHECKING:                    # path_risk is imported where it is used
+    from fastron_ompl.path_risk import PathRisk
 
 # name -> (class name in ompl.geometric, anytime/optimising: uses its whole time budget)
 PLANNERS = {
@@ -66,15 +76,24 @@ def make_planner(name: str, si):
     return getattr(og, PLANNERS[planner_name(name)][0])(si)
 
 
+@contextlib.contextmanager
+def ompl_log_at_most(level):
+    """OMPL's (global) log level raised to at least ``level`` for the block, then restored: the
+    caller's choice stands outside it."""
+    before = ou.getLogLevel()
+    if before.value < level.value:
+        ou.setLogLevel(level)
+    try:
+        yield
+    finally:
+        ou.setLogLevel(before)
+
+
 def seed_ompl(seed: int) -> None:
     """Seed OMPL's global RNG (seeds every RNG created afterwards). OMPL logs an error when seeds
     were already handed out; the re-seed still takes effect, so the message is silenced."""
-    level = ou.getLogLevel()
-    ou.setLogLevel(ou.LOG_NONE)
-    try:
+    with ompl_log_at_most(ou.LOG_NONE):
         ou.RNG.setSeed(int(seed) % (2**31 - 1) + 1)
-    finally:
-        ou.setLogLevel(level)
 
 
 def check_config(robot, q, name: str) -> np.ndarray:
@@ -163,7 +182,7 @@ class PlanResult:
     first_verification: Verification | None  # before repair
     repairs: list = field(default_factory=list)
     repair_time: float = 0.0
-    risk: object = None                 # fastron_ompl.path_risk.PathRisk of the path (with path_risk)
+    risk: PathRisk | None = None        # the path's risk bounds (with path_risk)
     risk_p_max: float | None = None     # the per-state threshold that gave it
     risk_rounds: list = field(default_factory=list)   # [(per-state threshold, bound or None)] tried
 
@@ -301,7 +320,7 @@ def plan(robot, model, start, goal, *, planner: str = "RRTConnect", p_max: float
     (:class:`~fastron_ompl.path_risk.RiskAwareObjective`) with an optimising planner (RRTstar,
     BITstar, ...; the PRM family hangs on a Python objective in ompl 2.0.1 and is refused).
 
-    With ``gt_checker`` (a :class:`~fastron_ompl.collision.GroundTruthChecker`) the returned path is
+    With ``gt_checker`` (a :class:`~fastron_ompl.geometry.collision.GroundTruthChecker`) the returned path is
     verified at ``resolution / verify_factor`` and, if ``repair``, its invalid stretches are
     re-planned with the ground-truth checker (up to ``max_repair_rounds`` verify-repair rounds). If a
     stretch cannot be re-planned locally (its end states can sit in a narrow passage), the whole path
@@ -428,10 +447,12 @@ def _solve_within_risk(robot, model, start, goal, name, p_max, time_limit, seed,
     p = min(check_p_max(p_max), delta)
     anytime = PLANNERS[name][1]
     deadline = time.perf_counter() + float(time_limit)
-    best, tried, total = None, [], None
+    best: tuple[PlanResult, PathRisk, float] | None = None
+    tried: list[tuple[float, float | None]] = []
+    total: PlanResult | None = None
     for r in range(int(risk_rounds)):
         left = deadline - time.perf_counter()
-        if left <= 1e-3:
+        if r and left <= 1e-3:      # round 0 always runs: the result is built from it
             break
         res = _solve(robot, model, start, goal, name, p, left / (int(risk_rounds) - r) if anytime else left,
                      seed + r, resolution, simplify, batched_motion, simplify_limit, risk_weight, cpu_time)
@@ -449,6 +470,7 @@ def _solve_within_risk(robot, model, start, goal, name, p_max, time_limit, seed,
             best = (res, risk, p)
             break
         p *= min(0.5, 0.8 * delta / risk.bound)
+    assert total is not None        # round 0 ran (risk_rounds >= 1)
     total.risk_rounds = tried
     if best is None:
         bounds = [b for _, b in tried if b is not None]

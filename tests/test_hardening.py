@@ -11,15 +11,14 @@ import pytest
 from ompl import base as ob
 from ompl import util as ou
 
-from fastron_ompl.active_learning import train_model
 from fastron_ompl.errors import InputError
-from fastron_ompl.fastron import Fastron
-from fastron_ompl.features import FKFeatures
-from fastron_ompl.ompl_adapters import (BatchedMotionValidator, GroundTruthModel, ProbabilisticValidityChecker,
-                                        array_to_state)
-from fastron_ompl.per_link import PerLinkFastron
-from fastron_ompl.probabilistic import ProbabilisticFastron
-from planners.setup import make_space
+from fastron_ompl.models.fastron import Fastron
+from fastron_ompl.models.features import FKFeatures
+from fastron_ompl.models.per_link import PerLinkFastron
+from fastron_ompl.models.training import train_model
+from fastron_ompl.ompl_adapters import BatchedMotionValidator, GroundTruthModel, ProbabilisticValidityChecker, array_to_state
+from fastron_ompl.planners.setup import make_space
+from fastron_ompl.probabilistic.laplace import ProbabilisticFastron
 
 ou.setLogLevel(ou.LOG_WARN)
 
@@ -27,7 +26,7 @@ ou.setLogLevel(ou.LOG_WARN)
 @pytest.fixture(scope="module")
 def planar2_models(planar2):
     """Small real models of planar_2dof: FK Fastron, per-link, probabilistic, GP."""
-    from fastron_ompl.gp import SignedDistanceGP
+    from fastron_ompl.probabilistic.gp import SignedDistanceGP
 
     scene, robot, gt = planar2
     rng = np.random.default_rng(0)
@@ -54,7 +53,7 @@ def test_wrong_width_is_refused(planar2_models, kind, bad):
 
 
 def test_model_file_with_short_alpha_is_refused(planar2, planar2_models, tmp_path):
-    from fastron_ompl.active_learning import load_model, save_model
+    from fastron_ompl.models.io import load_model, save_model
 
     scene, robot, gt = planar2
     path = tmp_path / "m.npz"
@@ -179,8 +178,8 @@ def panda_workspace_small(panda):
 
 
 def test_horizon_and_handle_validate(planar2_models):
-    from planners.replanning import AllUnsafe, ModelHandle
-    from planners.spacetime import HorizonModel
+    from fastron_ompl.planners.replanning import AllUnsafe, ModelHandle
+    from fastron_ompl.planners.spacetime import HorizonModel
 
     h = HorizonModel([0.0], [planar2_models["probabilistic"]])
     handle = ModelHandle(clock=lambda: 0.0)
@@ -197,7 +196,7 @@ def test_horizon_and_handle_validate(planar2_models):
 # ---------------------------------------------------------------- finding 3: models that never predict a collision
 
 def _saved(model, tmp_path, name="m.npz", **kw):
-    from fastron_ompl.active_learning import save_model
+    from fastron_ompl.models.io import save_model
 
     path = tmp_path / name
     save_model(model, path, **kw)
@@ -223,7 +222,7 @@ def _meta(data):
 @pytest.mark.parametrize("field,value", [("alpha", np.nan), ("gamma", float("nan")), ("threshold", float("nan")),
                                          ("gamma", 1e30), ("beta", 0.0), ("empty", None), ("all_free", None)])
 def test_degenerate_model_file_is_refused(planar2, planar2_models, tmp_path, field, value):
-    from fastron_ompl.active_learning import load_model
+    from fastron_ompl.models.io import load_model
 
     scene, robot, gt = planar2
     path, data = _saved(planar2_models["fk"], tmp_path)
@@ -246,8 +245,8 @@ def test_degenerate_model_file_is_refused(planar2, planar2_models, tmp_path, fie
 
 
 def test_model_for_another_scene_is_refused(planar4, tmp_path):
-    from fastron_ompl.active_learning import load_model
-    from fastron_ompl.scene import load_scene, scenes_dir
+    from fastron_ompl.models.io import load_model
+    from fastron_ompl.world.scene import load_scene, scenes_dir
 
     scene, robot, gt = planar4
     crossing = load_scene(scenes_dir() / "planar_4dof_crossing.yaml")
@@ -255,12 +254,13 @@ def test_model_for_another_scene_is_refused(planar4, tmp_path):
     m = Fastron(gamma=10.0, features=FKFeatures(robot)).fit(Q, gt.labels(Q))
     path, _ = _saved(m, tmp_path, scene=crossing)
     assert load_model(path, robot, scene=crossing).n_support_ == m.n_support_
-    with pytest.raises(InputError, match=r"model trained for planar_4dof_crossing .*scene is planar_4dof"):
+    with pytest.raises(InputError, match=r"model trained for another scene: planar_4dof_crossing .*"
+                                          r"this scene is planar_4dof .*train a model for this robot and scene"):
         load_model(path, robot, scene=scene)
 
 
 def test_model_for_another_robot_is_refused(planar2, planar4, planar2_models, tmp_path):
-    from fastron_ompl.active_learning import load_model
+    from fastron_ompl.models.io import load_model
 
     path, data = _saved(planar2_models["fk"], tmp_path)
     with pytest.raises(InputError, match="joints"):
@@ -270,6 +270,31 @@ def test_model_for_another_robot_is_refused(planar2, planar4, planar2_models, tm
     _rewrite(path, data, meta)
     with pytest.raises(InputError, match="joint limits"):
         load_model(path, planar2[1])
+
+
+@pytest.mark.parametrize("fmt", [1, 2])
+def test_workspace_model_for_another_ball_cover_says_so(planar2, tmp_path, fmt):
+    """A workspace model whose ball cover is not this robot's (another ball_spacing, another arm):
+    the message says it was trained for another robot or cover and how to get a right one, in
+    format 2 (the ball fingerprint) and in format 1 (no fingerprint: the ball order's size)."""
+    from fastron_ompl.models.io import load_model
+    from fastron_ompl.models.workspace import WorkspaceFastron
+
+    scene, robot, gt = planar2
+    Q = robot.sample_uniform(400, np.random.default_rng(0))
+    fine = WorkspaceFastron(robot, ball_spacing=0.02, gamma=1000.0, max_updates=500)
+    fine.fit(Q, fine.labels_from_checker(gt, Q))
+    path, data = _saved(fine, tmp_path)
+    meta = _meta(data)
+    meta["workspace"]["ball_spacing"] = 0.04            # what the loader rebuilds: a coarser cover
+    if fmt == 1:
+        del meta["format"], meta["balls"]
+    _rewrite(path, data, meta)
+    with pytest.raises(InputError, match="balls") as e:
+        load_model(path, robot)
+    msg = str(e.value)
+    assert ("another robot or ball_spacing" in msg if fmt == 1 else "another robot or ball cover" in msg), msg
+    assert "train a model for this robot and scene" in msg and "permutation" not in msg
 
 
 @pytest.mark.parametrize("gamma,beta", [(1e30, 100.0), (30.0, 1e300)])
@@ -283,7 +308,7 @@ def test_fit_with_zero_training_recall_raises(planar2, gamma, beta):
 
 
 def test_zero_recall_check(planar2, planar2_models):
-    from fastron_ompl.active_learning import check_training_recall
+    from fastron_ompl.models.training import check_training_recall
 
     scene, robot, gt = planar2
     Q = robot.sample_uniform(500, np.random.default_rng(3))
@@ -297,7 +322,7 @@ def test_zero_recall_check(planar2, planar2_models):
 @pytest.mark.parametrize("case", ["not-npz", "npy", "truncated", "no-meta", "bad-json", "meta-list", "no-alpha",
                                   "pickle", "bad-type", "labels", "bad-key"])
 def test_malformed_model_files(planar2, planar2_models, tmp_path, case):
-    from fastron_ompl.active_learning import load_model
+    from fastron_ompl.models.io import load_model
 
     scene, robot, gt = planar2
     path, data = _saved(planar2_models["fk"], tmp_path)
@@ -335,7 +360,7 @@ def test_malformed_model_files(planar2, planar2_models, tmp_path, case):
 
 def test_model_files_round_trip(planar2, planar2_models, panda_workspace_small, tmp_path):
     """What the repo writes still loads (every model kind), with and without a scene."""
-    from fastron_ompl.active_learning import load_model
+    from fastron_ompl.models.io import load_model
 
     scene, robot, gt = planar2
     Q = robot.sample_uniform(200, np.random.default_rng(5))
@@ -350,7 +375,7 @@ def test_model_files_round_trip(planar2, planar2_models, panda_workspace_small, 
 
 
 def test_format_1_files_still_load(planar2, planar2_models, tmp_path):
-    from fastron_ompl.active_learning import load_model
+    from fastron_ompl.models.io import load_model
 
     scene, robot, gt = planar2
     path, data = _saved(planar2_models["fk"], tmp_path)
@@ -369,9 +394,9 @@ MANOEUVRE = {"type": "setpoint", "speed": 0.4, "heading": 0.3, "time_constant": 
 
 
 def _tracker(method="ukf", heading=False, seconds=2.0):
-    from fastron_ompl.scene import scene_from_dict, scenes_dir
-    from fastron_ompl.sensor import SimulatedSensor, sensor_rng
-    from fastron_ompl.tracking import SceneTracker
+    from fastron_ompl.tracking.ukf import SceneTracker
+    from fastron_ompl.world.scene import scene_from_dict, scenes_dir
+    from fastron_ompl.world.sensor import SimulatedSensor, sensor_rng
 
     sensor = {"rate": 10, "position_noise": 0.02}
     if heading:
@@ -466,7 +491,6 @@ def test_huge_or_nan_nis_observation_is_not_fused(heading):
 
 def test_nan_nis_is_a_rejection(monkeypatch):
     scene, tr = _tracker()
-    x = tr.x.copy()
     monkeypatch.setattr(tr, "_update", lambda z: float("nan"))
     assert tr.step(tr.t + 0.1, _truth(scene, tr.t + 0.1)) is False
     assert tr.rejected and np.isnan(tr.rejected[-1].nis)
@@ -481,7 +505,7 @@ def test_horizon_step_must_be_positive(method, dt):
 
 
 def test_covariance_repair():
-    from fastron_ompl.tracking import repair_covariance
+    from fastron_ompl.tracking.ukf import repair_covariance
 
     P = np.diag([1.0, 2.0, 3.0])
     assert repair_covariance(P) is P                      # a valid covariance is left as it is
@@ -492,19 +516,18 @@ def test_covariance_repair():
 
 # ---------------------------------------------------------------- finding 5: hangs (tracker part)
 
-def _fast(fn, limit=5.0):
-    import time
-
-    t0 = time.perf_counter()
-    out = fn()
-    assert time.perf_counter() - t0 < limit    # a hang shows up as minutes, not as a ratio
-    return out
-
-
-def test_step_far_in_the_future_does_not_loop():
+def test_step_far_in_the_future_does_not_loop(monkeypatch):
+    """A jump of 1e4 s loses the track at O(1) cost instead of predicting through it one filter step
+    T_s at a time (1e5 steps): the predict steps are counted on the real filter."""
     scene, tr = _tracker()
-    _fast(lambda: tr.step(tr.t + 1e4, None))
-    _fast(lambda: tr.step(tr.t + 1e4 + 1e4, [0.0, 0.0, 0.2]) if not tr.initialized else None)
+    steps = []
+    predict = tr._predict
+    monkeypatch.setattr(tr, "_predict", lambda h: (steps.append(h), predict(h))[1])
+    assert tr.initialized
+    assert tr.step(tr.t + 1e4, None) is None
+    assert not tr.initialized and len(tr.restarts) == 1 and steps == []
+    assert tr.step(tr.t + 2e4, [0.0, 0.0, 0.2]) is None          # buffered for the new track
+    assert len(steps) < 100
     with pytest.raises(InputError, match="observation.t"):
         tr.step(1e300, None)
 
@@ -521,7 +544,7 @@ def test_far_estimates_and_horizons_are_refused():
 
 @pytest.mark.parametrize("key,value", [("rate", 1e300), ("time_constant", 1e-300)])
 def test_tracker_rates_are_bounded(key, value):
-    from fastron_ompl.tracking import TrackConfig
+    from fastron_ompl.tracking.ukf import TrackConfig
 
     with pytest.raises(InputError, match=key):
         TrackConfig(**{key: value})
@@ -532,7 +555,7 @@ def test_tracker_rates_are_bounded(key, value):
 def _scene_file(tmp_path, data=None, text=None, name="s.yaml"):
     import yaml
 
-    from fastron_ompl.scene import scenes_dir
+    from fastron_ompl.world.scene import scenes_dir
 
     p = tmp_path / name
     if text is not None:
@@ -546,17 +569,17 @@ def _scene_file(tmp_path, data=None, text=None, name="s.yaml"):
 def _base_scene():
     import yaml
 
-    from fastron_ompl.scene import scenes_dir
+    from fastron_ompl.world.scene import scenes_dir
 
     return yaml.safe_load((scenes_dir() / "tracking_demo.yaml").read_text())
 
 
 def _expect_scene_error(path, *fragments):
     from fastron_ompl.errors import SceneError
-    from fastron_ompl.scene import load_scene
+    from fastron_ompl.world.scene import load_scene
 
     with pytest.raises(SceneError) as e:
-        _fast(lambda: load_scene(path).build_robot())
+        load_scene(path).build_robot()       # the message names the bound that stopped it (below)
     for f in (str(path),) + fragments:
         assert f in str(e.value), str(e.value)
 
@@ -678,7 +701,7 @@ def test_urdf_that_is_not_a_urdf(tmp_path):
 
 
 def test_cli_bad_input_is_one_line_exit_2(tmp_path, capsys):
-    from fastron_ompl.cli import main
+    from fastron_ompl.cli.main import main
 
     p = _scene_file(tmp_path, text=LAUGHS)
     assert main(["train", str(p)]) == 2
@@ -691,8 +714,8 @@ def test_cli_bad_input_is_one_line_exit_2(tmp_path, capsys):
 
 
 def test_cli_bad_model_file_is_one_line(tmp_path, capsys):
-    from fastron_ompl.cli import main
-    from fastron_ompl.scene import scenes_dir
+    from fastron_ompl.cli.main import main
+    from fastron_ompl.world.scene import scenes_dir
 
     mf = tmp_path / "m.npz"
     mf.write_bytes(b"PK\x03\x04 not really a zip")
@@ -702,9 +725,9 @@ def test_cli_bad_model_file_is_one_line(tmp_path, capsys):
 
 
 def test_cli_bug_shows_traceback_and_asks_for_a_report(capsys, monkeypatch):
-    import fastron_ompl.train_cli as train_cli
-    from fastron_ompl.cli import main
-    from fastron_ompl.scene import scenes_dir
+    import fastron_ompl.cli.train as train_cli
+    from fastron_ompl.cli.main import main
+    from fastron_ompl.world.scene import scenes_dir
 
     def boom(args):
         raise ZeroDivisionError("a bug")

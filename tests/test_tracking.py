@@ -1,17 +1,25 @@
 """Obstacle motion (setpoint, waypoints), simulated sensor, UKF / CV-KF trackers, ``track`` CLI."""
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from fastron_ompl.errors import InputError, SceneError
-from fastron_ompl.motion import wrap_angle
-from fastron_ompl.scene import load_scene, scene_from_dict
-from fastron_ompl.sensor import SimulatedSensor, sensor_rng
-from fastron_ompl.tracking import (ConstantVelocityKF, ObstacleUKF, SceneTracker, TrackConfig, chi2_band,
-                                   score_run, track_config)
+from fastron_ompl.tracking.ukf import (
+    ConstantVelocityKF,
+    ObstacleUKF,
+    SceneTracker,
+    TrackConfig,
+    chi2_band,
+    score_run,
+    track_config,
+)
+from fastron_ompl.world.motion import wrap_angle
+from fastron_ompl.world.scene import load_scene, scene_from_dict
+from fastron_ompl.world.sensor import SimulatedSensor, sensor_rng
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENES = ROOT / "scenes"
@@ -276,7 +284,7 @@ def test_track_config_reads_the_known_dynamics_and_checks_settings():
 
 
 def test_track_cli_runs_on_a_shipped_scene(tmp_path, capsys):
-    from fastron_ompl.cli import main
+    from fastron_ompl.cli.main import main
 
     png = tmp_path / "track.png"
     rc = main(["track", str(SCENES / "tracking_demo.yaml"), "--seconds", "4", "--seed", "1", "--png", str(png)])
@@ -285,6 +293,11 @@ def test_track_cli_runs_on_a_shipped_scene(tmp_path, capsys):
     assert png.is_file() and png.stat().st_size > 10_000
     for word in ("manoeuvring", "patrol", "ukf", "cv", "NIS", "NEES"):
         assert word in out
+    # every consistency flag printed is one the legend below the table explains
+    table, legend = out.split("RMSE@f_P  error")
+    flags = set(re.findall(r"\] (in|OUT low|OUT high)", table))
+    assert flags and all(f'"{f}"' in legend for f in flags), (flags, legend)
+    assert "rejected/injected" in legend and "all rejected" in legend
     assert main(["track", str(SCENES / "planar_2dof.yaml"), "--seconds", "1"]) == 2   # nothing moves
     assert "no moving obstacle" in capsys.readouterr().err
 

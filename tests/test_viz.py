@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import base64
 import json
+import os
 import re
 import shutil
 import socket
@@ -17,17 +18,19 @@ import numpy as np
 import pytest
 import umsgpack
 
-from fastron_ompl.cli import main as cli_main
+from fastron_ompl.cli.main import main as cli_main
 from fastron_ompl.errors import InputError
-from fastron_ompl.scene import scenes_dir
-from viz import colors
-from viz.browser import find_chromium, screenshot
-from viz.episode import Episode, Replan, draw_episode, episode_from_path, write_episode_html
-from viz.html import external_references, write_html
-from viz.meshcat_view import MeshcatView, TrackData, densify, ellipsoid_transform, tool_positions
-from viz.server import MeshcatServer
+from fastron_ompl.viz import colors
+from fastron_ompl.viz.browser import find_chromium, screenshot
+from fastron_ompl.viz.episode import Episode, Replan, draw_episode, episode_from_path, write_episode_html
+from fastron_ompl.viz.html import external_references, write_html
+from fastron_ompl.viz.meshcat_view import MeshcatView, densify, ellipsoid_transform, tool_positions
+from fastron_ompl.viz.server import MeshcatServer
+from fastron_ompl.world.scene import scenes_dir
 
-ARTIFACTS = Path(__file__).resolve().parent.parent / "artifacts"
+# Rendered figures stay in pytest's tmp_path (nothing is written into the checkout); set
+# FASTRON_TEST_ARTIFACTS=DIR to get a copy of them in DIR to look at after the run.
+ARTIFACTS = os.environ.get("FASTRON_TEST_ARTIFACTS")
 
 
 def commands(page: str) -> list[dict]:
@@ -41,9 +44,10 @@ def object_color(cmd) -> int:
 
 
 def keep(path: Path) -> None:
-    """Copy a test artifact to artifacts/ (gitignored) so it can be looked at after the run."""
-    ARTIFACTS.mkdir(exist_ok=True)
-    shutil.copy(path, ARTIFACTS / path.name)
+    """Copy a test artifact to $FASTRON_TEST_ARTIFACTS, if set, to look at after the run."""
+    if ARTIFACTS:
+        Path(ARTIFACTS).mkdir(parents=True, exist_ok=True)
+        shutil.copy(path, Path(ARTIFACTS) / path.name)
 
 
 def panda_episode(scene, robot, gt):
@@ -172,9 +176,50 @@ def test_episode_animation_switches_paths_at_each_replan(planar2, tmp_path):
         Episode(times=times, q=q, obstacle_poses={"rectangle": poses["rectangle"][:3]}).check(robot)
 
 
+def _in_view(page: str, points: np.ndarray, aspect: float = 1000 / 700) -> np.ndarray:
+    """Where ``points`` (world) land in the written view: (N, 2) in units of the half-height of
+    meshcat's 75 deg view (|y| <= 1 is on screen; |x| <= aspect for a window that wide)."""
+    cmds = {c["path"]: c for c in commands(page) if c["type"] in ("set_transform", "set_property")
+            and c["path"] in ("/meshcat", "/Cameras/default/rotated/<object>")}
+    shift = np.asarray(cmds["/meshcat"]["matrix"], dtype=float).reshape(4, 4).T[:3, 3]
+    p = np.asarray(cmds["/Cameras/default/rotated/<object>"]["value"], dtype=float)
+    eye = np.array([p[0], -p[2], p[1]])               # meshcat's y-up camera frame back to z up
+    fwd = -eye / np.linalg.norm(eye)                  # the orbit controls look at the viewer's origin
+    right = np.cross(fwd, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, fwd)
+    v = points + shift - eye
+    depth = v @ fwd
+    assert np.all(depth > 0)
+    return np.stack([v @ right, v @ up], axis=1) / (depth[:, None] * np.tan(np.radians(37.5)))
+
+
+@pytest.mark.parametrize("name", ["planar_2dof", "planar_2dof_crossing"])
+def test_planar_view_frames_the_whole_path_and_the_legend_lists_the_obstacles_there_are(name, tmp_path):
+    """Written HTML, read back: every state of the path (the tool tip) and the arm's base lie inside
+    a 1000x700 view, shifted right (the legend sits at the top left); the legend names only the
+    kinds of obstacle the scene has (planar_2dof: static only; the crossing: moving only)."""
+    from fastron_ompl.world.scene import load_scene
+
+    scene = load_scene(scenes_dir() / f"{name}.yaml")
+    robot = scene.build_robot()
+    path = np.vstack([scene.start, 0.5 * (scene.start + scene.goal) + [0.6, -0.4], scene.goal])
+    ep = episode_from_path(scene, robot, path, None, p_max=0.05, title=name)
+    out = write_episode_html(ep, scene.obstacles, robot, tmp_path / "v.html")
+    page = out.read_text()
+    Qd, _ = densify(path)
+    xy = _in_view(page, np.vstack([tool_positions(robot, Qd), np.zeros((1, 3))]))
+    aspect = 1000 / 700
+    assert np.all(np.abs(xy[:, 1]) < 0.95) and np.all(np.abs(xy[:, 0]) < 0.95 * aspect), xy
+    assert np.median(xy[:, 0]) > 0                    # shifted right, away from the legend
+    legend = page[page.index('id="fastron-legend"'):]
+    static = any(not o.moving for o in scene.obstacles)
+    assert ("static obstacle" in legend) == static and ("moving obstacle" in legend) == (not static)
+
+
 def test_tracks_draw_observations_estimates_and_ellipsoids(tmp_path):
-    from fastron_ompl.scene import load_scene
-    from viz.viz_cli import scene_tracks
+    from fastron_ompl.viz.tracks import scene_tracks
+    from fastron_ompl.world.scene import load_scene
 
     scene = load_scene(scenes_dir() / "tracking_demo.yaml")
     robot = scene.build_robot()
@@ -224,12 +269,12 @@ def test_figure_has_boundary_support_shift_and_coloured_path(planar2):
     matplotlib.use("Agg")
     from matplotlib.collections import LineCollection
 
-    from fastron_ompl.active_learning import support_configurations, train_model
-    from viz.figure2d import plot_cspace
+    from fastron_ompl.models.training import train_model
+    from fastron_ompl.viz.figure2d import plot_cspace
 
     scene, robot, gt = planar2
     model = train_model(scene.model, robot, gt, np.random.default_rng(3))
-    S = support_configurations(model)[:10]
+    S = model.support_configurations()[:10]
     shifted = (S, np.clip(S + 0.1, robot.lower, robot.upper))
     path = np.vstack([scene.start, [0.4, 1.0], scene.goal])
     fig = plot_cspace(robot, model, path, p_max=0.05, checker=gt, shifted=shifted, resolution=60)
@@ -258,12 +303,13 @@ def test_cli_errors_name_the_problem(tmp_path, capsys):
 
 # ----------------------------------------------------------------------------- headless Chromium
 
-def violet_pixels(png: Path) -> int:
+def violet_pixels(png: Path) -> np.ndarray:
+    """Mask of the pixels in the robot's colour."""
     from PIL import Image
 
     hsv = np.asarray(Image.open(png).convert("RGB").convert("HSV"), dtype=float)
     hue = hsv[..., 0] * 360.0 / 255.0
-    return int(np.sum((np.abs(hue - colors.ROBOT_HUE) < 18) & (hsv[..., 1] > 90) & (hsv[..., 2] > 50)))
+    return (np.abs(hue - colors.ROBOT_HUE) < 18) & (hsv[..., 1] > 90) & (hsv[..., 2] > 50)
 
 
 @pytest.mark.slow
@@ -288,5 +334,8 @@ def test_browser_renders_panda_episode(panda, panda_html, tmp_path):
         vis["robot"].set_property("visible", False)
         write_html(vis, tmp_path / "no_robot.html")
     without = violet_pixels(screenshot(tmp_path / "no_robot.html", tmp_path / "no_robot.png", size=(1000, 700)))
-    assert with_robot > 3000, with_robot
-    assert without < 0.1 * with_robot, (with_robot, without)
+    # the robot's pixels appear only when it is drawn (a few translucent red ghosts over the blue
+    # background blend to violet in both: ~11 % of the robot's count at this framing)
+    only_robot = int(np.sum(with_robot & ~without))
+    assert only_robot > 3000, (only_robot, int(with_robot.sum()), int(without.sum()))
+    assert without.sum() < 0.2 * with_robot.sum(), (int(with_robot.sum()), int(without.sum()))
