@@ -32,19 +32,17 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
-from ompl import util as ou  # noqa: E402
-
 from bench_model import per_config_us  # noqa: E402
 from bench_planning import make_pairs, stats  # noqa: E402
-from fastron_ompl.models.training import train_model  # noqa: E402
-from fastron_ompl.geometry.collision import GroundTruthChecker  # noqa: E402
-from fastron_ompl.ompl_adapters import GroundTruthModel  # noqa: E402
-from fastron_ompl.world.scene import load_scene, scenes_dir  # noqa: E402
-from fastron_ompl.geometry.exact_balls import ExactBallChecker  # noqa: E402
+from ompl import util as ou  # noqa: E402
+
 from fastron_ompl.geometry.balls import ball_chain, ball_tree, mesh_ball_cover, mesh_tight_cover  # noqa: E402
+from fastron_ompl.geometry.collision import GroundTruthChecker  # noqa: E402
+from fastron_ompl.geometry.exact_balls import ExactBallChecker  # noqa: E402
+from fastron_ompl.models.training import train_model  # noqa: E402
+from fastron_ompl.ompl_adapters import GroundTruthModel  # noqa: E402
 from fastron_ompl.planners.setup import plan  # noqa: E402
-
-
+from fastron_ompl.world.scene import load_scene, scenes_dir  # noqa: E402
 
 
 def cover_report(robot, gt, settings, Q, y):
@@ -103,8 +101,8 @@ def self_collision_report(names, n, seed, spacing=0.02):
     """Per robot: share of uniform configurations that self-collide on coal (meshes), and the
     ball-cover check's recall, agreement and cost on the same configurations."""
     from fastron_ompl.geometry.robot import Robot
-    from fastron_ompl.world.scene import scene_from_dict
     from fastron_ompl.models.workspace import SelfCheck
+    from fastron_ompl.world.scene import scene_from_dict
 
     rows = []
     for name in names:
@@ -136,7 +134,8 @@ def bench_scene(name, n_test, n_pairs, time_limit, seed, budget=None):
     t = time.perf_counter()
     cover = cover_report(robot, gt, scene.model, Qt, yt)
     cover["seconds"] = time.perf_counter() - t
-    print(f"{name}: cover {cover['balls']} balls ({cover['leaf_balls']} leaves, {cover['radii']} radii), bound {cover['max_bound_mm']:.1f} mm, "
+    print(f"{name}: cover {cover['balls']} balls ({cover['leaf_balls']} leaves, {cover['radii']} radii), "
+          f"bound {cover['max_bound_mm']:.1f} mm, "
           f"measured {cover['max_overapprox_mm']:.1f} mm; cover labels acc {cover['accuracy']:.4f} "
           f"recall {cover['recall']:.4f}", flush=True)
     t = time.perf_counter()

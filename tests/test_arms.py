@@ -9,12 +9,12 @@ import pytest
 import yaml
 from scipy.spatial import cKDTree
 
-from fastron_ompl.geometry.collision import GroundTruthChecker
 from fastron_ompl.errors import SceneError
-from fastron_ompl.geometry.robot import ROBOTS, example_robot_data_dir
-from fastron_ompl.world.scene import load_scene, scene_from_dict, scenes_dir
-from fastron_ompl.models.workspace import SelfCheck
 from fastron_ompl.geometry.balls import ball_chain
+from fastron_ompl.geometry.collision import GroundTruthChecker
+from fastron_ompl.geometry.robot import ROBOTS, example_robot_data_dir
+from fastron_ompl.models.workspace import SelfCheck
+from fastron_ompl.world.scene import load_scene, scene_from_dict, scenes_dir
 
 SPACING = 0.02
 
