@@ -183,11 +183,11 @@ def _build_tight(V, T, tol, lad, max_edge, h) -> MeshCover:
     _, first = np.unique(np.floor((S - lo) / cell).astype(np.int64), axis=0, return_index=True)
     C = np.vstack([C, S[np.sort(first)]])
     li = np.concatenate([li, np.zeros(len(first), dtype=int)])
-    sets = [None] * len(C)
+    sets: list[np.ndarray] = [np.zeros(0, dtype=np.int32)] * len(C)
     for L in np.unique(li):
         m = np.flatnonzero(li == L)
         for a, s in zip(m, tree.query_ball_point(C[m], lad[L] - h)):
-            sets[a] = np.asarray(s, dtype=np.int32)
+            sets[int(a)] = np.asarray(s, dtype=np.int32)
     covered = np.zeros(len(S), dtype=bool)
     heap = [(-len(s), i) for i, s in enumerate(sets)]
     heapq.heapify(heap)
