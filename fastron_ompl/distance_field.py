@@ -157,6 +157,85 @@ def union_table(obstacles, poses, lo, hi, reach: float, h: float) -> DistanceTab
     return DistanceTable(vals, g_lo, n, float(h), centre, 0.5 * (n - 1) * h, float(reach))
 
 
+# ---------------------------------------------------------------------------- bivariate normal
+
+# Gauss-Legendre points and weights (half of each symmetric rule) for n = 6, 12, 20
+_GL_W = np.array([[0.1713244923791705, 0.3607615730481384, 0.4679139345726904, 0, 0, 0, 0, 0, 0, 0],
+                  [.04717533638651177, 0.1069393259953183, 0.1600783285433464, 0.2031674267230659,
+                   0.2334925365383547, 0.2491470458134029, 0, 0, 0, 0],
+                  [.01761400713915212, .04060142980038694, .06267204833410906, .08327674157670475,
+                   0.1019301198172404, 0.1181945319615184, 0.1316886384491766, 0.1420961093183821,
+                   0.1491729864726037, 0.1527533871307259]])
+_GL_X = np.array([[0.9324695142031522, 0.6612093864662647, 0.2386191860831970, 0, 0, 0, 0, 0, 0, 0],
+                  [0.9815606342467191, 0.9041172563704750, 0.7699026741943050, 0.5873179542866171,
+                   0.3678314989981802, 0.1252334085114692, 0, 0, 0, 0],
+                  [0.9931285991850949, 0.9639719272779138, 0.9122344282513259, 0.8391169718222188,
+                   0.7463319064601508, 0.6360536807265150, 0.5108670019508271, 0.3737060887154196,
+                   0.2277858511416451, 0.07652652113349733]])
+
+def _phid(x):
+    return 0.5 * math.erfc(-x * 0.7071067811865476)
+
+
+def bvn_upper(dh, dk, r):
+    """``P(X > dh, Y > dk)`` for standard normal ``X, Y`` with correlation ``r``: A. Genz's ``bvnu``
+    (Drezner-Wesolowsky with Gauss-Legendre quadrature, absolute error ~1e-15)."""
+    if abs(r) < 0.3:
+        ng, lg = 0, 3
+    elif abs(r) < 0.75:
+        ng, lg = 1, 6
+    else:
+        ng, lg = 2, 10
+    h, k = dh, dk
+    hk = h * k
+    bvn = 0.0
+    if abs(r) < 0.925:
+        hs = (h * h + k * k) / 2
+        asr = math.asin(r)
+        for i in range(lg):
+            sn = math.sin(asr * (1 - _GL_X[ng, i]) / 2)
+            bvn += _GL_W[ng, i] * math.exp((sn * hk - hs) / (1 - sn * sn))
+            sn = math.sin(asr * (1 + _GL_X[ng, i]) / 2)
+            bvn += _GL_W[ng, i] * math.exp((sn * hk - hs) / (1 - sn * sn))
+        bvn = bvn * asr / (4 * math.pi) + _phid(-h) * _phid(-k)
+    else:
+        if r < 0:
+            k = -k
+            hk = -hk
+        if abs(r) < 1:
+            as_ = (1 - r) * (1 + r)
+            a = math.sqrt(as_)
+            bs = (h - k) ** 2
+            c = (4 - hk) / 8
+            d = (12 - hk) / 16
+            asr = -(bs / as_ + hk) / 2
+            if asr > -100:
+                bvn = a * math.exp(asr) * (1 - c * (bs - as_) * (1 - d * bs / 5) / 3 + c * d * as_ * as_ / 5)
+            if hk > -100:
+                b = math.sqrt(bs)
+                sp = math.sqrt(2 * math.pi) * _phid(-b / a)
+                bvn -= math.exp(-hk / 2) * sp * b * (1 - c * bs * (1 - d * bs / 5) / 3)
+            a = a / 2
+            for i in range(lg):
+                for is_ in (-1.0, 1.0):
+                    xs = (a + a * is_ * _GL_X[ng, i]) ** 2
+                    rs = math.sqrt(1 - xs)
+                    asr = -(bs / xs + hk) / 2
+                    if asr > -100:
+                        sp = 1 + c * xs * (1 + d * xs)
+                        ep = math.exp(-hk * xs / (2 * (1 + rs) ** 2)) / rs
+                        bvn += a * _GL_W[ng, i] * math.exp(asr) * (ep - sp)
+            bvn = -bvn / (2 * math.pi)
+        if r > 0:
+            bvn += _phid(-max(h, k))
+        elif h >= k:
+            bvn = -bvn
+        else:
+            L = _phid(k) - _phid(h) if h < 0 else _phid(-h) - _phid(-k)
+            bvn = L - bvn
+    return max(0.0, min(1.0, bvn))
+
+
 # ---------------------------------------------------------------------------- compiled query
 
 def _sdf_at(vals, ptr, lo, shape, h, c, half, off, T, x, y, z, grad, want_grad):
@@ -246,9 +325,10 @@ def _to_table(inst_int, inst_f, c, half, off, rej_R, rej_f, i, px, py, pz, reach
 def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offsets, radii,
                       link_ptr, link_c, link_r, inst_int, inst_f, vals, ptr, lo, shape, h, c, half, off, ttol, margin,
                       n_groups,
-                      timed, times, stop_above, z_skip, out):
+                      timed, times, stop_above, z_skip, union, path, acc_out, out):
     """``out[s]`` = P(configuration ``Q[s]`` collides), eqs. (i)-(iii) of the module notes, with FK
-    fused in. Balls are grouped by link (``link_ptr``; they share ``joints``), each group inside the
+    fused in; ``union``: eq. (ii) as the chain bound over the balls (else the largest ball alone: a
+    lower bound of it, :meth:`PosedDistanceModel.exceeds`'s first pass). Balls are grouped by link (``link_ptr``; they share ``joints``), each group inside the
     sphere ``link_c`` (link frame), ``link_r``: an instance far from a link's sphere skips its balls.
     ``timed``: judge row ``s`` at ``times[s]`` (else every instance: the maximum over the
     horizon); a row stops once its probability exceeds ``stop_above``.
@@ -265,6 +345,12 @@ def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offse
     m = np.empty(n_groups)
     n_inst = inst_int.shape[0]
     active = np.empty(n_inst, np.int64)
+    # eq. (ii) per instance: the chain's sum, and its last ball's z, unit gradient + yaw lever, sigma
+    c_acc, c_z, c_s = np.zeros(n_inst), np.zeros((n_inst, 2)), np.zeros((n_inst, 2))   # c_s 0: none yet
+    c_h = np.zeros((n_inst, 2, 4))
+    # path mode: one chain per instance over every (state, ball) it judges; a ball's own last state a parent
+    nb = radii.shape[0] if path else 1
+    b_z, b_s, b_h = np.zeros((n_inst, nb)), np.zeros((n_inst, nb)), np.zeros((n_inst, nb, 4))
     # rejection radii for this call: a ball-instance pair skipped by any test below has z < -z_skip
     rej_a, rej_k = np.zeros(n_inst), np.zeros(n_inst)
     rej_R, rej_f = np.empty(n_inst), np.ones(n_inst)
@@ -283,6 +369,11 @@ def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offse
         joint_transforms(Q[s:s + 1], parents, revolute, axes, M_R, M_t, idx_q, R, t)
         for g in range(n_groups):
             m[g] = 0.0
+        if not path or s == 0:
+            for i in range(n_inst):
+                c_acc[i] = 0.0
+                c_s[i, 0] = 0.0
+                c_s[i, 1] = 0.0
         tau = times[s] if timed else 0.0
         prob = 0.0
         done = False
@@ -331,6 +422,7 @@ def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offse
                             continue
                         if _sdf_at(vals, ptr, lo, shape, h, c, half, off, T, x, y, z, grad, False) <= rr:
                             m[g] = 1.0
+                            c_acc[i] = 1.0
                             hit = True
                         continue
                     # rejection against the largest spread the instance can give: sigma <= sp + sy |x|
@@ -343,6 +435,7 @@ def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offse
                         continue                     # beyond z_skip sigma of the largest spread
                     gn = math.sqrt(grad[0] * grad[0] + grad[1] * grad[1] + grad[2] * grad[2])
                     var = SIGMA_FLOOR * SIGMA_FLOOR
+                    gx, gy, gz, rot = 0.0, 0.0, 0.0, 0.0
                     if gn > 1e-9:
                         gx, gy, gz = grad[0] / gn, grad[1] / gn, grad[2] / gn
                         var += (gx * (inst_f[i, 12] * gx + inst_f[i, 13] * gy + inst_f[i, 14] * gz)
@@ -351,10 +444,29 @@ def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offse
                         ax, ay, az = inst_f[i, 21], inst_f[i, 22], inst_f[i, 23]
                         rot = gx * (ay * z - az * y) + gy * (az * x - ax * z) + gz * (ax * y - ay * x)
                         var += inst_f[i, 24] * rot * rot
-                    zz = (rr - d) / math.sqrt(var)
+                    sd = math.sqrt(var)
+                    zz = (rr - d) / sd
                     if zz < -z_skip:
                         continue
                     p = 0.5 * math.erfc(-zz * 0.7071067811865476)                       # (i)
+                    if union:                                                         # (ii)
+                        joint = 0.0               # the largest P(A_b and A_parent) over the parents
+                        if c_s[i, 0] > 0.0:       # the previous ball and the likeliest so far
+                            for e in range(2):
+                                joint = max(joint, _pair_joint(inst_f, i, zz, sd, gx, gy, gz, rot,
+                                                               c_z[i, e], c_s[i, e], c_h[i, e]))
+                        if path and b_s[i, k] > 0.0:                                    # this ball, last time
+                            joint = max(joint, _pair_joint(inst_f, i, zz, sd, gx, gy, gz, rot,
+                                                           b_z[i, k], b_s[i, k], b_h[i, k]))
+                        c_acc[i] += max(0.0, p - joint)                   # P(A_b \ A_parent)
+                        for e in range(2):
+                            if e == 0 or c_s[i, 1] == 0.0 or zz > c_z[i, 1]:
+                                c_z[i, e], c_s[i, e] = zz, sd
+                                c_h[i, e, 0], c_h[i, e, 1], c_h[i, e, 2], c_h[i, e, 3] = gx, gy, gz, rot
+                        if path:
+                            b_z[i, k], b_s[i, k] = zz, sd
+                            b_h[i, k, 0], b_h[i, k, 1], b_h[i, k, 2], b_h[i, k, 3] = gx, gy, gz, rot
+                        p = min(1.0, c_acc[i])
                     if p > m[g]:
                         m[g] = p                                                      # (ii)
                         hit = True
@@ -369,7 +481,23 @@ def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offse
             if done:
                 break
         out[s] = prob
+    for i in range(n_inst):
+        acc_out[i] = c_acc[i]
     return out
+
+
+def _pair_joint(inst_f, i, z1, s1, gx, gy, gz, rot, z2, s2, h2):
+    """P(A_1 and A_2) of two linearised ball events of instance ``i`` (eq. i: ``z``, sigma, unit
+    gradient and yaw lever of each): the bivariate normal of their distances, correlation
+    ``h_1^T Sigma h_2 / (s_1 s_2)`` (the sigma floor left out of the numerator: a smaller correlation,
+    a smaller joint, a larger rise -- the safe side)."""
+    qx, qy, qz = h2[0], h2[1], h2[2]
+    cv = (gx * (inst_f[i, 12] * qx + inst_f[i, 13] * qy + inst_f[i, 14] * qz)
+          + gy * (inst_f[i, 15] * qx + inst_f[i, 16] * qy + inst_f[i, 17] * qz)
+          + gz * (inst_f[i, 18] * qx + inst_f[i, 19] * qy + inst_f[i, 20] * qz)
+          + inst_f[i, 24] * rot * h2[3])
+    rho = min(1.0, max(-1.0, cv / (s1 * s2)))
+    return bvn_upper(-z1, -z2, rho)
 
 
 joint_transforms = kernels.joint_transforms
@@ -378,6 +506,9 @@ if _nb is not None:
     _box_sdf = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_box_sdf)
     _box_lower_bound = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_box_lower_bound)
     _to_table = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_to_table)
+    _phid = _nb.njit(fastmath=True, cache=True, nogil=True)(_phid)
+    bvn_upper = _nb.njit(fastmath=True, cache=True, nogil=True)(bvn_upper)
+    _pair_joint = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_pair_joint)
     field_probability = _nb.njit(fastmath=True, cache=True, nogil=True)(field_probability)
 
 
@@ -560,12 +691,12 @@ class PosedDistanceModel:
                         self._f[rows][:, 25:27].copy()))
         return out
 
-    def _run(self, Q, times, stop_above, z_skip=SKIP_SIGMAS, checked=False) -> np.ndarray:
+    def _run(self, Q, times, stop_above, z_skip=SKIP_SIGMAS, checked=False, union=True) -> np.ndarray:
         if not checked:
             Q = np.ascontiguousarray(self.robot.check_q(Q, "Q", check_limits=False), dtype=np.float64)
         out = np.empty(len(Q))
         field_probability(Q, *self._args, times is not None, _NO_TIMES if times is None else times,
-                          float(stop_above), float(z_skip), out)
+                          float(stop_above), float(z_skip), union, False, np.empty(len(self._int)), out)
         return out
 
     def collision_probability(self, Q) -> np.ndarray:
@@ -580,15 +711,35 @@ class PosedDistanceModel:
             raise InputError("times: expected finite query times")
         return self._run(Q, times, np.inf)
 
-    def exceeds(self, Q, p_max: float) -> np.ndarray:
-        """Boolean (N,): P(collision) above ``p_max``: the OMPL adapters' validity decision.
+    def path_chain(self, Q, times=None) -> tuple[np.ndarray, np.ndarray]:
+        """``(group, bound)`` per instance: an upper bound on P(some state of the path ``Q`` (N, nq)
+        collides with the instance's obstacle while the instance judges it) -- eq. (ii)'s chain run
+        over every (state, ball) pair of the instance in path order (``times`` (N,): each state
+        judged by the instances whose window holds its time; None: by every instance), each
+        ball's parents the previous pair, the likeliest so far and the same ball at its last state.
+        One pose error per instance moves all of them, so no assumption about how the states' events
+        nest is needed (:mod:`fastron_ompl.path_risk`)."""
+        Q = np.ascontiguousarray(self.robot.check_q(Q, "Q", check_limits=False), dtype=np.float64)
+        timed = times is not None
+        if timed:
+            times = np.ascontiguousarray(np.broadcast_to(np.asarray(times, dtype=float), (len(Q),)))
+            if not np.all(np.isfinite(times)):
+                raise InputError("times: expected finite query times")
+        acc = np.zeros(len(self._int))
+        field_probability(Q, *self._args, timed, times if timed else _NO_TIMES, np.inf, SKIP_SIGMAS, True, True,
+                          acc, np.empty(len(Q)))
+        return self._int[:, 0].copy(), np.minimum(acc, 1.0)
 
-        Decided in two passes. The first skips every ball-instance pair whose probability is below
-        ``p_drop = p_max / (2 K)`` (``K`` moving obstacles; ``z`` below ``Phi^-1(p_drop)``, a much
-        smaller shell of balls than the full answer's 4.5 sigma) and stops a row once it is above
-        ``p_max``. Its answer ``P'`` is a lower bound, and ``1 - (1 - P') (1 - p_drop)^K`` an upper
-        one (each obstacle's skipped balls are below ``p_drop``); rows between the two around
-        ``p_max`` get the full answer."""
+    def exceeds(self, Q, p_max: float) -> np.ndarray:
+        """Boolean (N,): P(collision) above ``p_max``: the OMPL adapters' validity decision, the
+        same as ``collision_probability(Q) > p_max``.
+
+        Decided in two passes. The first takes the largest ball alone (a lower bound of eq. (ii)'s
+        chain), skips every ball-instance pair whose probability is below ``p_drop = p_max / (2 K)``
+        (``K`` moving obstacles; ``z`` below ``Phi^-1(p_drop)``, a much smaller shell of balls than
+        the full answer's 4.5 sigma) and stops a row once it is above ``p_max``: a row above
+        ``p_max`` there is above it in the full answer. The other rows get the full answer (no upper
+        bound on the chain follows from the first pass: skipped balls each add to it)."""
         Q = np.ascontiguousarray(self.robot.check_q(Q, "Q", check_limits=False), dtype=np.float64)
         p_max = float(p_max)
         K = max(1, self._n_groups - 1)
@@ -596,11 +747,10 @@ class PosedDistanceModel:
         if p_drop <= 0:
             return self._run(Q, None, p_max, checked=True) > p_max
         z = min(SKIP_SIGMAS, -float(ndtri(p_drop)))
-        lower = self._run(Q, None, p_max, z, checked=True)
-        out = lower > p_max
-        unsure = ~out & (1.0 - (1.0 - lower) * (1.0 - p_drop) ** K > p_max)
-        if unsure.any():
-            out[unsure] = self._run(Q[unsure], None, p_max, checked=True) > p_max
+        out = self._run(Q, None, p_max, z, checked=True, union=False) > p_max
+        rest = ~out
+        if rest.any():
+            out[rest] = self._run(Q[rest], None, p_max, checked=True) > p_max
         return out
 
     def collides(self, Q) -> np.ndarray:

@@ -61,7 +61,8 @@ from ompl import base as ob
 from .errors import InputError
 from .ompl_adapters import _check_model, dense_path, segment_states
 
-__all__ = ["PathRisk", "group_probabilities", "union_bound", "chain_bound", "path_risk_bound",
+__all__ = ["PathRisk", "group_probabilities", "union_bound", "chain_bound", "model_chain_bound", "path_bounds",
+           "path_risk_bound",
            "path_monte_carlo", "confidence_limits", "RiskAwareObjective", "check_risk"]
 
 BOUNDS = ("chain", "union")
@@ -146,6 +147,35 @@ def chain_bound(P: np.ndarray, W: np.ndarray | None = None) -> float:
     return float(min(1.0, 1.0 - np.prod(1.0 - B)))
 
 
+def model_chain_bound(model, Q, times=None, P=None, W=None) -> float:
+    """(C) of the states ``Q`` (at ``times``): for a model with ``path_chain`` (the tracked distance
+    field) the ball-level chain -- per instance (one pose variable) the chain over every (state,
+    ball) pair it judges, no nesting assumption; per obstacle the sum over its windows (timed; a
+    union bound) or the largest instance (untimed: the horizon's worst pose, as
+    ``collision_probability``); obstacles independent. Any other model: :func:`chain_bound` of its
+    group probabilities ``P``, ``W`` (the stated nesting assumption)."""
+    if callable(getattr(model, "path_chain", None)):
+        groups, b = model.path_chain(Q, times)
+        B = {}
+        for g, v in zip(groups.tolist(), b.tolist()):
+            B[g] = B.get(g, 0.0) + v if times is not None else max(B.get(g, 0.0), v)
+        return float(min(1.0, 1.0 - np.prod([1.0 - min(1.0, v) for v in B.values()]))) if B else 0.0
+    if P is None:
+        P, W = group_probabilities(model, Q, times)
+    return chain_bound(P, W)
+
+
+def path_bounds(model, Q, times=None) -> tuple[PathRisk, np.ndarray]:
+    """``(PathRisk, per-state probabilities)`` of the dense states ``Q`` (at ``times``)."""
+    Q = np.asarray(Q, dtype=float)
+    if Q.ndim != 2 or len(Q) == 0:
+        raise InputError(f"Q: expected a non-empty (N, nq) array of path states, got shape {Q.shape}")
+    P, W = group_probabilities(model, Q, times)
+    u, c = union_bound(P), model_chain_bound(model, Q, times, P, W)
+    p_state = 1.0 - np.prod(1.0 - P, axis=0)
+    return PathRisk(bound=min(u, c), union=u, chain=c, max_state=float(p_state.max()), n_states=len(Q)), p_state
+
+
 def path_risk_bound(model, Q, times=None, *, step: float | None = None) -> PathRisk:
     """Bounds on the risk of the states ``Q`` (N, nq), judged at ``times`` (N,) if given (see
     :func:`group_probabilities`). With ``step``, ``Q`` are waypoints and the states are those the
@@ -155,13 +185,7 @@ def path_risk_bound(model, Q, times=None, *, step: float | None = None) -> PathR
         if times is not None:
             raise InputError("times: give dense states with their times, or waypoints with step, not both")
         Q = dense_path(Q, step)
-    Q = np.asarray(Q, dtype=float)
-    if Q.ndim != 2 or len(Q) == 0:
-        raise InputError(f"Q: expected a non-empty (N, nq) array of path states, got shape {Q.shape}")
-    P, W = group_probabilities(model, Q, times)
-    u, c = union_bound(P), chain_bound(P, W)
-    p_state = 1.0 - np.prod(1.0 - P, axis=0)
-    return PathRisk(bound=min(u, c), union=u, chain=c, max_state=float(p_state.max()), n_states=len(Q))
+    return path_bounds(model, Q, times)[0]
 
 
 # ---------------------------------------------------------------------------- Monte Carlo
@@ -316,8 +340,11 @@ class RiskAwareObjective(ob.OptimizationObjective):
             return 0.0
         Q = segment_states(qa, qb, max(1, math.ceil(length / self.step - 1e-9)))
         self.n_states += len(Q)
-        p = np.asarray(self.model.collision_probability(Q), dtype=float)
-        return float(min(1.0, p.sum())) if self.bound == "union" else chain_bound(p[None, :])
+        if self.bound == "union":
+            return float(min(1.0, np.asarray(self.model.collision_probability(Q), dtype=float).sum()))
+        if callable(getattr(self.model, "path_chain", None)):
+            return model_chain_bound(self.model, Q)
+        return chain_bound(np.asarray(self.model.collision_probability(Q), dtype=float)[None, :])
 
     def stateCost(self, s):
         return ob.Cost(0.0)

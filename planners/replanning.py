@@ -550,11 +550,11 @@ class ReplanningLoop:
         (:func:`fastron_ompl.path_risk.path_risk_bound`, judged as :meth:`_judge` does)."""
         D, times = timed_dense_path(self.robot, Q, self.step_len, t, self.s.speed)
         if self.s.risk_rule == "path" and len(D):
-            from fastron_ompl.path_risk import chain_bound, group_probabilities, union_bound
+            from fastron_ompl.path_risk import path_bounds
 
             timed = self.s.spacetime == "timed" and hasattr(model, "probability_at")
-            P, W = group_probabilities(model, D, times if timed else None)
-            return min(union_bound(P), chain_bound(P, W)), D, 1.0 - np.prod(1.0 - P, axis=0)
+            r, p = path_bounds(model, D, times if timed else None)
+            return r.bound, D, p
         p = self._judge(model, D, times)
         return (float(p.max()) if len(p) else 0.0), D, p
 

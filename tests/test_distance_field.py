@@ -96,7 +96,8 @@ def _ece(p, y, bins=10):
 @pytest.mark.slow
 def test_probabilities_under_pose_covariance_match_the_monte_carlo_oracle(moving):
     """Closed-form probabilities (eqs. i-iii) against the Monte-Carlo oracle: obstacle poses sampled
-    from the same covariance, every ball checked exactly (ExactBallChecker, no tables)."""
+    from the same covariance, every ball checked exactly (ExactBallChecker, no tables): an upper
+    bound, and a close one."""
     from fastron_ompl.exact_balls import ExactBallChecker
     from fastron_ompl.oracle import MonteCarloOracle
 
@@ -116,8 +117,13 @@ def test_probabilities_under_pose_covariance_match_the_monte_carlo_oracle(moving
                                                for k in range(len(poses))]).collision_probability(Q)
     near = ((mc > 0) & (mc < 1)) | ((p > 1e-3) & (p < 1 - 1e-3))
     assert near.sum() >= 100                              # the test is about the uncertain ones
-    assert _ece(p, mc) <= 0.03 and _ece(p[near], mc[near]) <= 0.03
-    assert np.mean(np.abs(p - mc)[near]) <= 0.05
+    # an upper bound (eq. ii: the chain over the balls): below the oracle by more than 3 standard
+    # errors on almost none (expected 0.3 of ~200 if it held with equality); the largest ball alone
+    # falls below on several (measured: 5-6 of ~210 at 2000 samples)
+    se = np.sqrt(np.maximum(mc * (1 - mc), 1 / 600) / 600)
+    assert np.sum((p < mc - 3 * se)[near]) <= 2
+    # ... and not a loose one: measured mean excess 0.045 (the largest ball's: 0.029)
+    assert _ece(p, mc) <= 0.03 and np.mean((p - mc)[near]) <= 0.07
 
 
 def test_horizon_windows_and_the_current_model(moving):
