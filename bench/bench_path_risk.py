@@ -49,6 +49,7 @@ from fastron_ompl.distance_field import Instance, TrackedDistanceModel  # noqa: 
 from fastron_ompl.dynamic import make_world  # noqa: E402
 from fastron_ompl.path_risk import (confidence_limits, group_probabilities, path_monte_carlo,  # noqa: E402
                                     path_risk_bound)
+from fastron_ompl.ompl_adapters import dense_path  # noqa: E402
 from fastron_ompl.scene import load_scene, scenes_dir  # noqa: E402
 from planners.setup import max_extent, path_length, plan  # noqa: E402
 from planners.spacetime import timed_dense_path  # noqa: E402
@@ -189,6 +190,71 @@ def bench_objective(scene, robot, field, weights, seeds, time_limit, n_samples, 
             "summary": summary, "rows": out}
 
 
+def shelf_problem(t=2.0, lead=0.1):
+    """``panda_shelf`` with its shelf and cabinet *tracked* (stationary, observed by the scene's sensor
+    and followed by the UKF, seeded; the table stays known): the trackers' prediction at ``t`` for
+    ``t + lead`` (the next cycle of a 10 Hz loop), one instance per tracked obstacle with its
+    covariance (about 0.6-0.9 cm position std at t = 2 s)."""
+    from fastron_ompl.motion import LinearMotion
+
+    scene = load_scene(scenes_dir() / "panda_shelf.yaml")
+    for o in scene.obstacles:
+        if o.name != "table":
+            o.motion = LinearMotion(o.pose0, [0.0, 0.0, 0.0])
+    robot = scene.build_robot()
+    field = TrackedDistanceModel(robot, scene.obstacles, margin=scene.model.label_margin)
+    world = make_world(scene, "tracker", np.random.default_rng(12))
+    world.advance(t)
+    st = world.next_state(t, lead)
+    ins = [Instance(k, st.poses[k], st.covs[k]) for k in field.moving]
+    return scene, robot, field, ins, field.at(ins, t)
+
+
+def bench_shelf(weights, seeds, time_limit, planner, p_max, n_samples, rng):
+    """Plain length (OMPL's objective, and the Python objective at weight 0) against the risk-aware
+    objective on the tracked shelf: per seed and weight one plan (CPU-time limit, no
+    simplification), its length, bounds and a Monte-Carlo path risk (every state judged against
+    the one prediction, as the planner's model judges it)."""
+    scene, robot, field, ins, pm = shelf_problem()
+    start, goal = np.asarray(scene.start, dtype=float), np.asarray(scene.goal, dtype=float)
+    p_ends = pm.collision_probability(np.vstack([start, goal]))
+    step = 0.01 * max_extent(robot)
+    out = []
+    for w in weights:
+        for seed in seeds:
+            res = plan(robot, pm, start, goal, planner=planner, p_max=p_max, time_limit=time_limit, seed=seed,
+                       simplify=False, risk_weight=None if w is None else float(w), cpu_time=True)
+            row = {"weight": w, "seed": seed, "solved": res.solved}
+            if res.solved:
+                r = path_risk_bound(pm, res.path, step=step)
+                k, n = path_monte_carlo(field, ins, dense_path(res.path, step), None, n_samples, rng)
+                row.update({"length": res.path_length, "bound": r.bound, "chain": r.chain, "union": r.union,
+                            "max_state": r.max_state, "mc": k / n, "mc_hi95": confidence_limits(k, n)[1]})
+            out.append(row)
+            print(f"  shelf {planner} p_max {p_max}: weight {w}, seed {seed}: "
+                  f"{ {k: (round(v, 4) if isinstance(v, float) else v) for k, v in row.items()} }", flush=True)
+    summary = []
+    for w in weights:
+        rs = [r for r in out if r["weight"] == w and r["solved"]]
+        summary.append({"weight": w, "solved": len(rs), "of": len(seeds),
+                        **{f"mean_{k}": float(np.mean([r[k] for r in rs])) if rs else None
+                           for k in ("length", "bound", "max_state", "mc")}})
+    for base_w, tag in ((None, "vs_length"), (0.0, "vs_weight0")):
+        base = next((s for s in summary if s["weight"] == base_w), None)
+        if base is None or not base["solved"]:
+            continue
+        for s in summary:
+            if s["weight"] and s["solved"]:
+                s[f"bound_ratio_{tag}"] = base["mean_bound"] / s["mean_bound"] if s["mean_bound"] > 0 else None
+                s[f"mc_ratio_{tag}"] = base["mean_mc"] / s["mean_mc"] if s["mean_mc"] > 0 else None
+                s[f"length_ratio_{tag}"] = s["mean_length"] / base["mean_length"]
+    return {"scene": "panda_shelf (shelf and cabinet tracked)", "planner": planner, "p_max": p_max,
+            "time_limit_cpu": time_limit, "simplify": False, "mc_samples": n_samples,
+            "start_goal_probability": p_ends.tolist(),
+            "position_std_max": float(max(np.sqrt(np.diag(i.cov[:3, :3])).max() for i in ins)),
+            "summary": summary, "rows": out}
+
+
 def bench_chance(scene, robot, field, deltas, seeds, time_limit):
     t = 1.5
     _, pm = predicted_model(scene, field, t)
@@ -240,7 +306,13 @@ def main(argv=None) -> int:
     ap.add_argument("--time", type=float, default=3.0, help="s per objective plan (default 3)")
     ap.add_argument("--weights", default="none,0,3,10,30",
                     help="'none' = OMPL's path-length objective, 0 = RiskAwareObjective with length only")
-    ap.add_argument("--parts", default="bounds,objective,chance", help="also: loop (real-time episodes)")
+    ap.add_argument("--parts", default="bounds,objective,chance",
+                    help="also: shelf (the objective on panda_shelf, tracked), loop (real-time episodes)")
+    ap.add_argument("--shelf-seeds", type=int, default=10)
+    ap.add_argument("--shelf-weights", default="none,0,1,3,10")
+    ap.add_argument("--shelf-planners", default="BITstar")
+    ap.add_argument("--shelf-p-max", default="0.3")
+    ap.add_argument("--shelf-time", type=float, default=5.0, help="CPU s per shelf plan (default 5)")
     ap.add_argument("--loop-seeds", type=int, default=3)
     ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "path_risk.json"))
     args = ap.parse_args(argv)
@@ -259,6 +331,10 @@ def main(argv=None) -> int:
         weights = [None if w.strip().lower() == "none" else float(w) for w in args.weights.split(",")]
         res["objective"] = [bench_objective(scene, robot, field, weights, list(range(args.seeds)), args.time,
                                             10_000, rng, p) for p in (0.1, 0.3)]
+    if "shelf" in parts:
+        ws = [None if w.strip().lower() == "none" else float(w) for w in args.shelf_weights.split(",")]
+        res["shelf"] = [bench_shelf(ws, list(range(args.shelf_seeds)), args.shelf_time, pl, float(p), 4000, rng)
+                        for pl in args.shelf_planners.split(",") for p in args.shelf_p_max.split(",")]
     if "chance" in parts:
         res["chance"] = bench_chance(scene, robot, field, [0.1, 0.05, 0.02], list(range(args.seeds)), 2.0)
     if "loop" in parts:
@@ -268,7 +344,7 @@ def main(argv=None) -> int:
     if Path(args.out).is_file() and set(parts) != {"bounds", "objective", "chance"}:
         old = json.loads(Path(args.out).read_text())      # a partial run keeps the other parts
         earlier = {e["part"]: e for e in old.get("kept_from_earlier_run", [])}
-        for p in ("bounds", "objective", "chance", "loop"):
+        for p in ("bounds", "objective", "chance", "loop", "shelf"):
             if p not in res and p in old:
                 res[p] = old[p]
                 res.setdefault("kept_from_earlier_run", []).append(earlier.get(p) or (
@@ -279,6 +355,8 @@ def main(argv=None) -> int:
     print(json.dumps(brief, indent=1))
     for o in res.get("objective", []):
         print(f"p_max {o['p_max']}:", json.dumps(o["summary"], indent=1))
+    for o in res.get("shelf", []):
+        print(f"shelf {o['planner']} p_max {o['p_max']}:", json.dumps(o["summary"], indent=1))
     print(f"wrote {args.out}")
     return 0
 

@@ -22,9 +22,24 @@ world z axis in the obstacle frame), so
     P(ball collides) = Phi((r + m - d_k(x)) / s)                                        (i)
 
 exact for a planar face and a translating obstacle, the expected-kernel result of section 4.1 for a
-step kernel. Per obstacle the balls' events are strongly correlated (one pose moves them all), so
-the obstacle's probability is the largest ball's (ii); obstacles are tracked independently (one UKF
-each), so ``P(q collides) = 1 - prod_k (1 - P_k(q))`` (iii). Over a prediction horizon each
+step kernel, and an upper bound for any convex obstacle under translation (a convex SDF lies above
+its tangent plane, so the linearised event contains the true one); the yaw term is linearised.
+
+Per obstacle one pose error ``w = (dp, dpsi)`` moves every ball: ball ``b`` collides when
+``h_b . w >= d_b - r`` with ``h_b = (g_b, g_b . (a x x_b))`` -- half-spaces of one Gaussian, so two
+balls' events are a bivariate normal with correlation ``rho = h_a^T Cov h_b / (s_a s_b)``. The
+obstacle's probability is bounded by a chain over its balls (Hunter's bound on a tree: every ball
+after the first counts only what its parent's event leaves out)::
+
+    P_k(q) = P(U_b A_b) <= P(A_1) + sum_{b > 1} P(A_b \\ A_parent(b)),
+    P(A_b \\ A_c) = Phi(z_b) - Phi_2(z_b, z_c; rho_bc)                                  (ii)
+
+with ``parent(b)`` the earlier ball (of the two: the previous one, the likeliest so far) with the
+larger joint probability. Balls on one face give ``rho ~ 1`` and add nothing beyond the largest; balls
+on different faces (an arm reaching round an edge) add what the largest misses. (Until 2026-12-17
+the largest ball alone stood for the union: below the Monte Carlo on states touching two faces,
+up to 0.65 against 0.86; measured in BENCHMARKS.md, "Path-level risk".) Obstacles are tracked
+independently (one UKF each), so ``P(q collides) = 1 - prod_k (1 - P_k(q))`` (iii). Over a prediction horizon each
 ``(obstacle, time)`` is an *instance* with its own mean and covariance; ``collision_probability``
 takes the maximum over the horizon (the conservative space-time rule), ``probability_at`` the
 instance whose time window holds the query time.

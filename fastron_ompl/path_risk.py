@@ -11,31 +11,40 @@ motion validator checks, at the times the robot reaches them), the path risk is 
 
 It grows with the number of states: halve the resolution and it doubles on the same path.
 
-**Chain bound.** Cover the union by the chain ``A_1, A_2 \\ A_1, ..., A_N \\ A_{N-1}`` (exact set
+**Chain bound.** Cover the union by a chain ``A_1, A_2 \\ A_1, ..., A_N \\ A_{N-1}`` (exact set
 algebra: ``U_s A_s`` is contained in it), so ``P(U_s A_s) <= P(A_1) + sum_s P(A_s \\ A_{s-1})`` for any
-distribution (Hunter's bound on a path-shaped tree). Per obstacle ``k`` the events of two states a
-resolution step apart are, in this model, driven by one pose error: the per-state probability
-already treats the balls of one configuration that way (eq. ii of
-:mod:`fastron_ompl.distance_field`: one pose moves them all, the largest ball stands for them).
-**Correlation model (stated assumption):** per obstacle and per time window of its prediction (one
-:class:`~fastron_ompl.distance_field.Instance`: one pose random variable), the events of two
-consecutive states are nested -- the one with the smaller probability lies inside the other -- so
-``P(A_{k,s} \\ A_{k,s-1}) = max(0, P_{k,s} - P_{k,s-1})``. Where the window (the pose variable)
-changes, nothing is assumed and the full ``P_{k,s}`` is counted. Obstacles are independent (one
-tracker each, eq. iii)::
+distribution (Hunter's bound on a path-shaped tree; any tree works, each element hung on any earlier
+one).
 
-    B_k = sum_s  [ P_{k,s}                          if s starts a window of obstacle k
-                   max(0, P_{k,s} - P_{k,s-1})      otherwise ]                     (C)
-    P(path collides) <= 1 - prod_k (1 - min(1, B_k))
+*Tracked distance field* (a model with ``path_chain``; :mod:`fastron_ompl.distance_field`). Per
+obstacle and time window of its prediction (one
+:class:`~fastron_ompl.distance_field.Instance`: one pose random variable) every (state, ball) pair
+the instance judges is a half-space of the same Gaussian pose error (eq. ii there), so the chain
+runs over all of them in path order, each pair's parent the earlier one (the previous pair, the
+likeliest so far, the same ball at its last state) whose event overlaps it most, the overlaps from
+the bivariate normal. No assumption about how the states' events nest: the bound holds wherever the
+per-ball events (i) hold (a convex obstacle under translation; the yaw term is linearised).
+Across windows nothing is assumed (their chains add: a union bound); obstacles are independent
+(one tracker each, eq. iii)::
 
-Along a motion that approaches an obstacle and leaves it, (C) is the peak probability once per
-approach (per window) instead of the sum over every state near the peak: it does not grow with the
-resolution. Under the model it is a provable upper bound; whether the model holds is what
-:func:`path_monte_carlo` checks (sampled poses, every ball checked exactly). :func:`path_risk_bound`
-reports ``min(U, C)``: both are upper bounds under the model, (U) under a weaker assumption.
+    B_k = sum_{windows i of k}  chain_i(every (state, ball) pair of the path in window i)
+    P(path collides) <= 1 - prod_k (1 - min(1, B_k))                                  (C)
 
-A model without per-obstacle parts (a Fastron posterior, a ``HorizonModel``) is one group with one
-window: (C) is then applied to its per-state probabilities as a whole.
+reported as ``max(C, largest state)`` (both upper bounds; the path risk is at least any state's).
+Untimed (every instance judging every state) ``B_k`` is the largest instance's chain: the horizon's
+worst pose, as ``collision_probability`` takes it.
+
+*Any other model* (a Fastron posterior, a ``HorizonModel``: one group, one window, per-state
+probabilities only). **Stated assumption:** the events of two consecutive states are nested, so
+``P(A_s \\ A_{s-1}) = max(0, P_s - P_{s-1})`` and ``B = P_1 + sum_s max(0, P_s - P_{s-1})``
+(:func:`chain_bound`, per group and window, a new window counted in full). Until 2026-12-17 the
+field used this too: it failed where two states touch an obstacle on different faces (a path bound
+of 0.849 against a Monte-Carlo rate of 0.880).
+
+Along a motion that approaches an obstacle and leaves it, (C) is about the peak probability once per
+approach (per window) instead of the sum over every state near the peak: it hardly grows with the
+resolution. :func:`path_risk_bound` reports ``min(U, C)``; whether the per-ball model holds is what
+:func:`path_monte_carlo` checks (sampled poses, every ball checked exactly).
 
 **Monte-Carlo check** (:func:`path_monte_carlo`). Per sample and moving obstacle one standard
 normal ``z`` (4,) is drawn; the obstacle's pose in window ``i`` is ``mean_i + L_i z`` (``L_i`` the
@@ -171,8 +180,11 @@ def path_bounds(model, Q, times=None) -> tuple[PathRisk, np.ndarray]:
     if Q.ndim != 2 or len(Q) == 0:
         raise InputError(f"Q: expected a non-empty (N, nq) array of path states, got shape {Q.shape}")
     P, W = group_probabilities(model, Q, times)
-    u, c = union_bound(P), model_chain_bound(model, Q, times, P, W)
     p_state = 1.0 - np.prod(1.0 - P, axis=0)
+    # the ball-level chain can dip below a state's own (its balls get more parents on a path); the
+    # larger of two upper bounds is one, and the path risk is at least any state's
+    u = union_bound(P)
+    c = max(model_chain_bound(model, Q, times, P, W), float(p_state.max()))
     return PathRisk(bound=min(u, c), union=u, chain=c, max_state=float(p_state.max()), n_states=len(Q)), p_state
 
 

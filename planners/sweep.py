@@ -24,7 +24,7 @@ from fastron_ompl.errors import InputError
 from .execution import SUMMARY_FIELDS
 
 KEY_FIELDS = ("scene", "variant", "model", "p_max", "seed", "seconds", "mode")
-CSV_FIELDS = ("scene_path",) + SUMMARY_FIELDS + ("seconds", "model_requested", "error")
+CSV_FIELDS = ("scene_path",) + SUMMARY_FIELDS + ("seconds", "model_requested", "error", "risk_rule", "path_risk")
 
 
 def one_blas_thread():
@@ -45,18 +45,28 @@ class Task:
     model: str = "auto"
     seconds: float = 10.0
     mode: str = "realtime"     # the episode's clock (planners.execution.MODES): compute charged by default
+    risk_rule: str = "state"   # the loop's remaining-path check (LoopSettings.risk_rule) ...
+    path_risk: float = 0.05    # ... and its path-risk budget under 'path'
 
     def key(self) -> tuple:
         return (Path(self.scene).stem, self.variant, self.model, f"{float(self.p_max):.6g}", str(int(self.seed)),
-                f"{float(self.seconds):.6g}", self.mode)
+                f"{float(self.seconds):.6g}", self.mode, _rule_key(self.risk_rule, self.path_risk))
+
+
+def _rule_key(rule, path_risk) -> str:
+    # rows written before the risk rule was a sweep axis ran the per-state rule
+    rule = str(rule or "state")
+    return rule if rule == "state" else f"{rule}:{float(path_risk):.6g}"
 
 
 def make_tasks(scenes, p_maxes, seeds, variants=("ik",), model="auto", seconds=10.0,
-               mode: str = "realtime") -> list[Task]:
+               mode: str = "realtime", risk_rules=("state",), path_risk: float = 0.05) -> list[Task]:
     """Seed-major order (every threshold and variant of seed 0 first), so partial sweeps are balanced."""
     from fastron_ompl.ompl_adapters import check_p_max
 
-    from .replanning import VARIANTS
+    from fastron_ompl.path_risk import check_risk
+
+    from .replanning import RISK_RULES, VARIANTS
 
     from .execution import MODES
 
@@ -65,13 +75,19 @@ def make_tasks(scenes, p_maxes, seeds, variants=("ik",), model="auto", seconds=1
     for v in variants:
         if v not in VARIANTS:
             raise InputError(f"variants: expected values from {VARIANTS}, got {v!r}")
+    for r in risk_rules:
+        if r not in RISK_RULES:
+            raise InputError(f"risk_rules: expected values from {RISK_RULES}, got {r!r}")
+    path_risk = check_risk(path_risk)
     seeds = list(range(seeds)) if isinstance(seeds, int) else list(seeds)
     out = []
     for seed in seeds:
         for scene in scenes:
             for v in variants:
                 for p in p_maxes:
-                    out.append(Task(str(scene), check_p_max(p), int(seed), v, model, float(seconds), mode))
+                    for r in risk_rules:
+                        out.append(Task(str(scene), check_p_max(p), int(seed), v, model, float(seconds), mode, r,
+                                        path_risk))
     return out
 
 
@@ -81,10 +97,12 @@ def run_task(task: dict) -> dict:
     from .replanning import LoopSettings
 
     t = Task(**task)
-    row = {"scene_path": t.scene, "seconds": t.seconds, "model_requested": t.model, "error": ""}
+    row = {"scene_path": t.scene, "seconds": t.seconds, "model_requested": t.model, "error": "",
+           "risk_rule": t.risk_rule, "path_risk": t.path_risk}
     try:
         with one_blas_thread():
-            res = simulate_episode(t.scene, settings=LoopSettings(p_max=t.p_max, variant=t.variant, model=t.model),
+            res = simulate_episode(t.scene, settings=LoopSettings(p_max=t.p_max, variant=t.variant, model=t.model,
+                                                                  risk_rule=t.risk_rule, path_risk=t.path_risk),
                                    seed=t.seed, seconds=t.seconds, record=False, mode=t.mode)
         row.update(res.summary.row())
         row["model"] = t.model                           # the key column: the requested kind
@@ -99,7 +117,8 @@ def run_task(task: dict) -> dict:
 def row_key(row: dict) -> tuple:
     # rows written before 2026-12-17 have no mode column: they were lock-step
     return (str(row["scene"]), str(row["variant"]), str(row["model"]), f"{float(row['p_max']):.6g}",
-            str(int(float(row["seed"]))), f"{float(row['seconds']):.6g}", str(row.get("mode") or "lockstep"))
+            str(int(float(row["seed"]))), f"{float(row['seconds']):.6g}", str(row.get("mode") or "lockstep"),
+            _rule_key(row.get("risk_rule"), row.get("path_risk") or 0.05))
 
 
 def read_rows(path) -> list[dict]:
@@ -124,6 +143,12 @@ class CsvAppender:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         new = not self.path.is_file() or self.path.stat().st_size == 0
         if not new:
+            with open(self.path, newline="") as f:
+                header = next(csv.reader(f), [])
+            if tuple(header) != CSV_FIELDS:                 # appended rows would shift under an old header
+                missing = [k for k in CSV_FIELDS if k not in header]
+                raise InputError(f"csv: {self.path} has other columns (missing: {', '.join(missing) or 'none'}; "
+                                 "written by an older version): give a new file")
             with open(self.path, "rb") as f:                 # a torn last line: end it first
                 f.seek(-1, os.SEEK_END)
                 torn = f.read(1) != b"\n"
@@ -252,10 +277,11 @@ def summarise(rows) -> list[dict]:
     for r in rows:
         if r.get("error"):
             continue
-        k = (r["scene"], r["variant"], r["model"], float(r["p_max"]), str(r.get("mode") or "lockstep"))
+        k = (r["scene"], r["variant"], r["model"], float(r["p_max"]), str(r.get("mode") or "lockstep"),
+             _rule_key(r.get("risk_rule"), r.get("path_risk") or 0.05))
         groups.setdefault(k, []).append(r)
     out = []
-    for (scene, variant, model, p, mode), rs in sorted(groups.items()):
+    for (scene, variant, model, p, mode, rule), rs in sorted(groups.items()):
         n = len(rs)
         kc = sum(_b(r["collision"]) for r in rs)
         ks = sum(_b(r["success"]) for r in rs)
@@ -268,12 +294,12 @@ def summarise(rows) -> list[dict]:
                     "cycle_ms": float(np.mean([float(r["cycle_ms_mean"]) for r in rs])), "mode": mode,
                     "cycle_ms_p95": _median(rs, "cycle_ms_p95"), "deadline_miss_rate":
                         _sum(rs, "deadline_misses") / max(1.0, _sum(rs, "n_cycles")),
-                    "hold_seconds": _median(rs, "hold_seconds")})
+                    "hold_seconds": _median(rs, "hold_seconds"), "risk_rule": rule})
     return out
 
 
 def format_table(summary, markdown: bool = False) -> str:
-    head = ["scene", "variant", "model", "clock", "p_max", "episodes", "collision rate [95% CI]",
+    head = ["scene", "variant", "model", "clock", "p_max", "risk rule", "episodes", "collision rate [95% CI]",
             "success rate [95% CI]", "time to goal s", "replans", "cycle ms", "cycle p95 ms", "deadline misses",
             "held s"]
     lines = []
@@ -282,7 +308,8 @@ def format_table(summary, markdown: bool = False) -> str:
     else:
         lines.append("  ".join(head))
     for s in summary:
-        cells = [s["scene"], s["variant"], s["model"], s.get("mode", "lockstep"), f"{s['p_max']:g}", str(s["n"]),
+        cells = [s["scene"], s["variant"], s["model"], s.get("mode", "lockstep"), f"{s['p_max']:g}",
+                 s.get("risk_rule", "state"), str(s["n"]),
                  f"{s['collision_rate']:.3f} [{s['collision_ci'][0]:.3f}, {s['collision_ci'][1]:.3f}]",
                  f"{s['success_rate']:.3f} [{s['success_ci'][0]:.3f}, {s['success_ci'][1]:.3f}]",
                  f"{s['time_to_goal']:.2f}", f"{s['replans']:.1f}", f"{s['cycle_ms']:.0f}",
@@ -301,7 +328,7 @@ def plot_summary(summary, out) -> Path:
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     series: dict = {}
     for s in summary:
-        series.setdefault(f"{s['scene']} / {s['variant']}", []).append(s)
+        series.setdefault(f"{s['scene']} / {s['variant']} / {s.get('risk_rule', 'state')}", []).append(s)
     for label, ss in series.items():
         ss = sorted(ss, key=lambda s: s["p_max"])
         x = np.array([s["p_max"] for s in ss])

@@ -1,5 +1,5 @@
 """``fastron-ompl sweep SCENES... --p-max 0.01,0.05,0.1,0.2 --seeds N --workers K [--dask ADDRESS]``:
-replanning episodes over scenes x thresholds x seeds (x variants), appended to a CSV (a rerun skips
+replanning episodes over scenes x thresholds x seeds (x variants x risk rules), appended to a CSV (a rerun skips
 finished episodes), then a summary table and a plot of collision and success rate versus p_max."""
 from __future__ import annotations
 
@@ -30,6 +30,11 @@ def add_arguments(p) -> None:
     p.add_argument("--variants", default="workspace",
                    help=f"comma-separated, from {','.join(VARIANTS)} (default workspace; ik is the report's C-space model)")
     p.add_argument("--model", choices=MODEL_KINDS, default="auto")
+    p.add_argument("--risk-rules", default="state", dest="risk_rules",
+                   help="comma-separated remaining-path checks: state (largest P <= p_max), path (path-risk "
+                        "bound <= --path-risk); default state")
+    p.add_argument("--path-risk", type=float, default=0.05, dest="path_risk",
+                   help="the path rule's budget on the remaining path's risk bound (default 0.05)")
     p.add_argument("--lockstep", action="store_const", const="lockstep", dest="mode", default="realtime",
                    help="compute takes no simulated time (debugging only; default: real time, compute charged)")
     p.add_argument("--seconds", type=float, default=10.0, help="episode time limit, s (default 10)")
@@ -51,8 +56,9 @@ def run(args) -> int:
     if args.first_seed < 0:
         raise InputError(f"--first-seed: expected >= 0, got {args.first_seed}")
     seeds = range(args.first_seed, args.first_seed + args.seeds)
+    rules = [r.strip() for r in str(getattr(args, "risk_rules", "state")).split(",") if r.strip()]
     tasks = make_tasks(args.scenes, _floats(args.p_max, "--p-max"), seeds, variants, args.model, args.seconds,
-                       mode=args.mode)
+                       mode=args.mode, risk_rules=rules, path_risk=getattr(args, "path_risk", 0.05))
     counts = run_sweep(tasks, args.csv, workers=args.workers, dask=args.dask, progress=not args.no_progress)
     keys = {t.key() for t in tasks}
     from .sweep import row_key

@@ -39,6 +39,37 @@ def test_bounds_by_hand():
     assert chain_bound(two) == pytest.approx(1 - 0.8 * 0.5)
 
 
+def test_bivariate_normal_against_scipy():
+    from scipy.stats import multivariate_normal, norm
+
+    from fastron_ompl.distance_field import bvn_upper
+
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        h, k = rng.uniform(-4, 4, 2)
+        r = rng.choice([rng.uniform(-0.99, 0.99), 1 - 10 ** rng.uniform(-6, -1)])
+        ref = multivariate_normal([0, 0], [[1, r], [r, 1]]).cdf([-h, -k])      # P(X > h, Y > k)
+        assert bvn_upper(h, k, r) == pytest.approx(ref, abs=1e-6)
+    assert bvn_upper(0.3, 0.5, 1.0) == pytest.approx(norm.sf(0.5))        # nested: the smaller event
+
+
+def test_state_probability_is_a_union_over_the_balls(planar):
+    """Eq. (ii): per state the chain over the balls, an upper bound on the Monte-Carlo rate of any
+    ball colliding (its one-sided 99.9 % lower limit stays below), never below the largest ball."""
+    scene, robot, field, ins, pm = planar
+    rng = np.random.default_rng(7)
+    Q = robot.sample_uniform(3000, rng)
+    p = pm.collision_probability(Q)
+    largest = pm._run(Q, None, np.inf, union=False)
+    assert np.all(p >= largest - 1e-12) and np.any(p > largest + 0.01)
+    near = np.flatnonzero((p > 0.02) & (p < 0.9))[:30]
+    assert len(near) >= 20
+    for j in near:
+        k, n = path_monte_carlo(field, ins, Q[j:j + 1], None, 800, rng)
+        assert p[j] >= confidence_limits(k, n, 0.999)[0], (p[j], largest[j], k, n)
+    assert np.array_equal(pm.exceeds(Q, 0.1), p > 0.1)                    # the validity decision agrees
+
+
 def test_bounds_are_above_the_path_monte_carlo(planar):
     """On seeded random short paths near the box (time-indexed instances), the union and chain
     bounds are never significantly below the path-level Monte-Carlo rate (its one-sided 99.9 % lower

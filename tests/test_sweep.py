@@ -24,7 +24,7 @@ def test_tasks_are_plain_data_and_a_task_is_reproducible():
     assert [t.seed for t in tasks] == [0, 0, 1, 1]                       # seed-major
     from dataclasses import asdict
     d = asdict(tasks[0])
-    assert set(d) == {"scene", "p_max", "seed", "variant", "model", "seconds", "mode"}
+    assert set(d) == {"scene", "p_max", "seed", "variant", "model", "seconds", "mode", "risk_rule", "path_risk"}
     assert all(isinstance(v, (str, int, float)) for v in d.values())
     a, b = run_task(d), run_task(d)
     assert a["error"] == "" and row_key(a) == tasks[0].key()
@@ -55,6 +55,29 @@ def test_process_pool_sweep_resumes_after_interruption(tmp_path):
         assert sum(1 for _ in csv.reader(f)) == 1 + 4 + 1                # header, rows, the torn line
     s = summarise(rows)
     assert [x["p_max"] for x in s] == [0.05, 0.2] and all(x["n"] == 2 for x in s)
+
+
+def test_risk_rules_are_a_sweep_axis(tmp_path):
+    """The loop's remaining-path rule (per-state p_max or path-risk bound) is part of a task and of
+    its row's key; a CSV with the columns of an older version is refused, not appended to."""
+    tasks = make_tasks([SCENE], [0.2], 1, variants=("workspace",), seconds=1.0, risk_rules=("state", "path"),
+                       path_risk=0.1)
+    assert [(t.risk_rule, t.path_risk) for t in tasks] == [("state", 0.1), ("path", 0.1)]
+    assert len({t.key() for t in tasks}) == 2
+    out = tmp_path / "sweep.csv"
+    assert run_sweep(tasks, out, workers=1, progress=False) == {"skipped": 0, "ran": 2, "errors": 0}
+    rows = read_rows(out)
+    assert sorted(r["risk_rule"] for r in rows) == ["path", "state"]
+    assert sorted(row_key(r) for r in rows) == sorted(t.key() for t in tasks)
+    assert sorted(s["risk_rule"] for s in summarise(rows)) == ["path:0.1", "state"]
+    with pytest.raises(InputError, match="risk_rules"):
+        make_tasks([SCENE], [0.1], 1, variants=("workspace",), risk_rules=("segment",))
+    with pytest.raises(InputError, match="path_risk"):
+        make_tasks([SCENE], [0.1], 1, variants=("workspace",), risk_rules=("path",), path_risk=0.0)
+    old = tmp_path / "old.csv"
+    old.write_text("scene_path,scene,seed\nx,y,0\n")
+    with pytest.raises(InputError, match="csv.*risk_rule"):
+        run_sweep(tasks, old, workers=1, progress=False)
 
 
 def test_resume_keys_on_the_scene_file_when_its_name_differs(tmp_path):
@@ -121,7 +144,7 @@ def test_sweep_cli_table_and_plot(tmp_path, capsys):
                "--seconds", "2", "--csv", str(out), "--plot", str(png), "--no-progress", "--markdown"])
     assert rc == 0
     text = capsys.readouterr().out
-    assert "| planar_2dof_crossing | ik | fastron | realtime | 0.1 | 1 |" in text
+    assert "| planar_2dof_crossing | ik | fastron | realtime | 0.1 | state | 1 |" in text
     assert png.stat().st_size > 5000
     assert main(["sweep", SCENE, "--p-max", "0.1,x", "--csv", str(out)]) == 2
     assert "--p-max" in capsys.readouterr().err
