@@ -150,7 +150,7 @@ def problem(scene):
     return start, np.array(scene.goal, dtype=float)
 
 
-def bench_objective(scene, robot, field, weights, seeds, time_limit, n_samples, rng, p_max):
+def bench_objective(scene, robot, field, weights, seeds, time_limit, n_samples, rng, p_max, planner="BITstar"):
     t = 1.5
     ins, pm = predicted_model(scene, field, t)
     start, goal = problem(scene)
@@ -159,9 +159,9 @@ def bench_objective(scene, robot, field, weights, seeds, time_limit, n_samples, 
     out = []
     for w in weights:
         for seed in seeds:
-            res = plan(robot, pm, start, goal, planner="BITstar", p_max=p_max, time_limit=time_limit,
-                       seed=seed, simplify=False, risk_weight=None if w is None else float(w))
-            row = {"weight": w, "seed": seed, "p_max": p_max, "solved": res.solved}
+            res = plan(robot, pm, start, goal, planner=planner, p_max=p_max, time_limit=time_limit,
+                       seed=seed, simplify=False, risk_weight=None if w is None else float(w), cpu_time=True)
+            row = {"weight": w, "seed": seed, "p_max": p_max, "solved": res.solved, "status": res.status}
             if res.solved:
                 r = path_risk_bound(pm, res.path, step=step)
                 k, n = path_monte_carlo(field, ins, res.path if len(res.path) < 2 else
@@ -169,7 +169,7 @@ def bench_objective(scene, robot, field, weights, seeds, time_limit, n_samples, 
                 row.update({"length": res.path_length, "chain": r.chain, "union": r.union, "bound": r.bound,
                             "max_state": r.max_state, "mc": k / n})
             out.append(row)
-            print(f"  objective: weight {w}, seed {seed}: {row}", flush=True)
+            print(f"  objective {planner}: weight {w}, seed {seed}: {row}", flush=True)
     summary = []
     for w in weights:
         rs = [r for r in out if r["weight"] == w and r["solved"]]
@@ -184,8 +184,8 @@ def bench_objective(scene, robot, field, weights, seeds, time_limit, n_samples, 
             s["risk_ratio_vs_weight0"] = base["mean_bound"] / s["mean_bound"] if s["mean_bound"] > 0 else None
             s["mc_ratio_vs_weight0"] = base["mean_mc"] / s["mean_mc"] if s["mean_mc"] > 0 else None
             s["length_ratio_vs_weight0"] = s["mean_length"] / base["mean_length"]
-    return {"planner": "BITstar", "t": t, "lead": 0.5, "start": start.tolist(), "p_max": p_max,
-            "time_limit": time_limit, "simplify": False,
+    return {"planner": planner, "t": t, "lead": 0.5, "start": start.tolist(), "p_max": p_max,
+            "time_limit_cpu": time_limit, "simplify": False,
             "mc_samples": n_samples,
             "summary": summary, "rows": out}
 
@@ -303,7 +303,9 @@ def main(argv=None) -> int:
     ap.add_argument("--paths", type=int, default=500)
     ap.add_argument("--samples", type=int, default=1000)
     ap.add_argument("--seeds", type=int, default=5)
-    ap.add_argument("--time", type=float, default=3.0, help="s per objective plan (default 3)")
+    ap.add_argument("--time", type=float, default=3.0, help="CPU s per objective plan (default 3)")
+    ap.add_argument("--planners", default="BITstar,RRTstar", help="objective part's planners")
+    ap.add_argument("--objective-p-max", default="0.1,0.3")
     ap.add_argument("--weights", default="none,0,3,10,30",
                     help="'none' = OMPL's path-length objective, 0 = RiskAwareObjective with length only")
     ap.add_argument("--parts", default="bounds,objective,chance",
@@ -330,7 +332,8 @@ def main(argv=None) -> int:
     if "objective" in parts:
         weights = [None if w.strip().lower() == "none" else float(w) for w in args.weights.split(",")]
         res["objective"] = [bench_objective(scene, robot, field, weights, list(range(args.seeds)), args.time,
-                                            10_000, rng, p) for p in (0.1, 0.3)]
+                                            10_000, rng, float(p), pl)
+                            for pl in args.planners.split(",") for p in args.objective_p_max.split(",")]
     if "shelf" in parts:
         ws = [None if w.strip().lower() == "none" else float(w) for w in args.shelf_weights.split(",")]
         res["shelf"] = [bench_shelf(ws, list(range(args.shelf_seeds)), args.shelf_time, pl, float(p), 4000, rng)
@@ -354,7 +357,7 @@ def main(argv=None) -> int:
     brief = {k: v for k, v in res.get("bounds", {}).items() if k != "rows"}
     print(json.dumps(brief, indent=1))
     for o in res.get("objective", []):
-        print(f"p_max {o['p_max']}:", json.dumps(o["summary"], indent=1))
+        print(f"{o['planner']} p_max {o['p_max']}:", json.dumps(o["summary"], indent=1))
     for o in res.get("shelf", []):
         print(f"shelf {o['planner']} p_max {o['p_max']}:", json.dumps(o["summary"], indent=1))
     print(f"wrote {args.out}")

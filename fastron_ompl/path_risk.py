@@ -310,9 +310,10 @@ class RiskAwareObjective(ob.OptimizationObjective):
 
     The motion's states are the validator's (``j / n``, ``j = 1..n``, ``n = ceil(length / step)``,
     ``step = resolution`` times the space's maximum extent) and its risk is the chain bound (C) of
-    their probabilities (``bound='union'``: (U)) from one batched ``model.collision_probability``
-    call, so the costs are positive (for distinct states) and add up along a path to an upper bound
-    on its risk. ``motionCostHeuristic`` is the length (admissible: the risk term is >= 0).
+    those states from one compiled call (:func:`model_chain_bound`: the ball-level chain of a
+    tracked distance field, else :func:`chain_bound` of ``collision_probability``; ``bound='union'``:
+    (U)), so the costs are positive (for distinct states) and add up along a path to an upper bound
+    on its risk (the motions' chains add: a union bound over motions). ``motionCostHeuristic`` is the length (admissible: the risk term is >= 0).
 
     No cost-to-go heuristic (measured, ompl 2.0.1): the bindings reach no Python ``costToGo``
     override and do not convert a Python callable for ``setCostToGoHeuristic``, so BIT* runs
