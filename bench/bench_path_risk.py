@@ -45,14 +45,14 @@ sys.path.insert(0, str(ROOT))
 
 from ompl import util as ou  # noqa: E402
 
-from fastron_ompl.distance_field import Instance, TrackedDistanceModel  # noqa: E402
-from fastron_ompl.dynamic import make_world  # noqa: E402
+from fastron_ompl.probabilistic.distance_field import Instance, TrackedDistanceModel  # noqa: E402
+from fastron_ompl.dynamic.updater import make_world  # noqa: E402
 from fastron_ompl.path_risk import (confidence_limits, group_probabilities, path_monte_carlo,  # noqa: E402
                                     path_risk_bound)
 from fastron_ompl.ompl_adapters import dense_path  # noqa: E402
-from fastron_ompl.scene import load_scene, scenes_dir  # noqa: E402
-from planners.setup import max_extent, path_length, plan  # noqa: E402
-from planners.spacetime import timed_dense_path  # noqa: E402
+from fastron_ompl.world.scene import load_scene, scenes_dir  # noqa: E402
+from fastron_ompl.planners.setup import max_extent, path_length, plan  # noqa: E402
+from fastron_ompl.planners.spacetime import timed_dense_path  # noqa: E402
 
 PERIOD, HORIZON, STEPS = 0.1, 1.0, 5          # the loop's defaults on panda_moving (10 Hz, 1 s, 5 steps)
 START_SHIFT = 0.3       # rad on joint 1: the start turned away from box_a (P = 0 there), the straight way blocked
@@ -195,7 +195,7 @@ def shelf_problem(t=2.0, lead=0.1):
     and followed by the UKF, seeded; the table stays known): the trackers' prediction at ``t`` for
     ``t + lead`` (the next cycle of a 10 Hz loop), one instance per tracked obstacle with its
     covariance (about 0.6-0.9 cm position std at t = 2 s)."""
-    from fastron_ompl.motion import LinearMotion
+    from fastron_ompl.world.motion import LinearMotion
 
     scene = load_scene(scenes_dir() / "panda_shelf.yaml")
     for o in scene.obstacles:
@@ -275,8 +275,8 @@ def bench_chance(scene, robot, field, deltas, seeds, time_limit):
 
 def bench_loop(scene_path, seeds, seconds, p_max, path_risk):
     """Real-time episodes (compute charged, one at a time) with the per-state rule and the path rule."""
-    from planners.execution import simulate_episode
-    from planners.replanning import LoopSettings
+    from fastron_ompl.planners.execution import simulate_episode
+    from fastron_ompl.planners.replanning import LoopSettings
 
     scene = load_scene(scene_path)
     robot = scene.build_robot()

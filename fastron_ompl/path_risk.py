@@ -16,9 +16,9 @@ algebra: ``U_s A_s`` is contained in it), so ``P(U_s A_s) <= P(A_1) + sum_s P(A_
 distribution (Hunter's bound on a path-shaped tree; any tree works, each element hung on any earlier
 one).
 
-*Tracked distance field* (a model with ``path_chain``; :mod:`fastron_ompl.distance_field`). Per
+*Tracked distance field* (a model with ``path_chain``; :mod:`fastron_ompl.probabilistic.distance_field`). Per
 obstacle and time window of its prediction (one
-:class:`~fastron_ompl.distance_field.Instance`: one pose random variable) every (state, ball) pair
+:class:`~fastron_ompl.probabilistic.distance_field.Instance`: one pose random variable) every (state, ball) pair
 the instance judges is a half-space of the same Gaussian pose error (eq. ii there), so the chain
 runs over all of them in path order, each pair's parent the earlier one (the previous pair, the
 likeliest so far, the same ball at its last state) whose event overlaps it most, the overlaps from
@@ -67,8 +67,8 @@ from dataclasses import dataclass
 import numpy as np
 from ompl import base as ob
 
-from .errors import InputError
-from .ompl_adapters import _check_model, dense_path, segment_states
+from fastron_ompl.errors import InputError
+from fastron_ompl.ompl_adapters import _check_model, dense_path, segment_states
 
 __all__ = ["PathRisk", "group_probabilities", "union_bound", "chain_bound", "model_chain_bound", "path_bounds",
            "path_risk_bound",
@@ -165,10 +165,11 @@ def model_chain_bound(model, Q, times=None, P=None, W=None) -> float:
     group probabilities ``P``, ``W`` (the stated nesting assumption)."""
     if callable(getattr(model, "path_chain", None)):
         groups, b = model.path_chain(Q, times)
-        B = {}
+        B: dict[int, float] = {}
         for g, v in zip(groups.tolist(), b.tolist()):
             B[g] = B.get(g, 0.0) + v if times is not None else max(B.get(g, 0.0), v)
-        return float(min(1.0, 1.0 - np.prod([1.0 - min(1.0, v) for v in B.values()]))) if B else 0.0
+        free = float(np.prod([1.0 - min(1.0, v) for v in B.values()])) if B else 1.0
+        return min(1.0, 1.0 - free)
     if P is None:
         P, W = group_probabilities(model, Q, times)
     return chain_bound(P, W)
@@ -192,7 +193,7 @@ def path_risk_bound(model, Q, times=None, *, step: float | None = None) -> PathR
     """Bounds on the risk of the states ``Q`` (N, nq), judged at ``times`` (N,) if given (see
     :func:`group_probabilities`). With ``step``, ``Q`` are waypoints and the states are those the
     motion validator checks at that interpolation step (``times`` must then be None: use
-    :func:`planners.spacetime.timed_dense_path` for timed states)."""
+    :func:`fastron_ompl.planners.spacetime.timed_dense_path` for timed states)."""
     if step is not None:
         if times is not None:
             raise InputError("times: give dense states with their times, or waypoints with step, not both")
@@ -231,13 +232,13 @@ def path_monte_carlo(field, instances, Q, times=None, n_samples: int = 1000, rng
                      batch: int = 250) -> tuple[int, int]:
     """``(collisions, n_samples)``: how many sampled obstacle-pose trajectories make any state of
     ``Q`` (N, nq) collide (see the module notes for the correlation model). ``field``: the
-    :class:`~fastron_ompl.distance_field.TrackedDistanceModel`, ``instances``: the
-    :class:`~fastron_ompl.distance_field.Instance` list its posed model was built from; ``times``
+    :class:`~fastron_ompl.probabilistic.distance_field.TrackedDistanceModel`, ``instances``: the
+    :class:`~fastron_ompl.probabilistic.distance_field.Instance` list its posed model was built from; ``times``
     (N,): when each state is reached (None: every instance judges every state, as
     ``collision_probability`` does). Exact signed distances of the shapes at the sampled poses,
     margin ``field.margin`` (the model's interpolation tolerance is left out: this is the reference)."""
-    from .distance_field import shape_sdf
-    from .transforms import yaw_of
+    from fastron_ompl.probabilistic.distance_field import shape_sdf
+    from fastron_ompl.geometry.transforms import yaw_of
 
     if not isinstance(rng, np.random.Generator):
         raise InputError(f"rng: expected a numpy.random.Generator, got {type(rng).__name__}")

@@ -21,7 +21,7 @@ import numpy as np
 
 from fastron_ompl.errors import InputError
 
-from .execution import SUMMARY_FIELDS
+from fastron_ompl.planners.execution import SUMMARY_FIELDS
 
 KEY_FIELDS = ("scene", "variant", "model", "p_max", "seed", "seconds", "mode")
 CSV_FIELDS = ("scene_path",) + SUMMARY_FIELDS + ("seconds", "model_requested", "error", "risk_rule", "path_risk")
@@ -44,7 +44,7 @@ class Task:
     variant: str = "ik"
     model: str = "auto"
     seconds: float = 10.0
-    mode: str = "realtime"     # the episode's clock (planners.execution.MODES): compute charged by default
+    mode: str = "realtime"     # the episode's clock (fastron_ompl.planners.execution.MODES): compute charged by default
     risk_rule: str = "state"   # the loop's remaining-path check (LoopSettings.risk_rule) ...
     path_risk: float = 0.05    # ... and its path-risk budget under 'path'
 
@@ -66,9 +66,9 @@ def make_tasks(scenes, p_maxes, seeds, variants=("ik",), model="auto", seconds=1
 
     from fastron_ompl.path_risk import check_risk
 
-    from .replanning import RISK_RULES, VARIANTS
+    from fastron_ompl.planners.replanning import RISK_RULES, VARIANTS
 
-    from .execution import MODES
+    from fastron_ompl.planners.execution import MODES
 
     if mode not in MODES:
         raise InputError(f"mode: expected one of {MODES}, got {mode!r}")
@@ -93,8 +93,8 @@ def make_tasks(scenes, p_maxes, seeds, variants=("ik",), model="auto", seconds=1
 
 def run_task(task: dict) -> dict:
     """Run one episode; returns its CSV row (an ``error`` column instead of raising)."""
-    from .execution import simulate_episode
-    from .replanning import LoopSettings
+    from fastron_ompl.planners.execution import simulate_episode
+    from fastron_ompl.planners.replanning import LoopSettings
 
     t = Task(**task)
     row = {"scene_path": t.scene, "seconds": t.seconds, "model_requested": t.model, "error": "",
@@ -211,12 +211,12 @@ def run_sweep(tasks, csv_path, workers: int = 2, dask=None, progress: bool = Tru
         if not todo:
             pass
         elif dask is not None:
-            from distributed import as_completed
+            from distributed import as_completed as dask_as_completed
 
             client = _dask_client(dask) if isinstance(dask, str) else dask
             futures = [client.submit(run_task, asdict(t), pure=False) for t in todo]
             try:
-                n_err = _collect(as_completed(futures), out, bar)
+                n_err = _collect(dask_as_completed(futures), out, bar)
             finally:
                 for fut in futures:
                     fut.cancel()

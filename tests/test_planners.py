@@ -9,11 +9,13 @@ import numpy as np
 import pytest
 from ompl import util as ou
 
-from fastron_ompl.active_learning import save_model, train_model
-from fastron_ompl.collision import GroundTruthChecker
+from fastron_ompl.models.io import save_model
+
+from fastron_ompl.models.training import train_model
+from fastron_ompl.geometry.collision import GroundTruthChecker
 from fastron_ompl.errors import InputError
 from fastron_ompl.ompl_adapters import GroundTruthModel
-from planners.setup import (Verification, available_planners, max_extent, plan, planner_name, repair_path,
+from fastron_ompl.planners.setup import (Verification, available_planners, max_extent, plan, planner_name, repair_path,
                             verify_path)
 
 ou.setLogLevel(ou.LOG_WARN)
@@ -70,11 +72,13 @@ def test_planners_solve_panda_shelf_with_the_workspace_model(panda, panda_worksp
     the scene's own problem (the hand into the upper compartment) needs longer than 5 s with RRT/PRM."""
     scene, robot, gt = panda
     rng = np.random.default_rng(3)
-    while True:
+    for _ in range(1000):            # ~42 % of configurations collide: a pair is found in a few draws
         qa, qb = robot.sample_uniform(2, rng)
         ends_free = not gt.collides([qa, qb]).any() and not panda_workspace.collides([qa, qb]).any()
         if ends_free and gt.collides(np.linspace(qa, qb, 200)).any():
             break
+    else:
+        pytest.fail("no free start/goal pair with a colliding straight line in 1000 draws")
     res = plan(robot, panda_workspace, qa, qb, planner=planner, time_limit=5.0, seed=0, gt_checker=gt)
     _assert_good_path(res, robot, gt, qa, qb)
 
@@ -94,11 +98,18 @@ def test_optimizing_planners(planar4, fastron4, planner):
     scene, robot, gt = planar4
     res = plan(robot, fastron4, scene.start, scene.goal, planner=planner, time_limit=1.0, seed=4, gt_checker=gt)
     _assert_good_path(res, robot, gt, scene.start, scene.goal)
-    assert res.solve_time >= 0.9   # anytime planners use their budget (measured, not a speed assertion)
+    # anytime: the planner goes on after its first solution. With the same seed (one sampling
+    # sequence) and budgets on this thread's CPU clock, five times the budget checks more states and
+    # never returns a longer raw path (the best cost only falls as iterations go on).
+    short, long = (plan(robot, fastron4, scene.start, scene.goal, planner=planner, time_limit=t, seed=4,
+                        simplify=False, cpu_time=True) for t in (0.2, 1.0))
+    assert short.solved and long.solved, (short.status, long.status)
+    assert long.model_checks > short.model_checks
+    assert long.path_length <= short.path_length + 1e-9
 
 
 def test_unreachable_goal_is_reported_not_verified(planar2, fastron2):
-    from fastron_ompl.transforms import make_pose
+    from fastron_ompl.geometry.transforms import make_pose
 
     scene, robot, _ = planar2
     block = dataclasses.replace(scene.obstacles[0], dims={"size": np.array([0.1, 0.1, 0.2])})
@@ -215,7 +226,7 @@ def _cli_args(**kw):
 
 
 def test_plan_cli_trains_saves_loads_and_writes_json(tmp_path, capsys, planar2):
-    from planners import plan_cli
+    from fastron_ompl.cli import plan as plan_cli
 
     scene_file = planar2[0].path
     mf, out = tmp_path / "m.npz", tmp_path / "path.json"
@@ -237,14 +248,14 @@ def test_plan_cli_trains_saves_loads_and_writes_json(tmp_path, capsys, planar2):
 
 
 def test_plan_cli_via_dispatcher_reports_bad_planner(capsys):
-    from fastron_ompl.cli import main
+    from fastron_ompl.cli.main import main
 
     rc = main(["plan", "planar_4dof", "--planner", "Nope", "--quiet"])
     assert rc == 2 and "planner" in capsys.readouterr().err
 
 
 def test_plan_cli_uses_cached_model_file(tmp_path, capsys, planar4, fastron4):
-    from planners import plan_cli
+    from fastron_ompl.cli import plan as plan_cli
 
     mf = tmp_path / "m4.npz"
     save_model(fastron4, mf)
@@ -256,8 +267,8 @@ def test_plan_cli_uses_cached_model_file(tmp_path, capsys, planar4, fastron4):
 # ---------------------------------------------------------------------- benchmark
 
 def test_benchmark_writes_ompl_log_csv_and_database(tmp_path, planar4, fastron4):
-    from planners.benchmark import CSV_FIELDS, run_benchmark, summarize
-    from planners.plan_cli import model_size
+    from fastron_ompl.planners.benchmark import CSV_FIELDS, run_benchmark, summarize
+    from fastron_ompl.models.training import model_size
 
     scene, robot, gt = planar4
     log, csvp, db = tmp_path / "b.log", tmp_path / "b.csv", tmp_path / "b.db"
