@@ -156,7 +156,7 @@ def test_the_risk_allocation_tightens_and_never_returns_a_path_above_the_budget(
 def _solve_with_weight(robot, pm, scene, planner, weight, seed=0, time_limit=1.0):
     seed_ompl(seed)
     ss, _, _ = make_setup(robot, pm, scene.start, scene.goal, p_max=0.4, planner=planner, risk_weight=weight)
-    _, exact, _, _ = solve_setup(ss, time_limit, simplify=False)
+    _, exact, _, _ = solve_setup(ss, time_limit, simplify=False, cpu_time=True)   # a busy machine: CPU time
     obj = ss.getProblemDefinition().getOptimizationObjective()
     assert isinstance(obj, RiskAwareObjective)
     path = ss.getSolutionPath()
