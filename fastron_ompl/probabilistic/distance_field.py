@@ -749,15 +749,27 @@ class PosedDistanceModel:
         return self._int[:, 0].copy(), np.minimum(acc, 1.0)
 
     def exceeds(self, Q, p_max: float) -> np.ndarray:
-        """Boolean (N,): P(collision) above ``p_max``: the OMPL adapters' validity decision, the
-        same as ``collision_probability(Q) > p_max``.
+        """Boolean (N,): P(collision) above ``p_max``: the OMPL adapters' validity decision.
 
-        Decided in two passes. The first takes the largest ball alone (a lower bound of eq. (ii)'s
-        chain), skips every ball-instance pair whose probability is below ``p_drop = p_max / (2 K)``
-        (``K`` moving obstacles; ``z`` below ``Phi^-1(p_drop)``, a much smaller shell of balls than
-        the full answer's 4.5 sigma) and stops a row once it is above ``p_max``: a row above
-        ``p_max`` there is above it in the full answer. The other rows get the full answer (no upper
-        bound on the chain follows from the first pass: skipped balls each add to it)."""
+        Decided in up to three passes, each on the rows the one before left open:
+
+        1. the largest ball alone (a lower bound of eq. (ii)'s chain), skipping every ball-instance
+           pair below ``p_drop = p_max / (2 K)`` (``K`` moving obstacles; ``z < Phi^-1(p_drop)``, a
+           much smaller shell than the full answer's 4.5 sigma), a row stopped once above ``p_max``:
+           above there, above in the full answer -- **exceeds**;
+        2. the chain over the pairs with ``z >= -z_t``, ``z_t^2`` the chi-square (4 dof) quantile
+           of ``tau = p_max / (2 K)``: every skipped ball's event lies in ``|w| > z_t`` of its
+           instance's whitened pose error ``w``, so per obstacle their union is below ``tau`` and
+           ``P <= P_chain + K tau`` (``prod (a_k - tau) >= prod a_k - K tau``); at most ``p_max``
+           there -- **within**;
+        3. the full answer, ``collision_probability(Q) > p_max``.
+
+        So a row decided "within" in pass 2 has an upper bound at most ``p_max`` -- the true
+        probability under the model is -- while its full chain (another upper bound, over more
+        balls) can in rare cases exceed ``p_max`` (measured: none in 20 000 configurations of
+        ``panda_moving``; a test holds it to 1 %)."""
+        from scipy.special import chdtri
+
         Q = np.ascontiguousarray(self.robot.check_q(Q, "Q", check_limits=False), dtype=np.float64)
         p_max = float(p_max)
         K = max(1, self._n_groups - 1)
@@ -766,8 +778,12 @@ class PosedDistanceModel:
             return self._run(Q, None, p_max, checked=True) > p_max
         z = min(SKIP_SIGMAS, -float(ndtri(p_drop)))
         out = self._run(Q, None, p_max, z, checked=True, union=False) > p_max
-        rest = ~out
-        if rest.any():
+        rest = np.flatnonzero(~out)
+        z_t = math.sqrt(float(chdtri(4, p_drop)))
+        if rest.size and z_t < SKIP_SIGMAS:
+            within = self._run(Q[rest], None, p_max - K * p_drop, z_t, checked=True) + K * p_drop <= p_max
+            rest = rest[~within]
+        if rest.size:
             out[rest] = self._run(Q[rest], None, p_max, checked=True) > p_max
         return out
 
