@@ -10,7 +10,7 @@ against plain length, the chance constraint of ``plan(..., path_risk=...)``.
    (:func:`fastron_ompl.path_risk.path_monte_carlo`: a constant standard-normal offset per sample
    and obstacle, scaled by each window's covariance; every ball checked exactly) with one-sided
    95 % Clopper-Pearson limits. A subset is re-judged at a 4x finer resolution.
-2. ``objective``: BITstar on ``panda_moving`` with tracked obstacles (the trackers' prediction at
+2. ``objective``: ``--planners`` (BITstar, RRTstar; CPU-time limits) on ``panda_moving`` with tracked obstacles (the trackers' prediction at
    ``t = 1.5 s`` for ``t + 0.5 s``, one instance per box with its covariance; the start turned
    ``START_SHIFT`` on joint 1, so start and goal have P = 0 and box_a blocks the straight way; the
    whole horizon's maximum blocks every way at p_max 0.1): plain path length (OMPL's objective;
@@ -19,6 +19,9 @@ against plain length, the chance constraint of ``plan(..., path_risk=...)``.
    per-state p_max 0.1 and 0.3: path length, the bounds and the Monte-Carlo path risk (10 000
    samples).
 3. ``chance``: ``plan(..., path_risk=Delta)`` with RRTConnect on the same model: solved, bound, rounds.
+5. ``shelf`` (``--parts shelf``): the objective on ``panda_shelf`` with its shelf and cabinet tracked
+   (stationary, observed and followed by the UKF): BITstar, plain length against a few weights,
+   ``--shelf-seeds`` seeds, CPU-time limits, bound and Monte-Carlo path risk.
 4. ``loop`` (``--parts loop``, not by default: the machine is shared): real-time episodes on
    ``panda_moving`` with ``risk_rule`` 'state' and 'path', ``--loop-seeds`` seeds each.
 
