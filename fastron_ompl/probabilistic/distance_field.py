@@ -468,6 +468,8 @@ def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offse
                         joint = 0.0               # the largest P(A_b and A_parent) over the parents
                         if c_s[i, 0] > 0.0:       # the previous ball and the likeliest so far
                             for e in range(2):
+                                if e == 1 and c_z[i, 1] == c_z[i, 0] and c_s[i, 1] == c_s[i, 0]:
+                                    break                  # the previous ball is the likeliest
                                 joint = max(joint, _pair_joint(inst_f, i, zz, sd, gx, gy, gz, rot,
                                                                c_z[i, e], c_s[i, e], c_h[i, e]))
                         if path and b_s[i, k] > 0.0:                                    # this ball, last time
