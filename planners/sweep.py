@@ -128,7 +128,12 @@ def read_rows(path) -> list[dict]:
         return []
     rows = []
     with open(path, newline="") as f:
-        for r in csv.DictReader(f):
+        reader = csv.DictReader(f)
+        # sweeps written before the real-time clock have no ``mode`` column: they ran lock-step
+        lockstep = "mode" not in (reader.fieldnames or ())
+        for r in reader:
+            if lockstep:
+                r["mode"] = "lockstep"
             if r.get("error") is None or any(r.get(k) in (None, "") for k in KEY_FIELDS):
                 continue
             rows.append(r)
@@ -299,7 +304,10 @@ def summarise(rows) -> list[dict]:
 
 
 def format_table(summary, markdown: bool = False) -> str:
-    head = ["scene", "variant", "model", "clock", "p_max", "risk rule", "episodes", "collision rate [95% CI]",
+    # the risk-rule column only when a rule other than the per-state one is in the table (older
+    # tables print as they did)
+    rule = any(s.get("risk_rule", "state") != "state" for s in summary)
+    head = ["scene", "variant", "model", "clock", "p_max"] + (["risk rule"] if rule else []) + ["episodes", "collision rate [95% CI]",
             "success rate [95% CI]", "time to goal s", "replans", "cycle ms", "cycle p95 ms", "deadline misses",
             "held s"]
     lines = []
@@ -308,8 +316,8 @@ def format_table(summary, markdown: bool = False) -> str:
     else:
         lines.append("  ".join(head))
     for s in summary:
-        cells = [s["scene"], s["variant"], s["model"], s.get("mode", "lockstep"), f"{s['p_max']:g}",
-                 s.get("risk_rule", "state"), str(s["n"]),
+        cells = [s["scene"], s["variant"], s["model"], s.get("mode", "lockstep"), f"{s['p_max']:g}"] + (
+            [s.get("risk_rule", "state")] if rule else []) + [str(s["n"]),
                  f"{s['collision_rate']:.3f} [{s['collision_ci'][0]:.3f}, {s['collision_ci'][1]:.3f}]",
                  f"{s['success_rate']:.3f} [{s['success_ci'][0]:.3f}, {s['success_ci'][1]:.3f}]",
                  f"{s['time_to_goal']:.2f}", f"{s['replans']:.1f}", f"{s['cycle_ms']:.0f}",

@@ -70,6 +70,8 @@ def test_risk_rules_are_a_sweep_axis(tmp_path):
     assert sorted(r["risk_rule"] for r in rows) == ["path", "state"]
     assert sorted(row_key(r) for r in rows) == sorted(t.key() for t in tasks)
     assert sorted(s["risk_rule"] for s in summarise(rows)) == ["path:0.1", "state"]
+    from fastron_ompl.planners.sweep import format_table
+    assert "| realtime | 0.2 | path:0.1 | 1 |" in format_table(summarise(rows), markdown=True)
     with pytest.raises(InputError, match="risk_rules"):
         make_tasks([SCENE], [0.1], 1, variants=("workspace",), risk_rules=("segment",))
     with pytest.raises(InputError, match="path_risk"):
@@ -144,7 +146,7 @@ def test_sweep_cli_table_and_plot(tmp_path, capsys):
                "--seconds", "2", "--csv", str(out), "--plot", str(png), "--no-progress", "--markdown"])
     assert rc == 0
     text = capsys.readouterr().out
-    assert "| planar_2dof_crossing | ik | fastron | realtime | 0.1 | state | 1 |" in text
+    assert "| planar_2dof_crossing | ik | fastron | realtime | 0.1 | 1 |" in text      # no rule column: all 'state'
     assert png.stat().st_size > 5000
     assert main(["sweep", SCENE, "--p-max", "0.1,x", "--csv", str(out)]) == 2
     assert "--p-max" in capsys.readouterr().err
