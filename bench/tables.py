@@ -43,7 +43,8 @@ COMMANDS = [
     ["bench_arms.py", "--table", R + "arms.json", R + "arms_self.json"],
 ] + [["sweep_report.py", "--csv", R + f"{name}.csv"]
      for name in ("sweep_4dof_ps1500", "sweep_4dof", "sweep_nomargin", "sweep", "sweep_2026-12-15")] + [
-    ["sweep_report.py", "--csv", R + "sweep_path_risk_panda.csv", "--when", "2026-12-17 20:17-20:45 UTC, load 6-9"]]
+    ["sweep_report.py", "--csv", R + "sweep_path_risk_panda.csv", "--when", "2026-12-17 20:17-20:45 UTC, load 6-9"],
+    ["sweep_report.py", "--csv", R + "sweep_path_risk_panda_final.csv", "--when", "2026-12-17 20:57-21:03 UTC, load 3-5"]]
 # printed by the run itself and committed as such (bench_probability.py prints its table at the end)
 PRINTED = [R + "probability.txt"]
 
