@@ -10,7 +10,8 @@ against plain length, the chance constraint of ``plan(..., path_risk=...)``.
    (:func:`fastron_ompl.path_risk.path_monte_carlo`: a constant standard-normal offset per sample
    and obstacle, scaled by each window's covariance; every ball checked exactly) with one-sided
    95 % Clopper-Pearson limits. A subset is re-judged at a 4x finer resolution.
-2. ``objective``: ``--planners`` (BITstar, RRTstar; CPU-time limits) on ``panda_moving`` with tracked obstacles (the trackers' prediction at
+2. ``objective``: ``--planners`` (BITstar, RRTstar; CPU-time limits) on ``panda_moving`` with tracked obstacles (the
+trackers' prediction at
    ``t = 1.5 s`` for ``t + 0.5 s``, one instance per box with its covariance; the start turned
    ``START_SHIFT`` on joint 1, so start and goal have P = 0 and box_a blocks the straight way; the
    whole horizon's maximum blocks every way at p_max 0.1): plain path length (OMPL's objective;
@@ -48,14 +49,13 @@ sys.path.insert(0, str(ROOT))
 
 from ompl import util as ou  # noqa: E402
 
-from fastron_ompl.probabilistic.distance_field import Instance, TrackedDistanceModel  # noqa: E402
 from fastron_ompl.dynamic.updater import make_world  # noqa: E402
-from fastron_ompl.path_risk import (confidence_limits, group_probabilities, path_monte_carlo,  # noqa: E402
-                                    path_risk_bound)
 from fastron_ompl.ompl_adapters import dense_path  # noqa: E402
-from fastron_ompl.world.scene import load_scene, scenes_dir  # noqa: E402
-from fastron_ompl.planners.setup import max_extent, path_length, plan  # noqa: E402
+from fastron_ompl.path_risk import confidence_limits, group_probabilities, path_monte_carlo, path_risk_bound  # noqa: E402
+from fastron_ompl.planners.setup import max_extent, plan  # noqa: E402
 from fastron_ompl.planners.spacetime import timed_dense_path  # noqa: E402
+from fastron_ompl.probabilistic.distance_field import Instance, TrackedDistanceModel  # noqa: E402
+from fastron_ompl.world.scene import load_scene, scenes_dir  # noqa: E402
 
 PERIOD, HORIZON, STEPS = 0.1, 1.0, 5          # the loop's defaults on panda_moving (10 Hz, 1 s, 5 steps)
 START_SHIFT = 0.3       # rad on joint 1: the start turned away from box_a (P = 0 there), the straight way blocked

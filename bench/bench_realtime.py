@@ -28,9 +28,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from fastron_ompl.world.scene import load_scene  # noqa: E402
 from fastron_ompl.planners.execution import simulate_episode  # noqa: E402
 from fastron_ompl.planners.replanning import STAGES, LoopSettings  # noqa: E402
+from fastron_ompl.world.scene import load_scene  # noqa: E402
 
 PANDA_SCENES = ("panda_moving", "panda_conveyor", "panda_hand", "panda_multi")
 

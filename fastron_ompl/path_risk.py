@@ -237,8 +237,8 @@ def path_monte_carlo(field, instances, Q, times=None, n_samples: int = 1000, rng
     (N,): when each state is reached (None: every instance judges every state, as
     ``collision_probability`` does). Exact signed distances of the shapes at the sampled poses,
     margin ``field.margin`` (the model's interpolation tolerance is left out: this is the reference)."""
-    from fastron_ompl.probabilistic.distance_field import shape_sdf
     from fastron_ompl.geometry.transforms import yaw_of
+    from fastron_ompl.probabilistic.distance_field import shape_sdf
 
     if not isinstance(rng, np.random.Generator):
         raise InputError(f"rng: expected a numpy.random.Generator, got {type(rng).__name__}")
@@ -314,7 +314,8 @@ class RiskAwareObjective(ob.OptimizationObjective):
     those states from one compiled call (:func:`model_chain_bound`: the ball-level chain of a
     tracked distance field, else :func:`chain_bound` of ``collision_probability``; ``bound='union'``:
     (U)), so the costs are positive (for distinct states) and add up along a path to an upper bound
-    on its risk (the motions' chains add: a union bound over motions). ``motionCostHeuristic`` is the length (admissible: the risk term is >= 0).
+    on its risk (the motions' chains add: a union bound over motions). ``motionCostHeuristic`` is the length
+    (admissible: the risk term is >= 0).
 
     No cost-to-go heuristic (measured, ompl 2.0.1): the bindings reach no Python ``costToGo``
     override and do not convert a Python callable for ``setCostToGoHeuristic``, so BIT* runs

@@ -44,9 +44,8 @@ import numpy as np
 
 from fastron_ompl.errors import InputError
 from fastron_ompl.ompl_adapters import check_p_max
-from fastron_ompl.validation import as_batch
-
 from fastron_ompl.planners.spacetime import HorizonModel, path_times, predict_horizon, relative_motion, timed_dense_path
+from fastron_ompl.validation import as_batch
 
 if TYPE_CHECKING:                 # these are imported where they are used
     from fastron_ompl.dynamic.exploitation import NearestPairs
@@ -234,10 +233,12 @@ class LoopSettings:
     trackers); ``model``:
     'probabilistic' (weight posterior, real probabilities; single Fastron only), 'fastron' (0/1),
     'auto' (probabilistic when possible), or 'exact-balls' with the field variants (the exact ball
-    checker of :mod:`fastron_ompl.geometry.exact_balls` at the tracked means, 0/1); ``horizon`` (s) and ``horizon_steps``: predicted models
+    checker of :mod:`fastron_ompl.geometry.exact_balls` at the tracked means, 0/1); ``horizon`` (s) and
+    ``horizon_steps``: predicted models
     (probabilistic only); ``spacetime``: 'max' | 'timed' path checks; ``stale_after`` (s; None:
     never stale; default 3 cycles); ``replan_period`` (s; 0: only when unsafe); ``planner``,
-    ``plan_time`` (s of planning per cycle, shared by its attempts; None: half the period); ``speed``: fraction of the joint velocity limits; ``queue_size``:
+    ``plan_time`` (s of planning per cycle, shared by its attempts; None: half the period); ``speed``: fraction of the
+    joint velocity limits; ``queue_size``:
     bounded robot-state queue of the threaded loop; ``allowance`` / ``sigma`` / ``exploration``:
     cycle budget (None: the scene's model settings); ``n_fit``: labelled configurations per
     weight-posterior fit (None: the scene's ``model.posterior_samples``); ``prior_precision``: the weight posterior's
@@ -350,10 +351,9 @@ class ReplanningLoop:
 
     def __init__(self, scene, robot, settings: LoopSettings | None = None, seed: int = 0, world=None,
                  clock=None, model=None, goal=None):
-        from fastron_ompl.geometry.collision import GroundTruthChecker
         from fastron_ompl.dynamic.updater import CycleSettings, make_world
+        from fastron_ompl.geometry.collision import GroundTruthChecker
         from fastron_ompl.models.per_link import PerLinkFastron
-
         from fastron_ompl.planners.setup import check_config, max_extent
 
         self.scene, self.robot = scene, robot
@@ -416,12 +416,11 @@ class ReplanningLoop:
         self.latest_state: RobotState | None = None
 
     # ------------------------------------------------------------------ set-up
-    def initialise(self, t0: float, q0=None) -> "ReplanningLoop":
+    def initialise(self, t0: float, q0=None) -> ReplanningLoop:
         """Train the model at ``t0`` against the estimated world (or take the given one), publish
         it with its horizon, and plan from ``q0`` (default: the scene's start)."""
-        from fastron_ompl.dynamic.updater import DynamicUpdater, initial_model
         from fastron_ompl.dynamic.exploitation import NearestPairs
-
+        from fastron_ompl.dynamic.updater import DynamicUpdater, initial_model
         from fastron_ompl.planners.setup import check_config
 
         self._sim_now = float(t0)
@@ -460,7 +459,7 @@ class ReplanningLoop:
                          budget=max(self.plan_time, INITIAL_PLAN_TIME))
         return self
 
-    def _initialise_field(self, t0: float, q0) -> "ReplanningLoop":
+    def _initialise_field(self, t0: float, q0) -> ReplanningLoop:
         from fastron_ompl.probabilistic.distance_field import TrackedDistanceModel
 
         t_start = time.perf_counter()
@@ -825,7 +824,7 @@ class ReplanningLoop:
             self.latest_state = st
         return self.latest_state
 
-    def start(self, clock=None) -> "ReplanningLoop":
+    def start(self, clock=None) -> ReplanningLoop:
         """Run :meth:`tick` at ``f_P`` in a daemon thread, timed by ``clock`` (default: the
         handle's clock). Cycles that overrun their period are not made up (counted in
         ``n_overruns``)."""

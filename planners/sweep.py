@@ -20,7 +20,6 @@ from pathlib import Path
 import numpy as np
 
 from fastron_ompl.errors import InputError
-
 from fastron_ompl.planners.execution import SUMMARY_FIELDS
 
 KEY_FIELDS = ("scene", "variant", "model", "p_max", "seed", "seconds", "mode")
@@ -63,12 +62,9 @@ def make_tasks(scenes, p_maxes, seeds, variants=("ik",), model="auto", seconds=1
                mode: str = "realtime", risk_rules=("state",), path_risk: float = 0.05) -> list[Task]:
     """Seed-major order (every threshold and variant of seed 0 first), so partial sweeps are balanced."""
     from fastron_ompl.ompl_adapters import check_p_max
-
     from fastron_ompl.path_risk import check_risk
-
-    from fastron_ompl.planners.replanning import RISK_RULES, VARIANTS
-
     from fastron_ompl.planners.execution import MODES
+    from fastron_ompl.planners.replanning import RISK_RULES, VARIANTS
 
     if mode not in MODES:
         raise InputError(f"mode: expected one of {MODES}, got {mode!r}")
@@ -307,9 +303,9 @@ def format_table(summary, markdown: bool = False) -> str:
     # the risk-rule column only when a rule other than the per-state one is in the table (older
     # tables print as they did)
     rule = any(s.get("risk_rule", "state") != "state" for s in summary)
-    head = ["scene", "variant", "model", "clock", "p_max"] + (["risk rule"] if rule else []) + ["episodes", "collision rate [95% CI]",
-            "success rate [95% CI]", "time to goal s", "replans", "cycle ms", "cycle p95 ms", "deadline misses",
-            "held s"]
+    head = ["scene", "variant", "model", "clock", "p_max"] + (["risk rule"] if rule else []) + [
+        "episodes", "collision rate [95% CI]", "success rate [95% CI]", "time to goal s", "replans", "cycle ms",
+        "cycle p95 ms", "deadline misses", "held s"]
     lines = []
     if markdown:
         lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]

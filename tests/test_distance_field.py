@@ -5,12 +5,12 @@ import coal
 import numpy as np
 import pytest
 
-from fastron_ompl.geometry.collision import GroundTruthChecker, coal_shape
-from fastron_ompl.probabilistic.distance_field import Instance, TrackedDistanceModel, shape_sdf
 from fastron_ompl.errors import InputError
+from fastron_ompl.geometry.collision import GroundTruthChecker, coal_shape
+from fastron_ompl.geometry.transforms import make_pose
+from fastron_ompl.probabilistic.distance_field import Instance, TrackedDistanceModel, shape_sdf
 from fastron_ompl.world.motion import Motion
 from fastron_ompl.world.scene import Obstacle, load_scene, scenes_dir
-from fastron_ompl.geometry.transforms import make_pose
 
 SHAPES = [("box", {"size": np.array([0.3, 0.1, 0.2])}), ("sphere", {"radius": 0.12}),
           ("cylinder", {"radius": 0.08, "length": 0.3}), ("capsule", {"radius": 0.05, "length": 0.25})]

@@ -5,13 +5,19 @@ import numpy as np
 import pytest
 from ompl import util as ou
 
-from fastron_ompl.probabilistic.distance_field import Instance, TrackedDistanceModel
 from fastron_ompl.errors import InputError
 from fastron_ompl.ompl_adapters import dense_path
-from fastron_ompl.path_risk import (RiskAwareObjective, chain_bound, confidence_limits, path_monte_carlo,
-                                    path_risk_bound, union_bound)
-from fastron_ompl.world.scene import load_scene, scenes_dir
+from fastron_ompl.path_risk import (
+    RiskAwareObjective,
+    chain_bound,
+    confidence_limits,
+    path_monte_carlo,
+    path_risk_bound,
+    union_bound,
+)
 from fastron_ompl.planners.setup import make_setup, max_extent, path_length, plan, seed_ompl, solve_setup
+from fastron_ompl.probabilistic.distance_field import Instance, TrackedDistanceModel
+from fastron_ompl.world.scene import load_scene, scenes_dir
 
 COV = np.diag([0.03 ** 2, 0.03 ** 2, 0.01 ** 2, 0.05 ** 2])
 

@@ -7,9 +7,18 @@ import pytest
 
 from fastron_ompl.cli.main import main
 from fastron_ompl.errors import InputError
+from fastron_ompl.planners.sweep import (
+    Task,
+    make_tasks,
+    one_blas_thread,
+    read_rows,
+    row_key,
+    run_sweep,
+    run_task,
+    summarise,
+    wilson,
+)
 from fastron_ompl.world.scene import scenes_dir
-from fastron_ompl.planners.sweep import (Task, make_tasks, one_blas_thread, read_rows, row_key, run_sweep, run_task, summarise,
-                            wilson)
 
 SCENE = str(scenes_dir() / "planar_2dof_crossing.yaml")
 

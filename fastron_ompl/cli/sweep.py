@@ -6,7 +6,6 @@ from __future__ import annotations
 from pathlib import Path
 
 from fastron_ompl.errors import InputError
-
 from fastron_ompl.planners.replanning import MODEL_KINDS, VARIANTS
 
 

@@ -58,9 +58,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import ndtri
 
+from fastron_ompl.errors import InputError
 from fastron_ompl.geometry import kinematics
 from fastron_ompl.geometry.collision import half_extents
-from fastron_ompl.errors import InputError
 
 try:
     import numba as _nb
@@ -343,7 +343,8 @@ def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offse
                       timed, times, stop_above, z_skip, union, path, acc_out, out):
     """``out[s]`` = P(configuration ``Q[s]`` collides), eqs. (i)-(iii) of the module notes, with FK
     fused in; ``union``: eq. (ii) as the chain bound over the balls (else the largest ball alone: a
-    lower bound of it, :meth:`PosedDistanceModel.exceeds`'s first pass). Balls are grouped by link (``link_ptr``; they share ``joints``), each group inside the
+    lower bound of it, :meth:`PosedDistanceModel.exceeds`'s first pass). Balls are grouped by link (``link_ptr``; they
+    share ``joints``), each group inside the
     sphere ``link_c`` (link frame), ``link_r``: an instance far from a link's sphere skips its balls.
     ``timed``: judge row ``s`` at ``times[s]`` (else every instance: the maximum over the
     horizon); a row stops once its probability exceeds ``stop_above``.
@@ -626,7 +627,7 @@ class TrackedDistanceModel:
         """Indices of the moving obstacles (the ones :meth:`at` needs instances for)."""
         return sorted(self.table_of)
 
-    def at(self, instances, t: float = 0.0) -> "PosedDistanceModel":
+    def at(self, instances, t: float = 0.0) -> PosedDistanceModel:
         """The model with the moving obstacles at ``instances`` (any number per obstacle; an
         obstacle without one is left out: the caller decides what an unseen obstacle means)."""
         rows: list[tuple[int, int, np.ndarray, np.ndarray | None, float, float]] = []
@@ -668,7 +669,7 @@ class TrackedDistanceModel:
             F[i, 35] = float(np.linalg.norm(T[:3, :3] @ tab.centre))
         return PosedDistanceModel(self, I, F, 1 + len(self.moving), float(t))
 
-    def exact_at(self, poses, t: float = 0.0) -> "PosedDistanceModel":
+    def exact_at(self, poses, t: float = 0.0) -> PosedDistanceModel:
         """Every moving obstacle at the given pose (list over all obstacles), known exactly."""
         return self.at([Instance(k, poses[k], None) for k in self.moving], t)
 
@@ -691,7 +692,7 @@ class PosedDistanceModel:
     def n_instances(self) -> int:
         return len(self._int)
 
-    def current(self) -> "PosedDistanceModel | None":
+    def current(self) -> PosedDistanceModel | None:
         """The instances of the earliest time window alone (None if there is no later one)."""
         first = self._f[:, 25] == -np.inf
         if first.all():
