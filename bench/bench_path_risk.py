@@ -10,7 +10,8 @@ against plain length, the chance constraint of ``plan(..., path_risk=...)``.
    (:func:`fastron_ompl.path_risk.path_monte_carlo`: a constant standard-normal offset per sample
    and obstacle, scaled by each window's covariance; every ball checked exactly) with one-sided
    95 % Clopper-Pearson limits. A subset is re-judged at a 4x finer resolution.
-2. ``objective``: BITstar on ``panda_moving`` with tracked obstacles (the trackers' prediction at
+2. ``objective``: ``--planners`` (BITstar, RRTstar; CPU-time limits) on ``panda_moving`` with tracked obstacles (the
+trackers' prediction at
    ``t = 1.5 s`` for ``t + 0.5 s``, one instance per box with its covariance; the start turned
    ``START_SHIFT`` on joint 1, so start and goal have P = 0 and box_a blocks the straight way; the
    whole horizon's maximum blocks every way at p_max 0.1): plain path length (OMPL's objective;
@@ -19,6 +20,9 @@ against plain length, the chance constraint of ``plan(..., path_risk=...)``.
    per-state p_max 0.1 and 0.3: path length, the bounds and the Monte-Carlo path risk (10 000
    samples).
 3. ``chance``: ``plan(..., path_risk=Delta)`` with RRTConnect on the same model: solved, bound, rounds.
+5. ``shelf`` (``--parts shelf``): the objective on ``panda_shelf`` with its shelf and cabinet tracked
+   (stationary, observed and followed by the UKF): BITstar, plain length against a few weights,
+   ``--shelf-seeds`` seeds, CPU-time limits, bound and Monte-Carlo path risk.
 4. ``loop`` (``--parts loop``, not by default: the machine is shared): real-time episodes on
    ``panda_moving`` with ``risk_rule`` 'state' and 'path', ``--loop-seeds`` seeds each.
 
@@ -45,13 +49,13 @@ sys.path.insert(0, str(ROOT))
 
 from ompl import util as ou  # noqa: E402
 
-from fastron_ompl.probabilistic.distance_field import Instance, TrackedDistanceModel  # noqa: E402
 from fastron_ompl.dynamic.updater import make_world  # noqa: E402
-from fastron_ompl.path_risk import (confidence_limits, group_probabilities, path_monte_carlo,  # noqa: E402
-                                    path_risk_bound)
-from fastron_ompl.world.scene import load_scene, scenes_dir  # noqa: E402
-from fastron_ompl.planners.setup import max_extent, path_length, plan  # noqa: E402
+from fastron_ompl.ompl_adapters import dense_path  # noqa: E402
+from fastron_ompl.path_risk import confidence_limits, group_probabilities, path_monte_carlo, path_risk_bound  # noqa: E402
+from fastron_ompl.planners.setup import max_extent, plan  # noqa: E402
 from fastron_ompl.planners.spacetime import timed_dense_path  # noqa: E402
+from fastron_ompl.probabilistic.distance_field import Instance, TrackedDistanceModel  # noqa: E402
+from fastron_ompl.world.scene import load_scene, scenes_dir  # noqa: E402
 
 PERIOD, HORIZON, STEPS = 0.1, 1.0, 5          # the loop's defaults on panda_moving (10 Hz, 1 s, 5 steps)
 START_SHIFT = 0.3       # rad on joint 1: the start turned away from box_a (P = 0 there), the straight way blocked
@@ -149,7 +153,7 @@ def problem(scene):
     return start, np.array(scene.goal, dtype=float)
 
 
-def bench_objective(scene, robot, field, weights, seeds, time_limit, n_samples, rng, p_max):
+def bench_objective(scene, robot, field, weights, seeds, time_limit, n_samples, rng, p_max, planner="BITstar"):
     t = 1.5
     ins, pm = predicted_model(scene, field, t)
     start, goal = problem(scene)
@@ -158,9 +162,9 @@ def bench_objective(scene, robot, field, weights, seeds, time_limit, n_samples, 
     out = []
     for w in weights:
         for seed in seeds:
-            res = plan(robot, pm, start, goal, planner="BITstar", p_max=p_max, time_limit=time_limit,
-                       seed=seed, simplify=False, risk_weight=None if w is None else float(w))
-            row = {"weight": w, "seed": seed, "p_max": p_max, "solved": res.solved}
+            res = plan(robot, pm, start, goal, planner=planner, p_max=p_max, time_limit=time_limit,
+                       seed=seed, simplify=False, risk_weight=None if w is None else float(w), cpu_time=True)
+            row = {"weight": w, "seed": seed, "p_max": p_max, "solved": res.solved, "status": res.status}
             if res.solved:
                 r = path_risk_bound(pm, res.path, step=step)
                 k, n = path_monte_carlo(field, ins, res.path if len(res.path) < 2 else
@@ -168,7 +172,7 @@ def bench_objective(scene, robot, field, weights, seeds, time_limit, n_samples, 
                 row.update({"length": res.path_length, "chain": r.chain, "union": r.union, "bound": r.bound,
                             "max_state": r.max_state, "mc": k / n})
             out.append(row)
-            print(f"  objective: weight {w}, seed {seed}: {row}", flush=True)
+            print(f"  objective {planner}: weight {w}, seed {seed}: {row}", flush=True)
     summary = []
     for w in weights:
         rs = [r for r in out if r["weight"] == w and r["solved"]]
@@ -183,9 +187,74 @@ def bench_objective(scene, robot, field, weights, seeds, time_limit, n_samples, 
             s["risk_ratio_vs_weight0"] = base["mean_bound"] / s["mean_bound"] if s["mean_bound"] > 0 else None
             s["mc_ratio_vs_weight0"] = base["mean_mc"] / s["mean_mc"] if s["mean_mc"] > 0 else None
             s["length_ratio_vs_weight0"] = s["mean_length"] / base["mean_length"]
-    return {"planner": "BITstar", "t": t, "lead": 0.5, "start": start.tolist(), "p_max": p_max,
-            "time_limit": time_limit, "simplify": False,
+    return {"planner": planner, "t": t, "lead": 0.5, "start": start.tolist(), "p_max": p_max,
+            "time_limit_cpu": time_limit, "simplify": False,
             "mc_samples": n_samples,
+            "summary": summary, "rows": out}
+
+
+def shelf_problem(t=2.0, lead=0.1):
+    """``panda_shelf`` with its shelf and cabinet *tracked* (stationary, observed by the scene's sensor
+    and followed by the UKF, seeded; the table stays known): the trackers' prediction at ``t`` for
+    ``t + lead`` (the next cycle of a 10 Hz loop), one instance per tracked obstacle with its
+    covariance (about 0.6-0.9 cm position std at t = 2 s)."""
+    from fastron_ompl.world.motion import LinearMotion
+
+    scene = load_scene(scenes_dir() / "panda_shelf.yaml")
+    for o in scene.obstacles:
+        if o.name != "table":
+            o.motion = LinearMotion(o.pose0, [0.0, 0.0, 0.0])
+    robot = scene.build_robot()
+    field = TrackedDistanceModel(robot, scene.obstacles, margin=scene.model.label_margin)
+    world = make_world(scene, "tracker", np.random.default_rng(12))
+    world.advance(t)
+    st = world.next_state(t, lead)
+    ins = [Instance(k, st.poses[k], st.covs[k]) for k in field.moving]
+    return scene, robot, field, ins, field.at(ins, t)
+
+
+def bench_shelf(weights, seeds, time_limit, planner, p_max, n_samples, rng):
+    """Plain length (OMPL's objective, and the Python objective at weight 0) against the risk-aware
+    objective on the tracked shelf: per seed and weight one plan (CPU-time limit, no
+    simplification), its length, bounds and a Monte-Carlo path risk (every state judged against
+    the one prediction, as the planner's model judges it)."""
+    scene, robot, field, ins, pm = shelf_problem()
+    start, goal = np.asarray(scene.start, dtype=float), np.asarray(scene.goal, dtype=float)
+    p_ends = pm.collision_probability(np.vstack([start, goal]))
+    step = 0.01 * max_extent(robot)
+    out = []
+    for w in weights:
+        for seed in seeds:
+            res = plan(robot, pm, start, goal, planner=planner, p_max=p_max, time_limit=time_limit, seed=seed,
+                       simplify=False, risk_weight=None if w is None else float(w), cpu_time=True)
+            row = {"weight": w, "seed": seed, "solved": res.solved}
+            if res.solved:
+                r = path_risk_bound(pm, res.path, step=step)
+                k, n = path_monte_carlo(field, ins, dense_path(res.path, step), None, n_samples, rng)
+                row.update({"length": res.path_length, "bound": r.bound, "chain": r.chain, "union": r.union,
+                            "max_state": r.max_state, "mc": k / n, "mc_hi95": confidence_limits(k, n)[1]})
+            out.append(row)
+            print(f"  shelf {planner} p_max {p_max}: weight {w}, seed {seed}: "
+                  f"{ {k: (round(v, 4) if isinstance(v, float) else v) for k, v in row.items()} }", flush=True)
+    summary = []
+    for w in weights:
+        rs = [r for r in out if r["weight"] == w and r["solved"]]
+        summary.append({"weight": w, "solved": len(rs), "of": len(seeds),
+                        **{f"mean_{k}": float(np.mean([r[k] for r in rs])) if rs else None
+                           for k in ("length", "bound", "max_state", "mc")}})
+    for base_w, tag in ((None, "vs_length"), (0.0, "vs_weight0")):
+        base = next((s for s in summary if s["weight"] == base_w), None)
+        if base is None or not base["solved"]:
+            continue
+        for s in summary:
+            if s["weight"] and s["solved"]:
+                s[f"bound_ratio_{tag}"] = base["mean_bound"] / s["mean_bound"] if s["mean_bound"] > 0 else None
+                s[f"mc_ratio_{tag}"] = base["mean_mc"] / s["mean_mc"] if s["mean_mc"] > 0 else None
+                s[f"length_ratio_{tag}"] = s["mean_length"] / base["mean_length"]
+    return {"scene": "panda_shelf (shelf and cabinet tracked)", "planner": planner, "p_max": p_max,
+            "time_limit_cpu": time_limit, "simplify": False, "mc_samples": n_samples,
+            "start_goal_probability": p_ends.tolist(),
+            "position_std_max": float(max(np.sqrt(np.diag(i.cov[:3, :3])).max() for i in ins)),
             "summary": summary, "rows": out}
 
 
@@ -237,10 +306,18 @@ def main(argv=None) -> int:
     ap.add_argument("--paths", type=int, default=500)
     ap.add_argument("--samples", type=int, default=1000)
     ap.add_argument("--seeds", type=int, default=5)
-    ap.add_argument("--time", type=float, default=3.0, help="s per objective plan (default 3)")
+    ap.add_argument("--time", type=float, default=3.0, help="CPU s per objective plan (default 3)")
+    ap.add_argument("--planners", default="BITstar,RRTstar", help="objective part's planners")
+    ap.add_argument("--objective-p-max", default="0.1,0.3")
     ap.add_argument("--weights", default="none,0,3,10,30",
                     help="'none' = OMPL's path-length objective, 0 = RiskAwareObjective with length only")
-    ap.add_argument("--parts", default="bounds,objective,chance", help="also: loop (real-time episodes)")
+    ap.add_argument("--parts", default="bounds,objective,chance",
+                    help="also: shelf (the objective on panda_shelf, tracked), loop (real-time episodes)")
+    ap.add_argument("--shelf-seeds", type=int, default=10)
+    ap.add_argument("--shelf-weights", default="none,0,1,3,10")
+    ap.add_argument("--shelf-planners", default="BITstar")
+    ap.add_argument("--shelf-p-max", default="0.3")
+    ap.add_argument("--shelf-time", type=float, default=5.0, help="CPU s per shelf plan (default 5)")
     ap.add_argument("--loop-seeds", type=int, default=3)
     ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "path_risk.json"))
     ap.add_argument("--table", metavar="JSON", default=None, help="print the tables of a results file (no run)")
@@ -262,7 +339,12 @@ def main(argv=None) -> int:
     if "objective" in parts:
         weights = [None if w.strip().lower() == "none" else float(w) for w in args.weights.split(",")]
         res["objective"] = [bench_objective(scene, robot, field, weights, list(range(args.seeds)), args.time,
-                                            10_000, rng, p) for p in (0.1, 0.3)]
+                                            10_000, rng, float(p), pl)
+                            for pl in args.planners.split(",") for p in args.objective_p_max.split(",")]
+    if "shelf" in parts:
+        ws = [None if w.strip().lower() == "none" else float(w) for w in args.shelf_weights.split(",")]
+        res["shelf"] = [bench_shelf(ws, list(range(args.shelf_seeds)), args.shelf_time, pl, float(p), 4000, rng)
+                        for pl in args.shelf_planners.split(",") for p in args.shelf_p_max.split(",")]
     if "chance" in parts:
         res["chance"] = bench_chance(scene, robot, field, [0.1, 0.05, 0.02], list(range(args.seeds)), 2.0)
     if "loop" in parts:
@@ -272,7 +354,7 @@ def main(argv=None) -> int:
     if Path(args.out).is_file() and set(parts) != {"bounds", "objective", "chance"}:
         old = json.loads(Path(args.out).read_text())      # a partial run keeps the other parts
         earlier = {e["part"]: e for e in old.get("kept_from_earlier_run", [])}
-        for p in ("bounds", "objective", "chance", "loop"):
+        for p in ("bounds", "objective", "chance", "loop", "shelf"):
             if p not in res and p in old:
                 res[p] = old[p]
                 res.setdefault("kept_from_earlier_run", []).append(earlier.get(p) or (
@@ -282,7 +364,9 @@ def main(argv=None) -> int:
     brief = {k: v for k, v in res.get("bounds", {}).items() if k != "rows"}
     print(json.dumps(brief, indent=1))
     for o in res.get("objective", []):
-        print(f"p_max {o['p_max']}:", json.dumps(o["summary"], indent=1))
+        print(f"{o['planner']} p_max {o['p_max']}:", json.dumps(o["summary"], indent=1))
+    for o in res.get("shelf", []):
+        print(f"shelf {o['planner']} p_max {o['p_max']}:", json.dumps(o["summary"], indent=1))
     print_tables(res, args.out)
     print(f"wrote {args.out}")
     return 0
@@ -298,7 +382,7 @@ def _part_source(res, part, path) -> str:
 
 def print_tables(res, path) -> None:
     """The BENCHMARKS.md tables of a results file: bounds against the Monte Carlo, the risk-aware
-    objective, the chance constraint."""
+    objective (panda_moving; panda_shelf tracked), the chance constraint."""
     if "bounds" in res:
         b, rows = res["bounds"], res["bounds"]["rows"]
         n = len(rows)
@@ -318,13 +402,26 @@ def print_tables(res, path) -> None:
               f"{b['median_union_fine_over_union']:.2f} | {b['median_chain_fine_over_chain']:.2f} | |")
     if "objective" in res:
         print("\n" + _part_source(res, "objective", path) + "\n")
-        print("| p_max | objective | solved | mean length | mean bound | mean MC risk |")
-        print("|---|---|---|---|---|---|")
+        print("| planner | p_max | objective | solved | mean length | mean bound | mean MC risk |")
+        print("|---|---|---|---|---|---|---|")
         for o in res["objective"]:
             for r in o["summary"]:
                 name = "OMPL path length" if r["weight"] is None else f"RiskAware, lambda {r['weight']:g}"
-                print(f"| {o['p_max']:g} | {name} | {r['solved']} / {r['of']} | {r['mean_length']:.3f} | "
-                      f"{r['mean_bound']:.2g} | {r['mean_mc']:.2g} |")
+                cells = [f"{r[k]:.3f}" if k == "mean_length" else f"{r[k]:.2g}" if r[k] is not None else "-"
+                         for k in ("mean_length", "mean_bound", "mean_mc")]
+                print(f"| {o.get('planner', 'BITstar')} | {o['p_max']:g} | {name} | {r['solved']} / {r['of']} | "
+                      + " | ".join(cells) + " |")
+    if "shelf" in res:
+        print("\n" + _part_source(res, "shelf", path) + "\n")
+        print("| planner | p_max | objective | solved | mean length | mean bound | mean MC risk |")
+        print("|---|---|---|---|---|---|---|")
+        for o in res["shelf"]:
+            for r in o["summary"]:
+                name = "OMPL path length" if r["weight"] is None else f"RiskAware, lambda {r['weight']:g}"
+                cells = [f"{r[k]:.3f}" if k == "mean_length" else f"{r[k]:.2g}" if r[k] is not None else "-"
+                         for k in ("mean_length", "mean_bound", "mean_mc")]
+                print(f"| {o['planner']} | {o['p_max']:g} | {name} | {r['solved']} / {r['of']} | "
+                      + " | ".join(cells) + " |")
     if "chance" in res:
         print("\n" + _part_source(res, "chance", path) + "\n")
         print("| Delta | solved | bounds of the returned paths | rounds |")

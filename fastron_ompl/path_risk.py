@@ -11,31 +11,40 @@ motion validator checks, at the times the robot reaches them), the path risk is 
 
 It grows with the number of states: halve the resolution and it doubles on the same path.
 
-**Chain bound.** Cover the union by the chain ``A_1, A_2 \\ A_1, ..., A_N \\ A_{N-1}`` (exact set
+**Chain bound.** Cover the union by a chain ``A_1, A_2 \\ A_1, ..., A_N \\ A_{N-1}`` (exact set
 algebra: ``U_s A_s`` is contained in it), so ``P(U_s A_s) <= P(A_1) + sum_s P(A_s \\ A_{s-1})`` for any
-distribution (Hunter's bound on a path-shaped tree). Per obstacle ``k`` the events of two states a
-resolution step apart are, in this model, driven by one pose error: the per-state probability
-already treats the balls of one configuration that way (eq. ii of
-:mod:`fastron_ompl.probabilistic.distance_field`: one pose moves them all, the largest ball stands for them).
-**Correlation model (stated assumption):** per obstacle and per time window of its prediction (one
-:class:`~fastron_ompl.probabilistic.distance_field.Instance`: one pose random variable), the events of two
-consecutive states are nested -- the one with the smaller probability lies inside the other -- so
-``P(A_{k,s} \\ A_{k,s-1}) = max(0, P_{k,s} - P_{k,s-1})``. Where the window (the pose variable)
-changes, nothing is assumed and the full ``P_{k,s}`` is counted. Obstacles are independent (one
-tracker each, eq. iii)::
+distribution (Hunter's bound on a path-shaped tree; any tree works, each element hung on any earlier
+one).
 
-    B_k = sum_s  [ P_{k,s}                          if s starts a window of obstacle k
-                   max(0, P_{k,s} - P_{k,s-1})      otherwise ]                     (C)
-    P(path collides) <= 1 - prod_k (1 - min(1, B_k))
+*Tracked distance field* (a model with ``path_chain``; :mod:`fastron_ompl.probabilistic.distance_field`). Per
+obstacle and time window of its prediction (one
+:class:`~fastron_ompl.probabilistic.distance_field.Instance`: one pose random variable) every (state, ball) pair
+the instance judges is a half-space of the same Gaussian pose error (eq. ii there), so the chain
+runs over all of them in path order, each pair's parent the earlier one (the previous pair, the
+likeliest so far, the same ball at its last state) whose event overlaps it most, the overlaps from
+the bivariate normal. No assumption about how the states' events nest: the bound holds wherever the
+per-ball events (i) hold (a convex obstacle under translation; the yaw term is linearised).
+Across windows nothing is assumed (their chains add: a union bound); obstacles are independent
+(one tracker each, eq. iii)::
 
-Along a motion that approaches an obstacle and leaves it, (C) is the peak probability once per
-approach (per window) instead of the sum over every state near the peak: it does not grow with the
-resolution. Under the model it is a provable upper bound; whether the model holds is what
-:func:`path_monte_carlo` checks (sampled poses, every ball checked exactly). :func:`path_risk_bound`
-reports ``min(U, C)``: both are upper bounds under the model, (U) under a weaker assumption.
+    B_k = sum_{windows i of k}  chain_i(every (state, ball) pair of the path in window i)
+    P(path collides) <= 1 - prod_k (1 - min(1, B_k))                                  (C)
 
-A model without per-obstacle parts (a Fastron posterior, a ``HorizonModel``) is one group with one
-window: (C) is then applied to its per-state probabilities as a whole.
+reported as ``max(C, largest state)`` (both upper bounds; the path risk is at least any state's).
+Untimed (every instance judging every state) ``B_k`` is the largest instance's chain: the horizon's
+worst pose, as ``collision_probability`` takes it.
+
+*Any other model* (a Fastron posterior, a ``HorizonModel``: one group, one window, per-state
+probabilities only). **Stated assumption:** the events of two consecutive states are nested, so
+``P(A_s \\ A_{s-1}) = max(0, P_s - P_{s-1})`` and ``B = P_1 + sum_s max(0, P_s - P_{s-1})``
+(:func:`chain_bound`, per group and window, a new window counted in full). Until 2026-12-17 the
+field used this too: it failed where two states touch an obstacle on different faces (a path bound
+of 0.849 against a Monte-Carlo rate of 0.880).
+
+Along a motion that approaches an obstacle and leaves it, (C) is about the peak probability once per
+approach (per window) instead of the sum over every state near the peak: it hardly grows with the
+resolution. :func:`path_risk_bound` reports ``min(U, C)``; whether the per-ball model holds is what
+:func:`path_monte_carlo` checks (sampled poses, every ball checked exactly).
 
 **Monte-Carlo check** (:func:`path_monte_carlo`). Per sample and moving obstacle one standard
 normal ``z`` (4,) is drawn; the obstacle's pose in window ``i`` is ``mean_i + L_i z`` (``L_i`` the
@@ -61,7 +70,8 @@ from ompl import base as ob
 from fastron_ompl.errors import InputError
 from fastron_ompl.ompl_adapters import _check_model, dense_path, segment_states
 
-__all__ = ["PathRisk", "group_probabilities", "union_bound", "chain_bound", "path_risk_bound",
+__all__ = ["PathRisk", "group_probabilities", "union_bound", "chain_bound", "model_chain_bound", "path_bounds",
+           "path_risk_bound",
            "path_monte_carlo", "confidence_limits", "RiskAwareObjective", "check_risk"]
 
 BOUNDS = ("chain", "union")
@@ -146,6 +156,39 @@ def chain_bound(P: np.ndarray, W: np.ndarray | None = None) -> float:
     return float(min(1.0, 1.0 - np.prod(1.0 - B)))
 
 
+def model_chain_bound(model, Q, times=None, P=None, W=None) -> float:
+    """(C) of the states ``Q`` (at ``times``): for a model with ``path_chain`` (the tracked distance
+    field) the ball-level chain -- per instance (one pose variable) the chain over every (state,
+    ball) pair it judges, no nesting assumption; per obstacle the sum over its windows (timed; a
+    union bound) or the largest instance (untimed: the horizon's worst pose, as
+    ``collision_probability``); obstacles independent. Any other model: :func:`chain_bound` of its
+    group probabilities ``P``, ``W`` (the stated nesting assumption)."""
+    if callable(getattr(model, "path_chain", None)):
+        groups, b = model.path_chain(Q, times)
+        B: dict[int, float] = {}
+        for g, v in zip(groups.tolist(), b.tolist()):
+            B[g] = B.get(g, 0.0) + v if times is not None else max(B.get(g, 0.0), v)
+        free = float(np.prod([1.0 - min(1.0, v) for v in B.values()])) if B else 1.0
+        return min(1.0, 1.0 - free)
+    if P is None:
+        P, W = group_probabilities(model, Q, times)
+    return chain_bound(P, W)
+
+
+def path_bounds(model, Q, times=None) -> tuple[PathRisk, np.ndarray]:
+    """``(PathRisk, per-state probabilities)`` of the dense states ``Q`` (at ``times``)."""
+    Q = np.asarray(Q, dtype=float)
+    if Q.ndim != 2 or len(Q) == 0:
+        raise InputError(f"Q: expected a non-empty (N, nq) array of path states, got shape {Q.shape}")
+    P, W = group_probabilities(model, Q, times)
+    p_state = 1.0 - np.prod(1.0 - P, axis=0)
+    # the ball-level chain can dip below a state's own (its balls get more parents on a path); the
+    # larger of two upper bounds is one, and the path risk is at least any state's
+    u = union_bound(P)
+    c = max(model_chain_bound(model, Q, times, P, W), float(p_state.max()))
+    return PathRisk(bound=min(u, c), union=u, chain=c, max_state=float(p_state.max()), n_states=len(Q)), p_state
+
+
 def path_risk_bound(model, Q, times=None, *, step: float | None = None) -> PathRisk:
     """Bounds on the risk of the states ``Q`` (N, nq), judged at ``times`` (N,) if given (see
     :func:`group_probabilities`). With ``step``, ``Q`` are waypoints and the states are those the
@@ -155,13 +198,7 @@ def path_risk_bound(model, Q, times=None, *, step: float | None = None) -> PathR
         if times is not None:
             raise InputError("times: give dense states with their times, or waypoints with step, not both")
         Q = dense_path(Q, step)
-    Q = np.asarray(Q, dtype=float)
-    if Q.ndim != 2 or len(Q) == 0:
-        raise InputError(f"Q: expected a non-empty (N, nq) array of path states, got shape {Q.shape}")
-    P, W = group_probabilities(model, Q, times)
-    u, c = union_bound(P), chain_bound(P, W)
-    p_state = 1.0 - np.prod(1.0 - P, axis=0)
-    return PathRisk(bound=min(u, c), union=u, chain=c, max_state=float(p_state.max()), n_states=len(Q))
+    return path_bounds(model, Q, times)[0]
 
 
 # ---------------------------------------------------------------------------- Monte Carlo
@@ -200,8 +237,8 @@ def path_monte_carlo(field, instances, Q, times=None, n_samples: int = 1000, rng
     (N,): when each state is reached (None: every instance judges every state, as
     ``collision_probability`` does). Exact signed distances of the shapes at the sampled poses,
     margin ``field.margin`` (the model's interpolation tolerance is left out: this is the reference)."""
-    from fastron_ompl.probabilistic.distance_field import shape_sdf
     from fastron_ompl.geometry.transforms import yaw_of
+    from fastron_ompl.probabilistic.distance_field import shape_sdf
 
     if not isinstance(rng, np.random.Generator):
         raise InputError(f"rng: expected a numpy.random.Generator, got {type(rng).__name__}")
@@ -274,9 +311,11 @@ class RiskAwareObjective(ob.OptimizationObjective):
 
     The motion's states are the validator's (``j / n``, ``j = 1..n``, ``n = ceil(length / step)``,
     ``step = resolution`` times the space's maximum extent) and its risk is the chain bound (C) of
-    their probabilities (``bound='union'``: (U)) from one batched ``model.collision_probability``
-    call, so the costs are positive (for distinct states) and add up along a path to an upper bound
-    on its risk. ``motionCostHeuristic`` is the length (admissible: the risk term is >= 0).
+    those states from one compiled call (:func:`model_chain_bound`: the ball-level chain of a
+    tracked distance field, else :func:`chain_bound` of ``collision_probability``; ``bound='union'``:
+    (U)), so the costs are positive (for distinct states) and add up along a path to an upper bound
+    on its risk (the motions' chains add: a union bound over motions). ``motionCostHeuristic`` is the length
+    (admissible: the risk term is >= 0).
 
     No cost-to-go heuristic (measured, ompl 2.0.1): the bindings reach no Python ``costToGo``
     override and do not convert a Python callable for ``setCostToGoHeuristic``, so BIT* runs
@@ -316,8 +355,11 @@ class RiskAwareObjective(ob.OptimizationObjective):
             return 0.0
         Q = segment_states(qa, qb, max(1, math.ceil(length / self.step - 1e-9)))
         self.n_states += len(Q)
-        p = np.asarray(self.model.collision_probability(Q), dtype=float)
-        return float(min(1.0, p.sum())) if self.bound == "union" else chain_bound(p[None, :])
+        if self.bound == "union":
+            return float(min(1.0, np.asarray(self.model.collision_probability(Q), dtype=float).sum()))
+        if callable(getattr(self.model, "path_chain", None)):
+            return model_chain_bound(self.model, Q)
+        return chain_bound(np.asarray(self.model.collision_probability(Q), dtype=float)[None, :])
 
     def stateCost(self, s):
         return ob.Cost(0.0)

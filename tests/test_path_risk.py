@@ -5,13 +5,19 @@ import numpy as np
 import pytest
 from ompl import util as ou
 
-from fastron_ompl.probabilistic.distance_field import Instance, TrackedDistanceModel
 from fastron_ompl.errors import InputError
 from fastron_ompl.ompl_adapters import dense_path
-from fastron_ompl.path_risk import (RiskAwareObjective, chain_bound, confidence_limits, path_monte_carlo,
-                                    path_risk_bound, union_bound)
-from fastron_ompl.world.scene import load_scene, scenes_dir
+from fastron_ompl.path_risk import (
+    RiskAwareObjective,
+    chain_bound,
+    confidence_limits,
+    path_monte_carlo,
+    path_risk_bound,
+    union_bound,
+)
 from fastron_ompl.planners.setup import make_setup, max_extent, path_length, plan, seed_ompl, solve_setup
+from fastron_ompl.probabilistic.distance_field import Instance, TrackedDistanceModel
+from fastron_ompl.world.scene import load_scene, scenes_dir
 
 COV = np.diag([0.03 ** 2, 0.03 ** 2, 0.01 ** 2, 0.05 ** 2])
 
@@ -37,6 +43,38 @@ def test_bounds_by_hand():
     assert chain_bound(P, W) == pytest.approx(0.1 + 0.2 + 0.2 + 0.2)
     two = np.array([[0.2, 0.2], [0.0, 0.5]])                          # independent obstacles
     assert chain_bound(two) == pytest.approx(1 - 0.8 * 0.5)
+
+
+def test_bivariate_normal_against_scipy():
+    from scipy.stats import multivariate_normal, norm
+
+    from fastron_ompl.probabilistic.distance_field import bvn_upper
+
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        h, k = rng.uniform(-4, 4, 2)
+        r = rng.choice([rng.uniform(-0.99, 0.99), 1 - 10 ** rng.uniform(-6, -1)])
+        ref = multivariate_normal([0, 0], [[1, r], [r, 1]]).cdf([-h, -k])      # P(X > h, Y > k)
+        assert bvn_upper(h, k, r) == pytest.approx(ref, abs=1e-6)
+    assert bvn_upper(0.3, 0.5, 1.0) == pytest.approx(norm.sf(0.5))        # nested: the smaller event
+
+
+def test_state_probability_is_a_union_over_the_balls(planar):
+    """Eq. (ii): per state the chain over the balls, an upper bound on the Monte-Carlo rate of any
+    ball colliding (its one-sided 99.9 % lower limit stays below), never below the largest ball."""
+    scene, robot, field, ins, pm = planar
+    rng = np.random.default_rng(7)
+    Q = robot.sample_uniform(3000, rng)
+    p = pm.collision_probability(Q)
+    largest = pm._run(Q, None, np.inf, union=False)
+    assert np.all(p >= largest - 1e-12) and np.any(p > largest + 0.01)
+    near = np.flatnonzero((p > 0.02) & (p < 0.9))[:30]
+    assert len(near) >= 20
+    for j in near:
+        k, n = path_monte_carlo(field, ins, Q[j:j + 1], None, 800, rng)
+        assert p[j] >= confidence_limits(k, n, 0.999)[0], (p[j], largest[j], k, n)
+    e = pm.exceeds(Q, 0.1)                                  # the validity decision: as the full answer, but
+    assert not np.any(e & (p <= 0.1)) and np.mean(e == (p > 0.1)) >= 0.99   # a pass-2 bound may admit more
 
 
 def test_bounds_are_above_the_path_monte_carlo(planar):
@@ -125,7 +163,7 @@ def test_the_risk_allocation_tightens_and_never_returns_a_path_above_the_budget(
 def _solve_with_weight(robot, pm, scene, planner, weight, seed=0, time_limit=1.0):
     seed_ompl(seed)
     ss, _, _ = make_setup(robot, pm, scene.start, scene.goal, p_max=0.4, planner=planner, risk_weight=weight)
-    _, exact, _, _ = solve_setup(ss, time_limit, simplify=False)
+    _, exact, _, _ = solve_setup(ss, time_limit, simplify=False, cpu_time=True)   # a busy machine: CPU time
     obj = ss.getProblemDefinition().getOptimizationObjective()
     assert isinstance(obj, RiskAwareObjective)
     path = ss.getSolutionPath()

@@ -22,9 +22,24 @@ world z axis in the obstacle frame), so
     P(ball collides) = Phi((r + m - d_k(x)) / s)                                        (i)
 
 exact for a planar face and a translating obstacle, the expected-kernel result of section 4.1 for a
-step kernel. Per obstacle the balls' events are strongly correlated (one pose moves them all), so
-the obstacle's probability is the largest ball's (ii); obstacles are tracked independently (one UKF
-each), so ``P(q collides) = 1 - prod_k (1 - P_k(q))`` (iii). Over a prediction horizon each
+step kernel, and an upper bound for any convex obstacle under translation (a convex SDF lies above
+its tangent plane, so the linearised event contains the true one); the yaw term is linearised.
+
+Per obstacle one pose error ``w = (dp, dpsi)`` moves every ball: ball ``b`` collides when
+``h_b . w >= d_b - r`` with ``h_b = (g_b, g_b . (a x x_b))`` -- half-spaces of one Gaussian, so two
+balls' events are a bivariate normal with correlation ``rho = h_a^T Cov h_b / (s_a s_b)``. The
+obstacle's probability is bounded by a chain over its balls (Hunter's bound on a tree: every ball
+after the first counts only what its parent's event leaves out)::
+
+    P_k(q) = P(U_b A_b) <= P(A_1) + sum_{b > 1} P(A_b \\ A_parent(b)),
+    P(A_b \\ A_c) = Phi(z_b) - Phi_2(z_b, z_c; rho_bc)                                  (ii)
+
+with ``parent(b)`` the earlier ball (of the two: the previous one, the likeliest so far) with the
+larger joint probability. Balls on one face give ``rho ~ 1`` and add nothing beyond the largest; balls
+on different faces (an arm reaching round an edge) add what the largest misses. (Until 2026-12-17
+the largest ball alone stood for the union: below the Monte Carlo on states touching two faces,
+up to 0.65 against 0.86; measured in BENCHMARKS.md, "Path-level risk".) Obstacles are tracked
+independently (one UKF each), so ``P(q collides) = 1 - prod_k (1 - P_k(q))`` (iii). Over a prediction horizon each
 ``(obstacle, time)`` is an *instance* with its own mean and covariance; ``collision_probability``
 takes the maximum over the horizon (the conservative space-time rule), ``probability_at`` the
 instance whose time window holds the query time.
@@ -43,9 +58,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import ndtri
 
+from fastron_ompl.errors import InputError
 from fastron_ompl.geometry import kinematics
 from fastron_ompl.geometry.collision import half_extents
-from fastron_ompl.errors import InputError
 
 try:
     import numba as _nb
@@ -157,6 +172,85 @@ def union_table(obstacles, poses, lo, hi, reach: float, h: float) -> DistanceTab
     return DistanceTable(vals, g_lo, n, float(h), centre, 0.5 * (n - 1) * h, float(reach))
 
 
+# ---------------------------------------------------------------------------- bivariate normal
+
+# Gauss-Legendre points and weights (half of each symmetric rule) for n = 6, 12, 20
+_GL_W = np.array([[0.1713244923791705, 0.3607615730481384, 0.4679139345726904, 0, 0, 0, 0, 0, 0, 0],
+                  [.04717533638651177, 0.1069393259953183, 0.1600783285433464, 0.2031674267230659,
+                   0.2334925365383547, 0.2491470458134029, 0, 0, 0, 0],
+                  [.01761400713915212, .04060142980038694, .06267204833410906, .08327674157670475,
+                   0.1019301198172404, 0.1181945319615184, 0.1316886384491766, 0.1420961093183821,
+                   0.1491729864726037, 0.1527533871307259]])
+_GL_X = np.array([[0.9324695142031522, 0.6612093864662647, 0.2386191860831970, 0, 0, 0, 0, 0, 0, 0],
+                  [0.9815606342467191, 0.9041172563704750, 0.7699026741943050, 0.5873179542866171,
+                   0.3678314989981802, 0.1252334085114692, 0, 0, 0, 0],
+                  [0.9931285991850949, 0.9639719272779138, 0.9122344282513259, 0.8391169718222188,
+                   0.7463319064601508, 0.6360536807265150, 0.5108670019508271, 0.3737060887154196,
+                   0.2277858511416451, 0.07652652113349733]])
+
+def _phid(x):
+    return 0.5 * math.erfc(-x * 0.7071067811865476)
+
+
+def bvn_upper(dh, dk, r):
+    """``P(X > dh, Y > dk)`` for standard normal ``X, Y`` with correlation ``r``: A. Genz's ``bvnu``
+    (Drezner-Wesolowsky with Gauss-Legendre quadrature, absolute error ~1e-15)."""
+    if abs(r) < 0.3:
+        ng, lg = 0, 3
+    elif abs(r) < 0.75:
+        ng, lg = 1, 6
+    else:
+        ng, lg = 2, 10
+    h, k = dh, dk
+    hk = h * k
+    bvn = 0.0
+    if abs(r) < 0.925:
+        hs = (h * h + k * k) / 2
+        asr = math.asin(r)
+        for i in range(lg):
+            sn = math.sin(asr * (1 - _GL_X[ng, i]) / 2)
+            bvn += _GL_W[ng, i] * math.exp((sn * hk - hs) / (1 - sn * sn))
+            sn = math.sin(asr * (1 + _GL_X[ng, i]) / 2)
+            bvn += _GL_W[ng, i] * math.exp((sn * hk - hs) / (1 - sn * sn))
+        bvn = bvn * asr / (4 * math.pi) + _phid(-h) * _phid(-k)
+    else:
+        if r < 0:
+            k = -k
+            hk = -hk
+        if abs(r) < 1:
+            as_ = (1 - r) * (1 + r)
+            a = math.sqrt(as_)
+            bs = (h - k) ** 2
+            c = (4 - hk) / 8
+            d = (12 - hk) / 16
+            asr = -(bs / as_ + hk) / 2
+            if asr > -100:
+                bvn = a * math.exp(asr) * (1 - c * (bs - as_) * (1 - d * bs / 5) / 3 + c * d * as_ * as_ / 5)
+            if hk > -100:
+                b = math.sqrt(bs)
+                sp = math.sqrt(2 * math.pi) * _phid(-b / a)
+                bvn -= math.exp(-hk / 2) * sp * b * (1 - c * bs * (1 - d * bs / 5) / 3)
+            a = a / 2
+            for i in range(lg):
+                for is_ in (-1.0, 1.0):
+                    xs = (a + a * is_ * _GL_X[ng, i]) ** 2
+                    rs = math.sqrt(1 - xs)
+                    asr = -(bs / xs + hk) / 2
+                    if asr > -100:
+                        sp = 1 + c * xs * (1 + d * xs)
+                        ep = math.exp(-hk * xs / (2 * (1 + rs) ** 2)) / rs
+                        bvn += a * _GL_W[ng, i] * math.exp(asr) * (ep - sp)
+            bvn = -bvn / (2 * math.pi)
+        if r > 0:
+            bvn += _phid(-max(h, k))
+        elif h >= k:
+            bvn = -bvn
+        else:
+            L = _phid(k) - _phid(h) if h < 0 else _phid(-h) - _phid(-k)
+            bvn = L - bvn
+    return max(0.0, min(1.0, bvn))
+
+
 # ---------------------------------------------------------------------------- compiled query
 
 def _sdf_at(vals, ptr, lo, shape, h, c, half, off, T, x, y, z, grad, want_grad):
@@ -246,9 +340,11 @@ def _to_table(inst_int, inst_f, c, half, off, rej_R, rej_f, i, px, py, pz, reach
 def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offsets, radii,
                       link_ptr, link_c, link_r, inst_int, inst_f, vals, ptr, lo, shape, h, c, half, off, ttol, margin,
                       n_groups,
-                      timed, times, stop_above, z_skip, out):
+                      timed, times, stop_above, z_skip, union, path, acc_out, out):
     """``out[s]`` = P(configuration ``Q[s]`` collides), eqs. (i)-(iii) of the module notes, with FK
-    fused in. Balls are grouped by link (``link_ptr``; they share ``joints``), each group inside the
+    fused in; ``union``: eq. (ii) as the chain bound over the balls (else the largest ball alone: a
+    lower bound of it, :meth:`PosedDistanceModel.exceeds`'s first pass). Balls are grouped by link (``link_ptr``; they
+    share ``joints``), each group inside the
     sphere ``link_c`` (link frame), ``link_r``: an instance far from a link's sphere skips its balls.
     ``timed``: judge row ``s`` at ``times[s]`` (else every instance: the maximum over the
     horizon); a row stops once its probability exceeds ``stop_above``.
@@ -265,6 +361,12 @@ def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offse
     m = np.empty(n_groups)
     n_inst = inst_int.shape[0]
     active = np.empty(n_inst, np.int64)
+    # eq. (ii) per instance: the chain's sum, and its last ball's z, unit gradient + yaw lever, sigma
+    c_acc, c_z, c_s = np.zeros(n_inst), np.zeros((n_inst, 2)), np.zeros((n_inst, 2))   # c_s 0: none yet
+    c_h = np.zeros((n_inst, 2, 4))
+    # path mode: one chain per instance over every (state, ball) it judges; a ball's own last state a parent
+    nb = radii.shape[0] if path else 1
+    b_z, b_s, b_h = np.zeros((n_inst, nb)), np.zeros((n_inst, nb)), np.zeros((n_inst, nb, 4))
     # rejection radii for this call: a ball-instance pair skipped by any test below has z < -z_skip
     rej_a, rej_k = np.zeros(n_inst), np.zeros(n_inst)
     rej_R, rej_f = np.empty(n_inst), np.ones(n_inst)
@@ -283,6 +385,11 @@ def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offse
         joint_transforms(Q[s:s + 1], parents, revolute, axes, M_R, M_t, idx_q, R, t)
         for g in range(n_groups):
             m[g] = 0.0
+        if not path or s == 0:
+            for i in range(n_inst):
+                c_acc[i] = 0.0
+                c_s[i, 0] = 0.0
+                c_s[i, 1] = 0.0
         tau = times[s] if timed else 0.0
         prob = 0.0
         done = False
@@ -331,6 +438,7 @@ def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offse
                             continue
                         if _sdf_at(vals, ptr, lo, shape, h, c, half, off, T, x, y, z, grad, False) <= rr:
                             m[g] = 1.0
+                            c_acc[i] = 1.0
                             hit = True
                         continue
                     # rejection against the largest spread the instance can give: sigma <= sp + sy |x|
@@ -343,6 +451,7 @@ def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offse
                         continue                     # beyond z_skip sigma of the largest spread
                     gn = math.sqrt(grad[0] * grad[0] + grad[1] * grad[1] + grad[2] * grad[2])
                     var = SIGMA_FLOOR * SIGMA_FLOOR
+                    gx, gy, gz, rot = 0.0, 0.0, 0.0, 0.0
                     if gn > 1e-9:
                         gx, gy, gz = grad[0] / gn, grad[1] / gn, grad[2] / gn
                         var += (gx * (inst_f[i, 12] * gx + inst_f[i, 13] * gy + inst_f[i, 14] * gz)
@@ -351,10 +460,31 @@ def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offse
                         ax, ay, az = inst_f[i, 21], inst_f[i, 22], inst_f[i, 23]
                         rot = gx * (ay * z - az * y) + gy * (az * x - ax * z) + gz * (ax * y - ay * x)
                         var += inst_f[i, 24] * rot * rot
-                    zz = (rr - d) / math.sqrt(var)
+                    sd = math.sqrt(var)
+                    zz = (rr - d) / sd
                     if zz < -z_skip:
                         continue
                     p = 0.5 * math.erfc(-zz * 0.7071067811865476)                       # (i)
+                    if union:                                                         # (ii)
+                        joint = 0.0               # the largest P(A_b and A_parent) over the parents
+                        if c_s[i, 0] > 0.0:       # the previous ball and the likeliest so far
+                            for e in range(2):
+                                if e == 1 and c_z[i, 1] == c_z[i, 0] and c_s[i, 1] == c_s[i, 0]:
+                                    break                  # the previous ball is the likeliest
+                                joint = max(joint, _pair_joint(inst_f, i, zz, sd, gx, gy, gz, rot,
+                                                               c_z[i, e], c_s[i, e], c_h[i, e]))
+                        if path and b_s[i, k] > 0.0:                                    # this ball, last time
+                            joint = max(joint, _pair_joint(inst_f, i, zz, sd, gx, gy, gz, rot,
+                                                           b_z[i, k], b_s[i, k], b_h[i, k]))
+                        c_acc[i] += max(0.0, p - joint)                   # P(A_b \ A_parent)
+                        for e in range(2):
+                            if e == 0 or c_s[i, 1] == 0.0 or zz > c_z[i, 1]:
+                                c_z[i, e], c_s[i, e] = zz, sd
+                                c_h[i, e, 0], c_h[i, e, 1], c_h[i, e, 2], c_h[i, e, 3] = gx, gy, gz, rot
+                        if path:
+                            b_z[i, k], b_s[i, k] = zz, sd
+                            b_h[i, k, 0], b_h[i, k, 1], b_h[i, k, 2], b_h[i, k, 3] = gx, gy, gz, rot
+                        p = min(1.0, c_acc[i])
                     if p > m[g]:
                         m[g] = p                                                      # (ii)
                         hit = True
@@ -369,7 +499,23 @@ def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offse
             if done:
                 break
         out[s] = prob
+    for i in range(n_inst):
+        acc_out[i] = c_acc[i]
     return out
+
+
+def _pair_joint(inst_f, i, z1, s1, gx, gy, gz, rot, z2, s2, h2):
+    """P(A_1 and A_2) of two linearised ball events of instance ``i`` (eq. i: ``z``, sigma, unit
+    gradient and yaw lever of each): the bivariate normal of their distances, correlation
+    ``h_1^T Sigma h_2 / (s_1 s_2)`` (the sigma floor left out of the numerator: a smaller correlation,
+    a smaller joint, a larger rise -- the safe side)."""
+    qx, qy, qz = h2[0], h2[1], h2[2]
+    cv = (gx * (inst_f[i, 12] * qx + inst_f[i, 13] * qy + inst_f[i, 14] * qz)
+          + gy * (inst_f[i, 15] * qx + inst_f[i, 16] * qy + inst_f[i, 17] * qz)
+          + gz * (inst_f[i, 18] * qx + inst_f[i, 19] * qy + inst_f[i, 20] * qz)
+          + inst_f[i, 24] * rot * h2[3])
+    rho = min(1.0, max(-1.0, cv / (s1 * s2)))
+    return bvn_upper(-z1, -z2, rho)
 
 
 joint_transforms = kinematics.joint_transforms
@@ -378,6 +524,9 @@ if _nb is not None:
     _box_sdf = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_box_sdf)
     _box_lower_bound = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_box_lower_bound)
     _to_table = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_to_table)
+    _phid = _nb.njit(fastmath=True, cache=True, nogil=True)(_phid)
+    bvn_upper = _nb.njit(fastmath=True, cache=True, nogil=True)(bvn_upper)
+    _pair_joint = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_pair_joint)
     field_probability = _nb.njit(fastmath=True, cache=True, nogil=True)(field_probability)
 
 
@@ -478,7 +627,7 @@ class TrackedDistanceModel:
         """Indices of the moving obstacles (the ones :meth:`at` needs instances for)."""
         return sorted(self.table_of)
 
-    def at(self, instances, t: float = 0.0) -> "PosedDistanceModel":
+    def at(self, instances, t: float = 0.0) -> PosedDistanceModel:
         """The model with the moving obstacles at ``instances`` (any number per obstacle; an
         obstacle without one is left out: the caller decides what an unseen obstacle means)."""
         rows: list[tuple[int, int, np.ndarray, np.ndarray | None, float, float]] = []
@@ -520,7 +669,7 @@ class TrackedDistanceModel:
             F[i, 35] = float(np.linalg.norm(T[:3, :3] @ tab.centre))
         return PosedDistanceModel(self, I, F, 1 + len(self.moving), float(t))
 
-    def exact_at(self, poses, t: float = 0.0) -> "PosedDistanceModel":
+    def exact_at(self, poses, t: float = 0.0) -> PosedDistanceModel:
         """Every moving obstacle at the given pose (list over all obstacles), known exactly."""
         return self.at([Instance(k, poses[k], None) for k in self.moving], t)
 
@@ -543,7 +692,7 @@ class PosedDistanceModel:
     def n_instances(self) -> int:
         return len(self._int)
 
-    def current(self) -> "PosedDistanceModel | None":
+    def current(self) -> PosedDistanceModel | None:
         """The instances of the earliest time window alone (None if there is no later one)."""
         first = self._f[:, 25] == -np.inf
         if first.all():
@@ -561,13 +710,13 @@ class PosedDistanceModel:
                         self._f[rows][:, 25:27].copy()))
         return out
 
-    def _run(self, Q, times, stop_above, z_skip=SKIP_SIGMAS, checked=False) -> np.ndarray:
+    def _run(self, Q, times, stop_above, z_skip=SKIP_SIGMAS, checked=False, union=True) -> np.ndarray:
         if not checked:
             Q = np.ascontiguousarray(self.robot.check_q(Q, "Q", check_limits=False), dtype=np.float64)
         out = np.empty(len(Q))
         # (ignore: mypy lets an unpacked tuple of unknown length fill every parameter)
         field_probability(Q, *self._args, times is not None, _NO_TIMES if times is None else times,  # type: ignore[call-arg]
-                          float(stop_above), float(z_skip), out)
+                          float(stop_above), float(z_skip), union, False, np.empty(len(self._int)), out)
         return out
 
     def collision_probability(self, Q) -> np.ndarray:
@@ -582,15 +731,48 @@ class PosedDistanceModel:
             raise InputError("times: expected finite query times")
         return self._run(Q, times, np.inf)
 
+    def path_chain(self, Q, times=None) -> tuple[np.ndarray, np.ndarray]:
+        """``(group, bound)`` per instance: an upper bound on P(some state of the path ``Q`` (N, nq)
+        collides with the instance's obstacle while the instance judges it) -- eq. (ii)'s chain run
+        over every (state, ball) pair of the instance in path order (``times`` (N,): each state
+        judged by the instances whose window holds its time; None: by every instance), each
+        ball's parents the previous pair, the likeliest so far and the same ball at its last state.
+        One pose error per instance moves all of them, so no assumption about how the states' events
+        nest is needed (:mod:`fastron_ompl.path_risk`)."""
+        Q = np.ascontiguousarray(self.robot.check_q(Q, "Q", check_limits=False), dtype=np.float64)
+        timed = times is not None
+        if timed:
+            times = np.ascontiguousarray(np.broadcast_to(np.asarray(times, dtype=float), (len(Q),)))
+            if not np.all(np.isfinite(times)):
+                raise InputError("times: expected finite query times")
+        acc = np.zeros(len(self._int))
+        # (ignore: mypy lets an unpacked tuple of unknown length fill every parameter)
+        field_probability(Q, *self._args, timed, times if timed else _NO_TIMES,  # type: ignore[call-arg]
+                          np.inf, SKIP_SIGMAS, True, True, acc, np.empty(len(Q)))
+        return self._int[:, 0].copy(), np.minimum(acc, 1.0)
+
     def exceeds(self, Q, p_max: float) -> np.ndarray:
         """Boolean (N,): P(collision) above ``p_max``: the OMPL adapters' validity decision.
 
-        Decided in two passes. The first skips every ball-instance pair whose probability is below
-        ``p_drop = p_max / (2 K)`` (``K`` moving obstacles; ``z`` below ``Phi^-1(p_drop)``, a much
-        smaller shell of balls than the full answer's 4.5 sigma) and stops a row once it is above
-        ``p_max``. Its answer ``P'`` is a lower bound, and ``1 - (1 - P') (1 - p_drop)^K`` an upper
-        one (each obstacle's skipped balls are below ``p_drop``); rows between the two around
-        ``p_max`` get the full answer."""
+        Decided in up to three passes, each on the rows the one before left open:
+
+        1. the largest ball alone (a lower bound of eq. (ii)'s chain), skipping every ball-instance
+           pair below ``p_drop = p_max / (2 K)`` (``K`` moving obstacles; ``z < Phi^-1(p_drop)``, a
+           much smaller shell than the full answer's 4.5 sigma), a row stopped once above ``p_max``:
+           above there, above in the full answer -- **exceeds**;
+        2. the chain over the pairs with ``z >= -z_t``, ``z_t^2`` the chi-square (4 dof) quantile
+           of ``tau = p_max / (2 K)``: every skipped ball's event lies in ``|w| > z_t`` of its
+           instance's whitened pose error ``w``, so per obstacle their union is below ``tau`` and
+           ``P <= P_chain + K tau`` (``prod (a_k - tau) >= prod a_k - K tau``); at most ``p_max``
+           there -- **within**;
+        3. the full answer, ``collision_probability(Q) > p_max``.
+
+        So a row decided "within" in pass 2 has an upper bound at most ``p_max`` -- the true
+        probability under the model is -- while its full chain (another upper bound, over more
+        balls) can in rare cases exceed ``p_max`` (measured: none in 20 000 configurations of
+        ``panda_moving``; a test holds it to 1 %)."""
+        from scipy.special import chdtri
+
         Q = np.ascontiguousarray(self.robot.check_q(Q, "Q", check_limits=False), dtype=np.float64)
         p_max = float(p_max)
         K = max(1, self._n_groups - 1)
@@ -598,11 +780,14 @@ class PosedDistanceModel:
         if p_drop <= 0:
             return self._run(Q, None, p_max, checked=True) > p_max
         z = min(SKIP_SIGMAS, -float(ndtri(p_drop)))
-        lower = self._run(Q, None, p_max, z, checked=True)
-        out = lower > p_max
-        unsure = ~out & (1.0 - (1.0 - lower) * (1.0 - p_drop) ** K > p_max)
-        if unsure.any():
-            out[unsure] = self._run(Q[unsure], None, p_max, checked=True) > p_max
+        out = self._run(Q, None, p_max, z, checked=True, union=False) > p_max
+        rest = np.flatnonzero(~out)
+        z_t = math.sqrt(float(chdtri(4, p_drop)))
+        if rest.size and z_t < SKIP_SIGMAS:
+            within = self._run(Q[rest], None, p_max - K * p_drop, z_t, checked=True) + K * p_drop <= p_max
+            rest = rest[~within]
+        if rest.size:
+            out[rest] = self._run(Q[rest], None, p_max, checked=True) > p_max
         return out
 
     def collides(self, Q) -> np.ndarray:
