@@ -1,5 +1,6 @@
-"""Static checks run in the suite (issue 21): mypy on the package, with the configuration in
-pyproject.toml ([tool.mypy]: fastron_ompl, planners, viz), reports no error."""
+"""Static checks run in the suite (issue 21), with the configuration in pyproject.toml: mypy on the
+package ([tool.mypy]: fastron_ompl, planners, viz) and ruff on the whole checkout ([tool.ruff])
+report no error."""
 from __future__ import annotations
 
 import subprocess
@@ -12,3 +13,9 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_mypy_reports_no_error():
     r = subprocess.run([sys.executable, "-m", "mypy"], cwd=ROOT, capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, f"mypy exited {r.returncode}:\n{r.stdout}\n{r.stderr}"
+
+
+def test_ruff_reports_no_error():
+    r = subprocess.run([sys.executable, "-m", "ruff", "check", "."], cwd=ROOT, capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, f"ruff exited {r.returncode}:\n{r.stdout}\n{r.stderr}"

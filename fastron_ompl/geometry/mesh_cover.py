@@ -330,7 +330,7 @@ def _build(V, T, tol, max_balls, slab, radius_step) -> MeshCover:
         if bounds[k] <= tol:
             break
         ids_k = clusters[k]
-        parts = _split(cent[ids_k], lambda p: bound(*_enclosing_ball(pieces[ids_k[p]].reshape(-1, 3))))
+        parts = _split(cent[ids_k], lambda p, ids=ids_k: bound(*_enclosing_ball(pieces[ids[p]].reshape(-1, 3))))
         if parts is None:
             frozen[k] = True
             continue

@@ -12,7 +12,8 @@ from __future__ import annotations
 import numpy as np
 
 from fastron_ompl.errors import InputError
-from fastron_ompl.geometry.kinematics import COMPILED, _nb, _row_finite, joint_transforms
+from fastron_ompl.geometry.kinematics import COMPILED as COMPILED  # re-exported: the models ask kernels.COMPILED
+from fastron_ompl.geometry.kinematics import _nb, _row_finite, joint_transforms
 
 
 def _sqdist_row(X, i, ST, r2):
@@ -138,7 +139,7 @@ def splat_rbf(S, a, gamma, lo, h, shape, F, M):
     regular 3-D grid (flat, C order, spacing ``h`` from ``lo``), adding into ``F`` and ``M``. A term
     only touches the box of cells where ``|a_j| exp(-gamma r^2)`` can exceed 1e-6 (the dense query's
     cutoff rule, per term); the exponential is separable over the three axes."""
-    nx, ny, nz = shape[0], shape[1], shape[2]
+    ny, nz = shape[1], shape[2]
     for j in range(S.shape[0]):
         aj = a[j]
         w = abs(aj)

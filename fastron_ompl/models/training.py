@@ -6,18 +6,17 @@ then a warm-start :meth:`Fastron.update`. Support points are re-labelled when th
 """
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
 import numpy as np
 
 from fastron_ompl.errors import InputError
-from fastron_ompl.validation import LABEL_SOURCES
 from fastron_ompl.models.fastron import Fastron
 from fastron_ompl.models.features import FKFeatures, JointFeatures
 from fastron_ompl.models.per_link import PerLinkFastron
 from fastron_ompl.models.workspace import WorkspaceFastron
+from fastron_ompl.validation import LABEL_SOURCES
 
 
 def reflect_into_limits(Q, lower, upper) -> np.ndarray:

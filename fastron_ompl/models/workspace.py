@@ -167,7 +167,7 @@ class WorkspaceFastron(LearnedModel):
         return Q, Y
 
     # ------------------------------------------------------------------ training
-    def fit(self, Q, Y) -> "WorkspaceFastron":
+    def fit(self, Q, Y) -> WorkspaceFastron:
         Q, Y = self._check_Y(Q, Y)
         self.set_ball_order(collision_first_order(Y > 0))
         for g, m in self.models_.items():
@@ -176,7 +176,7 @@ class WorkspaceFastron(LearnedModel):
         self._tabulate()
         return self
 
-    def update(self, Q, Y, support_labels=None) -> "WorkspaceFastron":
+    def update(self, Q, Y, support_labels=None) -> WorkspaceFastron:
         """Warm-start update; ``support_labels``: dict radius index -> labels of its support points."""
         if not hasattr(self, "grids_"):
             return self.fit(Q, Y)
@@ -261,7 +261,7 @@ class WorkspaceFastron(LearnedModel):
         return meta, arrays
 
     @classmethod
-    def from_arrays(cls, robot, meta: dict, data: dict, where: str) -> "WorkspaceFastron":
+    def from_arrays(cls, robot, meta: dict, data: dict, where: str) -> WorkspaceFastron:
         model = cls(robot, **check_params(meta.get("workspace"), f"{where}: workspace"))
         balls, mine = meta.get("balls"), model.ball_fingerprint()
         if balls is not None and balls != mine:       # format-1 files carry no cover fingerprint

@@ -43,9 +43,9 @@ import yaml
 
 from fastron_ompl.errors import SceneError
 from fastron_ompl.geometry.robot import ROBOTS, example_robot_data_dir
+from fastron_ompl.geometry.transforms import make_pose
 from fastron_ompl.validation import LABEL_SOURCES, SETTING_BOUNDS, check_setting
 from fastron_ompl.world.motion import Motion, _all_numbers, _is_number, check_keys, get_number, get_vector, parse_motion
-from fastron_ompl.geometry.transforms import make_pose
 
 SHAPES = {
     "box": {"size"},
