@@ -400,27 +400,18 @@ def print_tables(res, path) -> None:
               f"(largest state alone: {b['median_max_state_over_mc']:.2f}) |")
         print(f"| 4x finer resolution, {b['fine_paths']} paths: median ratio fine / default | "
               f"{b['median_union_fine_over_union']:.2f} | {b['median_chain_fine_over_chain']:.2f} | |")
-    if "objective" in res:
-        print("\n" + _part_source(res, "objective", path) + "\n")
+    for part in ("objective", "shelf"):        # the same table for panda_moving and the tracked shelf
+        if part not in res:
+            continue
+        print("\n" + _part_source(res, part, path) + "\n")
         print("| planner | p_max | objective | solved | mean length | mean bound | mean MC risk |")
         print("|---|---|---|---|---|---|---|")
-        for o in res["objective"]:
+        for o in res[part]:
             for r in o["summary"]:
                 name = "OMPL path length" if r["weight"] is None else f"RiskAware, lambda {r['weight']:g}"
                 cells = [f"{r[k]:.3f}" if k == "mean_length" else f"{r[k]:.2g}" if r[k] is not None else "-"
                          for k in ("mean_length", "mean_bound", "mean_mc")]
                 print(f"| {o.get('planner', 'BITstar')} | {o['p_max']:g} | {name} | {r['solved']} / {r['of']} | "
-                      + " | ".join(cells) + " |")
-    if "shelf" in res:
-        print("\n" + _part_source(res, "shelf", path) + "\n")
-        print("| planner | p_max | objective | solved | mean length | mean bound | mean MC risk |")
-        print("|---|---|---|---|---|---|---|")
-        for o in res["shelf"]:
-            for r in o["summary"]:
-                name = "OMPL path length" if r["weight"] is None else f"RiskAware, lambda {r['weight']:g}"
-                cells = [f"{r[k]:.3f}" if k == "mean_length" else f"{r[k]:.2g}" if r[k] is not None else "-"
-                         for k in ("mean_length", "mean_bound", "mean_mc")]
-                print(f"| {o['planner']} | {o['p_max']:g} | {name} | {r['solved']} / {r['of']} | "
                       + " | ".join(cells) + " |")
     if "chance" in res:
         print("\n" + _part_source(res, "chance", path) + "\n")

@@ -75,32 +75,53 @@ def mesh_cover(vertices, triangles, tolerance: float, slab: float, max_balls: in
     it, called only when the cover is not cached): slabs of thickness ``slab`` along the principal
     axis, split while a ball's bound exceeds ``tolerance`` and the mesh has fewer than ``max_balls``;
     radii rounded up to ``radius_step``. ``path``: the mesh file, part of the cache key."""
-    V = np.ascontiguousarray(vertices, dtype=float)
-    if V.ndim != 2 or V.shape[1] != 3 or len(V) == 0 or not np.all(np.isfinite(V)):
-        raise InputError(f"vertices: expected finite points (V, 3), got shape {V.shape}")
-    if not (np.isfinite(tolerance) and tolerance > 0):
-        raise InputError(f"tolerance: expected a distance > 0 in metres, got {tolerance}")
-    h = hashlib.sha256()
-    h.update(f"v{VERSION} tol={tolerance:.9g} slab={slab:.9g} max={int(max_balls)} step={radius_step:.9g}".encode())
-    h.update(V.tobytes())
-    if path is not None and Path(path).is_file():
-        h.update(Path(path).read_bytes())
-    f = cache_dir() / f"{h.hexdigest()[:32]}.npz"
+    V = _check_vertices(vertices, tolerance)
+    f = _cache_file(f"v{VERSION} tol={tolerance:.9g} slab={slab:.9g} max={int(max_balls)} step={radius_step:.9g}",
+                    V, path)
     if use_cache and f.is_file():
-        z = np.load(f)
-        return MeshCover(z["centres"], z["radii"], float(z["tolerance"]), float(z["bound"]), float(z["overapprox"]),
-                         int(z["n_triangles"]))
+        return _load(f)
     T = np.asarray(triangles() if callable(triangles) else triangles, dtype=np.int64)
     if T.ndim != 2 or T.shape[1] != 3 or T.min(initial=0) < 0 or T.max(initial=0) >= len(V):
         raise InputError(f"triangles: expected vertex indices (T, 3) below {len(V)}")
     cover = _build(V, T, float(tolerance), int(max_balls), float(slab), float(radius_step))
     if use_cache:
-        f.parent.mkdir(parents=True, exist_ok=True)
-        tmp = f.with_suffix(f".{os.getpid()}.tmp.npz")
-        np.savez(tmp, centres=cover.centres, radii=cover.radii, tolerance=cover.tolerance, bound=cover.bound,
-                 overapprox=cover.overapprox, n_triangles=cover.n_triangles)
-        os.replace(tmp, f)
+        _save(cover, f)
     return cover
+
+
+def _check_vertices(vertices, tolerance) -> np.ndarray:
+    V = np.ascontiguousarray(vertices, dtype=float)
+    if V.ndim != 2 or V.shape[1] != 3 or len(V) == 0 or not np.all(np.isfinite(V)):
+        raise InputError(f"vertices: expected finite points (V, 3), got shape {V.shape}")
+    if not (np.isfinite(tolerance) and tolerance > 0):
+        raise InputError(f"tolerance: expected a distance > 0 in metres, got {tolerance}")
+    return V
+
+
+def _cache_file(settings: str, V: np.ndarray, path) -> Path:
+    """The cache entry of a cover: a hash of its construction settings, the loaded vertices and the
+    mesh file's bytes."""
+    key = hashlib.sha256()
+    key.update(settings.encode())
+    key.update(V.tobytes())
+    if path is not None and Path(path).is_file():
+        key.update(Path(path).read_bytes())
+    return cache_dir() / f"{key.hexdigest()[:32]}.npz"
+
+
+def _load(f: Path) -> MeshCover:
+    z = np.load(f)
+    return MeshCover(z["centres"], z["radii"], float(z["tolerance"]), float(z["bound"]), float(z["overapprox"]),
+                     int(z["n_triangles"]))
+
+
+def _save(cover: MeshCover, f: Path) -> None:
+    """Written to a temporary file and renamed: a concurrent reader sees a whole entry or none."""
+    f.parent.mkdir(parents=True, exist_ok=True)
+    tmp = f.with_suffix(f".{os.getpid()}.tmp.npz")
+    np.savez(tmp, centres=cover.centres, radii=cover.radii, tolerance=cover.tolerance, bound=cover.bound,
+             overapprox=cover.overapprox, n_triangles=cover.n_triangles)
+    os.replace(tmp, f)
 
 
 def tight_cover(vertices, triangles, tolerance: float, radii, max_edge: float = 0.002, path: str | None = None,
@@ -117,35 +138,20 @@ def tight_cover(vertices, triangles, tolerance: float, radii, max_edge: float = 
     ``radii[0]`` (``<= tolerance``), one per cell small enough that every sample is covered by its
     cell's, so a cover always exists. Greedy set cover (lazy gains) picks the balls.
     ``bound`` = ``tolerance`` (each ball within it of the solid, by construction)."""
-    V = np.ascontiguousarray(vertices, dtype=float)
-    if V.ndim != 2 or V.shape[1] != 3 or len(V) == 0 or not np.all(np.isfinite(V)):
-        raise InputError(f"vertices: expected finite points (V, 3), got shape {V.shape}")
+    V = _check_vertices(vertices, tolerance)
     lad = np.sort(np.asarray(radii, dtype=float).reshape(-1))
     h = float(max_edge) / np.sqrt(3.0)
-    if not (np.isfinite(tolerance) and tolerance > 0):
-        raise InputError(f"tolerance: expected a distance > 0 in metres, got {tolerance}")
     if len(lad) == 0 or not np.all(np.isfinite(lad)) or not (h < lad[0] <= tolerance):
         raise InputError(f"radii: expected ascending radii, the smallest in ({h:.4g}, tolerance={tolerance:.4g}] m")
-    key = hashlib.sha256()
-    key.update(f"tight v{TIGHT_VERSION} tol={tolerance:.9g} edge={max_edge:.9g} radii={lad.tolist()}".encode())
-    key.update(V.tobytes())
-    if path is not None and Path(path).is_file():
-        key.update(Path(path).read_bytes())
-    f = cache_dir() / f"{key.hexdigest()[:32]}.npz"
+    f = _cache_file(f"tight v{TIGHT_VERSION} tol={tolerance:.9g} edge={max_edge:.9g} radii={lad.tolist()}", V, path)
     if use_cache and f.is_file():
-        z = np.load(f)
-        return MeshCover(z["centres"], z["radii"], float(z["tolerance"]), float(z["bound"]), float(z["overapprox"]),
-                         int(z["n_triangles"]))
+        return _load(f)
     T = np.asarray(triangles() if callable(triangles) else triangles, dtype=np.int64)
     if T.ndim != 2 or T.shape[1] != 3 or len(T) == 0 or T.min() < 0 or T.max() >= len(V):
         raise InputError(f"triangles: expected vertex indices (T, 3) below {len(V)}")
     cover = _build_tight(V, T, float(tolerance), lad, float(max_edge), h)
     if use_cache:
-        f.parent.mkdir(parents=True, exist_ok=True)
-        tmp = f.with_suffix(f".{os.getpid()}.tmp.npz")
-        np.savez(tmp, centres=cover.centres, radii=cover.radii, tolerance=cover.tolerance, bound=cover.bound,
-                 overapprox=cover.overapprox, n_triangles=cover.n_triangles)
-        os.replace(tmp, f)
+        _save(cover, f)
     return cover
 
 
