@@ -178,7 +178,7 @@ def bench_objective(scene, robot, field, weights, seeds, time_limit, n_samples, 
         rs = [r for r in out if r["weight"] == w and r["solved"]]
         summary.append({"weight": w, "solved": len(rs), "of": len(seeds),
                         **{f"mean_{k}": float(np.mean([r[k] for r in rs])) if rs else None
-                           for k in ("length", "bound", "max_state", "mc")}})
+                           for k in ("length", "bound", "max_state", "mc", "cpu")}})
     # the base: weight 0 (the same Python objective, length only: BIT* searches the same way; OMPL's
     # own path-length objective, weight None, also gives BIT* a cost-to-go heuristic)
     base = next((s for s in summary if s["weight"] == 0), summary[0])
@@ -213,11 +213,15 @@ def shelf_problem(t=2.0, lead=0.1):
     return scene, robot, field, ins, field.at(ins, t)
 
 
-def bench_shelf(weights, seeds, time_limit, planner, p_max, n_samples, rng):
+def bench_shelf(weights, seeds, time_limit, planner, p_max, n_samples, rng, optimise_time=0.0):
     """Plain length (OMPL's objective, and the Python objective at weight 0) against the risk-aware
-    objective on the tracked shelf: per seed and weight one plan (CPU-time limit, no
-    simplification), its length, bounds and a Monte-Carlo path risk (every state judged against
-    the one prediction, as the planner's model judges it)."""
+    objective on the tracked shelf: per seed and weight one plan (CPU-time limits), its length,
+    bounds and a Monte-Carlo path risk (every state judged against the one prediction, as the
+    planner's model judges it). With ``optimise_time`` > 0 a weighted plan gets ``time_limit`` to
+    solve and ``optimise_time`` for ``RiskAwareObjective.optimise`` (``plan``'s simplification with
+    a ``risk_weight``), and OMPL's length objective gets the same CPU budget: ``time_limit +
+    optimise_time`` to solve (an anytime planner shortens the path all that time), then OMPL's
+    simplification (at most ``optimise_time`` more; it stops when it finds nothing to shorten)."""
     scene, robot, field, ins, pm = shelf_problem()
     start, goal = np.asarray(scene.start, dtype=float), np.asarray(scene.goal, dtype=float)
     p_ends = pm.collision_probability(np.vstack([start, goal]))
@@ -225,9 +229,12 @@ def bench_shelf(weights, seeds, time_limit, planner, p_max, n_samples, rng):
     out = []
     for w in weights:
         for seed in seeds:
-            res = plan(robot, pm, start, goal, planner=planner, p_max=p_max, time_limit=time_limit, seed=seed,
-                       simplify=False, risk_weight=None if w is None else float(w), cpu_time=True)
-            row = {"weight": w, "seed": seed, "solved": res.solved}
+            opt = float(optimise_time)
+            c0 = time.thread_time()
+            res = plan(robot, pm, start, goal, planner=planner, p_max=p_max, seed=seed, cpu_time=True,
+                       time_limit=time_limit + (opt if w is None else 0.0), simplify=opt > 0, simplify_limit=opt or None,
+                       risk_weight=None if w is None else float(w))
+            row = {"weight": w, "seed": seed, "solved": res.solved, "cpu": time.thread_time() - c0}
             if res.solved:
                 r = path_risk_bound(pm, res.path, step=step)
                 k, n = path_monte_carlo(field, ins, dense_path(res.path, step), None, n_samples, rng)
@@ -241,7 +248,7 @@ def bench_shelf(weights, seeds, time_limit, planner, p_max, n_samples, rng):
         rs = [r for r in out if r["weight"] == w and r["solved"]]
         summary.append({"weight": w, "solved": len(rs), "of": len(seeds),
                         **{f"mean_{k}": float(np.mean([r[k] for r in rs])) if rs else None
-                           for k in ("length", "bound", "max_state", "mc")}})
+                           for k in ("length", "bound", "max_state", "mc", "cpu")}})
     for base_w, tag in ((None, "vs_length"), (0.0, "vs_weight0")):
         base = next((s for s in summary if s["weight"] == base_w), None)
         if base is None or not base["solved"]:
@@ -252,7 +259,8 @@ def bench_shelf(weights, seeds, time_limit, planner, p_max, n_samples, rng):
                 s[f"mc_ratio_{tag}"] = base["mean_mc"] / s["mean_mc"] if s["mean_mc"] > 0 else None
                 s[f"length_ratio_{tag}"] = s["mean_length"] / base["mean_length"]
     return {"scene": "panda_shelf (shelf and cabinet tracked)", "planner": planner, "p_max": p_max,
-            "time_limit_cpu": time_limit, "simplify": False, "mc_samples": n_samples,
+            "time_limit_cpu": time_limit, "optimise_time_cpu": optimise_time, "simplify": optimise_time > 0,
+            "mc_samples": n_samples,
             "start_goal_probability": p_ends.tolist(),
             "position_std_max": float(max(np.sqrt(np.diag(i.cov[:3, :3])).max() for i in ins)),
             "summary": summary, "rows": out}
@@ -318,6 +326,9 @@ def main(argv=None) -> int:
     ap.add_argument("--shelf-planners", default="BITstar")
     ap.add_argument("--shelf-p-max", default="0.3")
     ap.add_argument("--shelf-time", type=float, default=5.0, help="CPU s per shelf plan (default 5)")
+    ap.add_argument("--shelf-optimise", type=float, default=0.0, dest="shelf_optimise",
+                    help="CPU s of RiskAwareObjective.optimise after each weighted shelf plan (OMPL's length "
+                         "objective gets them to solve; default 0: no simplification)")
     ap.add_argument("--loop-seeds", type=int, default=3)
     ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "path_risk.json"))
     ap.add_argument("--table", metavar="JSON", default=None, help="print the tables of a results file (no run)")
@@ -343,7 +354,8 @@ def main(argv=None) -> int:
                             for pl in args.planners.split(",") for p in args.objective_p_max.split(",")]
     if "shelf" in parts:
         ws = [None if w.strip().lower() == "none" else float(w) for w in args.shelf_weights.split(",")]
-        res["shelf"] = [bench_shelf(ws, list(range(args.shelf_seeds)), args.shelf_time, pl, float(p), 4000, rng)
+        res["shelf"] = [bench_shelf(ws, list(range(args.shelf_seeds)), args.shelf_time, pl, float(p), 4000, rng,
+                                    args.shelf_optimise)
                         for pl in args.shelf_planners.split(",") for p in args.shelf_p_max.split(",")]
     if "chance" in parts:
         res["chance"] = bench_chance(scene, robot, field, [0.1, 0.05, 0.02], list(range(args.seeds)), 2.0)
@@ -409,7 +421,7 @@ def print_tables(res, path) -> None:
         for o in res[part]:
             for r in o["summary"]:
                 name = "OMPL path length" if r["weight"] is None else f"RiskAware, lambda {r['weight']:g}"
-                cells = [f"{r[k]:.3f}" if k == "mean_length" else f"{r[k]:.2g}" if r[k] is not None else "-"
+                cells = ["-" if r[k] is None else f"{r[k]:.3f}" if k == "mean_length" else f"{r[k]:.2g}"
                          for k in ("mean_length", "mean_bound", "mean_mc")]
                 print(f"| {o.get('planner', 'BITstar')} | {o['p_max']:g} | {name} | {r['solved']} / {r['of']} | "
                       + " | ".join(cells) + " |")

@@ -66,6 +66,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from ompl import base as ob
+from ompl import geometric as og
 
 from fastron_ompl.errors import InputError
 from fastron_ompl.ompl_adapters import _check_model, dense_path, segment_states
@@ -74,7 +75,6 @@ __all__ = ["PathRisk", "group_probabilities", "union_bound", "chain_bound", "mod
            "path_risk_bound",
            "path_monte_carlo", "confidence_limits", "RiskAwareObjective", "check_risk"]
 
-BOUNDS = ("chain", "union")
 MC_REACH_SIGMAS = 7.0   # a sampled pose further than this from its mean: P(chi2_4 > 49) < 1e-9
 
 
@@ -306,28 +306,37 @@ def path_monte_carlo(field, instances, Q, times=None, n_samples: int = 1000, rng
 
 # ---------------------------------------------------------------------------- OMPL objective
 
-class RiskAwareObjective(ob.OptimizationObjective):
+class RiskAwareObjective(ob.PathLengthOptimizationObjective):
     """Motion cost = length + ``weight`` * risk of the motion; state cost zero.
 
-    The motion's states are the validator's (``j / n``, ``j = 1..n``, ``n = ceil(length / step)``,
-    ``step = resolution`` times the space's maximum extent) and its risk is the chain bound (C) of
-    those states from one compiled call (:func:`model_chain_bound`: the ball-level chain of a
-    tracked distance field, else :func:`chain_bound` of ``collision_probability``; ``bound='union'``:
-    (U)), so the costs are positive (for distinct states) and add up along a path to an upper bound
-    on its risk (the motions' chains add: a union bound over motions). ``motionCostHeuristic`` is the length
-    (admissible: the risk term is >= 0).
+    The motion's risk is the integral of P(collision) along it, in units of the validator's step
+    (``step = resolution`` times the space's maximum extent), by the trapezoid rule over the
+    validator's states (``j / n``, ``j = 0..n``, ``n = ceil(length / step)``, the two ends
+    half-weighted), from one batched ``model.collision_probability``. It is >= 0, the same both
+    ways, and adds up when a motion is split -- OMPL's path simplifier and RRT*'s rewiring compare
+    sums of motion costs over different splits, and a per-motion bound (the chain of a motion's
+    states counts its first state in full) would make splitting alone look costly. Summed along a
+    path it is the union bound (U) over the path's states less half its two ends' probabilities: a
+    measure to optimise; the path's certified bound is :func:`path_risk_bound`.
+    ``motionCostHeuristic`` is the length (admissible: the risk term is >= 0).
 
-    No cost-to-go heuristic (measured, ompl 2.0.1): the bindings reach no Python ``costToGo``
-    override and do not convert a Python callable for ``setCostToGoHeuristic``, so BIT* runs
-    without one (its rejection sampler warns) and searches differently from how it does with OMPL's
-    own path-length objective; compare weights against ``weight=0`` (the same search, length only).
+    It subclasses OMPL's ``PathLengthOptimizationObjective`` (measured, ompl 2.0.1: C++ reaches the
+    Python ``motionCost`` override): the bindings reach no Python ``costToGo`` and convert no Python
+    callable for ``setCostToGoHeuristic``, so the base class supplies both heuristics the
+    informed planners need, and both stay admissible because the risk term is >= 0: the cost to go
+    is the joint distance to the goal region, and BIT*'s informed sampler keeps the states whose
+    start-to-goal distance through them is at most the current cost.
 
-    Subclasses ``ob.OptimizationObjective`` directly (ompl 2.0.1 ignores Python
-    ``StateCostIntegralObjective`` subclasses). Like the adapters it stores the state space, not
-    ``si``. Counters: ``n_calls`` (motionCost calls), ``n_states`` (states evaluated).
+    Not a ``StateCostIntegralObjective`` (ompl 2.0.1 ignores those Python subclasses). Like the
+    adapters it stores the state space, not ``si``. Counters: ``n_calls`` (motionCost calls), ``n_states`` (states evaluated).
+
+    :meth:`optimise` lowers a found path's cost with OMPL's cost-aware path steps; ``plan`` uses it
+    in place of OMPL's simplification when a ``risk_weight`` is given, so every planner (RRTConnect
+    and AORRTC too, which do not optimise this objective) returns a risk-aware path.
+    ``perturb_step``: the perturbation's step, a fraction of the space's maximum extent.
     """
 
-    def __init__(self, si, model, weight: float = 1.0, resolution: float = 0.01, bound: str = "chain"):
+    def __init__(self, si, model, weight: float = 1.0, resolution: float = 0.01, perturb_step: float = 0.05):
         super().__init__(si)
         self.model = _check_model(model)
         w = float(weight)
@@ -335,12 +344,13 @@ class RiskAwareObjective(ob.OptimizationObjective):
             raise InputError(f"risk_weight: expected a number >= 0, got {weight!r}")
         if not (0.0 < float(resolution) < 1.0):
             raise InputError(f"resolution: expected a fraction of the maximum extent in (0, 1), got {resolution!r}")
-        if bound not in BOUNDS:
-            raise InputError(f"bound: expected one of {BOUNDS}, got {bound!r}")
-        self.weight, self.bound = w, bound
+        if not (0.0 < float(perturb_step) < 1.0):
+            raise InputError(f"perturb_step: expected a fraction of the maximum extent in (0, 1), got {perturb_step!r}")
+        self.weight = w
         self._space = si.getStateSpace()
         self.nq = int(si.getStateDimension())
         self.step = float(resolution) * float(self._space.getMaximumExtent())
+        self.perturb_step = float(perturb_step) * float(self._space.getMaximumExtent())
         self.n_calls = 0
         self.n_states = 0
 
@@ -349,17 +359,15 @@ class RiskAwareObjective(ob.OptimizationObjective):
         return np.array([s1[i] for i in range(nq)]), np.array([s2[i] for i in range(nq)])
 
     def motion_risk(self, qa, qb) -> float:
-        """The risk term of the motion ``qa -> qb`` (joint arrays)."""
+        """The risk term of the motion ``qa -> qb`` (joint arrays): the trapezoid integral above."""
         length = float(np.linalg.norm(qb - qa))
         if length == 0.0:
             return 0.0
-        Q = segment_states(qa, qb, max(1, math.ceil(length / self.step - 1e-9)))
+        n = max(1, math.ceil(length / self.step - 1e-9))
+        Q = np.vstack([qa, segment_states(qa, qb, n)])
         self.n_states += len(Q)
-        if self.bound == "union":
-            return float(min(1.0, np.asarray(self.model.collision_probability(Q), dtype=float).sum()))
-        if callable(getattr(self.model, "path_chain", None)):
-            return model_chain_bound(self.model, Q)
-        return chain_bound(np.asarray(self.model.collision_probability(Q), dtype=float)[None, :])
+        P = np.asarray(self.model.collision_probability(Q), dtype=float)
+        return (length / n / self.step) * float(0.5 * (P[0] + P[-1]) + P[1:-1].sum())
 
     def stateCost(self, s):
         return ob.Cost(0.0)
@@ -375,3 +383,23 @@ class RiskAwareObjective(ob.OptimizationObjective):
     def motionCostHeuristic(self, s1, s2):
         qa, qb = self._ends(s1, s2)
         return ob.Cost(float(np.linalg.norm(qb - qa)))
+
+    def optimise(self, si, goal, path, ptc) -> int:
+        """Lower this objective's cost of the OMPL ``path`` in place until ``ptc``; returns the rounds.
+
+        A round is OMPL's ``PathSimplifier.ropeShortcutPath`` (subdivides the path every
+        ``perturb_step`` and joins each state to the furthest one a cheaper direct motion reaches),
+        ``perturbPath`` (moves a point of the costliest motions by up to ``perturb_step``) and
+        ``partialShortcutPath``; each keeps a change only when its motions are valid and the path's
+        cost falls. Not OMPL's ``simplify``: its B-spline smoothing
+        and vertex reduction look at validity only, so they pull a path back against the
+        obstacles and raise its risk. ``si`` and ``goal`` are passed in, not stored (leaks at exit).
+        """
+        ps = og.PathSimplifier(si, goal, self)
+        rounds = 0
+        while not ptc.eval():
+            ps.ropeShortcutPath(path, self.perturb_step)
+            ps.perturbPath(path, self.perturb_step, 20, 10)
+            ps.partialShortcutPath(path, 10, 5)
+            rounds += 1
+        return rounds

@@ -55,6 +55,10 @@ PLANNERS = {
     "LBKPIECE1": ("LBKPIECE1", False),
 }
 
+# measured, ompl 2.0.1: AORRTC shortens by path length whatever the objective (a risk weight left its
+# paths unchanged) while a Python objective slows its search; it solves with OMPL's length objective
+LENGTH_ONLY = ("AORRTC",)
+
 DEFAULT_RESOLUTION = 0.01      # fraction of the space's maximum extent (OMPL's default too)
 DEFAULT_VERIFY_FACTOR = 5      # ground-truth verification is this many times finer
 
@@ -281,23 +285,39 @@ def termination(limit: float, cpu: bool = False):
 
 
 def solve_setup(ss, time_limit: float, simplify: bool = True, simplify_limit: float | None = None,
-                cpu_time: bool = False) -> tuple[str, bool, float, float]:
+                cpu_time: bool = False, objective=None) -> tuple[str, bool, float, float]:
     """Solve with a timed termination condition (``solve(t)`` costs ~0.9 ms extra per call in ompl 2.0.1
     for t >= 1 s); non-anytime planners stop at the first exact solution. Simplification gets
-    ``simplify_limit`` s (default: the solve limit, clipped to [0.05, 1]). Returns
+    ``simplify_limit`` s (default: the solve limit, clipped to [0.05, 1]); with a risk-aware objective
+    (``objective``, else the problem's) that time goes to its cost-aware
+    :meth:`~fastron_ompl.path_risk.RiskAwareObjective.optimise`. The
+    path is checked with the adapters (every state and motion) after solving -- a failing one is not
+    exact -- and after simplifying -- a failing one is replaced by the path as solved. Returns
     ``(status, exact, solve_time, simplify_time)``."""
     ptc = termination(time_limit, cpu_time)
     t0 = time.perf_counter()
-    status = ss.solve(ptc)
+    status = _status_str(ss.solve(ptc))
     t_solve = time.perf_counter() - t0
     exact = bool(ss.haveExactSolutionPath())
+    if exact and not ss.getSolutionPath().check():
+        # measured, ompl 2.0.1: AORRTC's internal B-spline smoothing can return motions the validator
+        # rejects (P = 1 on the shelf); a path the adapters refuse is no solution
+        exact, status = False, f"{status}, but the path fails the motion validator"
     t_simp = 0.0
     if exact and simplify:
         t0 = time.perf_counter()
         lim = max(0.05, min(1.0, float(time_limit))) if simplify_limit is None else float(simplify_limit)
-        ss.simplifySolution(termination(lim, cpu_time))
+        pdef, path = ss.getProblemDefinition(), ss.getSolutionPath()
+        raw = og.PathGeometric(path)
+        optimise = getattr(objective if objective is not None else pdef.getOptimizationObjective(), "optimise", None)
+        if optimise is None:
+            ss.simplifySolution(termination(lim, cpu_time))
+        else:                        # a risk-aware objective: OMPL's length-only smoothing would raise the risk
+            optimise(ss.getSpaceInformation(), pdef.getGoal(), path, termination(lim, cpu_time))
+        if not path.check():         # OMPL warns that a smoothed path "may slightly touch" invalid states
+            path.assign(raw)
         t_simp = time.perf_counter() - t0
-    return _status_str(status), exact, t_solve, t_simp
+    return status, exact, t_solve, t_simp
 
 
 def plan(robot, model, start, goal, *, planner: str = "RRTConnect", p_max: float = 0.05, time_limit: float = 5.0,
@@ -317,8 +337,11 @@ def plan(robot, model, start, goal, *, planner: str = "RRTConnect", p_max: float
     whose bound B exceeds Delta sends the next round to ``p * min(0.5, 0.8 Delta / B)``; up to
     ``risk_rounds`` rounds share ``time_limit`` (an optimising planner gets an equal share of what is
     left per round). ``risk_weight`` (lambda): optimise length + lambda x risk per motion
-    (:class:`~fastron_ompl.path_risk.RiskAwareObjective`) with an optimising planner (RRTstar,
-    BITstar, ...; the PRM family hangs on a Python objective in ompl 2.0.1 and is refused).
+    (:class:`~fastron_ompl.path_risk.RiskAwareObjective`): an optimising planner (RRTstar, BITstar,
+    ...) searches with it (the others, and AORRTC, which shortens by length whatever the objective,
+    solve for length), and with ``simplify`` the found path of any planner is optimised under it for
+    the simplification time (``simplify_limit``) in place of OMPL's length-only simplification. The
+    PRM family hangs on a Python objective in ompl 2.0.1 and is refused.
 
     With ``gt_checker`` (a :class:`~fastron_ompl.geometry.collision.GroundTruthChecker`) the returned path is
     verified at ``resolution / verify_factor`` and, if ``repair``, its invalid stretches are
@@ -411,10 +434,16 @@ def _solve(robot, model, start, goal, name, p_max, time_limit, seed, resolution,
            simplify_limit, risk_weight, cpu_time=False) -> PlanResult:
     """One set-up and solve (no verification)."""
     seed_ompl(seed)
+    searches = risk_weight is not None and PLANNERS[name][1] and name not in LENGTH_ONLY
     ss, checker, validator = make_setup(robot, model, start, goal, p_max=p_max, resolution=resolution, planner=name,
-                                        batched_motion=batched_motion, risk_weight=risk_weight)
+                                        batched_motion=batched_motion, risk_weight=risk_weight if searches else None)
+    objective = None
+    if risk_weight is not None and not searches:    # it solves for length; the found path is optimised for risk
+        from fastron_ompl.path_risk import RiskAwareObjective
+
+        objective = RiskAwareObjective(ss.getSpaceInformation(), model, weight=risk_weight, resolution=resolution)
     status, exact, t_solve, t_simp = solve_setup(ss, time_limit, simplify=simplify, simplify_limit=simplify_limit,
-                                                 cpu_time=cpu_time)
+                                                 cpu_time=cpu_time, objective=objective)
     Q = path_to_array(ss.getSolutionPath(), robot.nq) if exact else np.zeros((0, robot.nq))
     if validator is None:  # DiscreteMotionValidator: every state went through isValid
         checks, calls = checker.n_calls, checker.n_calls
@@ -422,7 +451,7 @@ def _solve(robot, model, start, goal, name, p_max, time_limit, seed, resolution,
     else:
         checks, calls = checker.n_calls + validator.n_states, checker.n_calls + validator.n_model_calls
         motions = validator.n_motions
-    del ss, checker, validator
+    del ss, checker, validator, objective
     return PlanResult(planner=name, status=status, solved=exact, solve_time=t_solve, simplify_time=t_simp,
                       path=Q, path_length=path_length(Q), model_checks=checks, model_calls=calls,
                       motions=motions, gt_checks=0, verification=None, first_verification=None)

@@ -183,6 +183,12 @@ def test_objective_costs_are_positive_additive_and_reach_ompl(planar, planner):
     exact0, Q0, cost0, _ = _solve_with_weight(robot, pm, scene, planner, 0.0)
     assert exact0 and cost0 == pytest.approx(path_length(Q0), rel=1e-9)        # lambda = 0: plain length
     assert max(risks) > 0 and cost > path_length(Q)         # lambda changes the cost OMPL optimises
+    assert obj.hasCostToGoHeuristic()                       # the informed planners' heuristic reaches OMPL
+    k = int(np.argmax(risks))                               # the riskiest motion, split and reversed
+    a, b = Q[k], Q[k + 1]
+    assert obj.motion_risk(b, a) == pytest.approx(risks[k], rel=1e-12)
+    m = a + 0.37 * (b - a)
+    assert obj.motion_risk(a, m) + obj.motion_risk(m, b) == pytest.approx(risks[k], rel=0.1)
 
 
 def test_prm_with_a_python_objective_is_refused(planar):
@@ -236,3 +242,45 @@ def test_bad_input(planar):
         confidence_limits(5, 3)
     with pytest.raises(InputError, match="risk_weight"):
         make_setup(robot, pm, scene.start, scene.goal, planner="RRTstar", risk_weight=-1.0)
+
+
+def test_plan_with_a_risk_weight_optimises_the_objective_and_keeps_the_path_valid(planar):
+    """With ``risk_weight`` plan's simplification is RiskAwareObjective.optimise: OMPL's cost-aware
+    perturbations and partial shortcuts, so the returned path's cost (length + weight x risk) is at
+    most the raw path's, its ends stay, and every state the validator checks stays under p_max.
+    RRTConnect ignores the objective while solving: a seed gives the same raw path both times."""
+    scene, robot, _, _, pm = planar                     # the box has just crossed: a raw path grazes it
+    weight, p_max = 20.0, 0.3
+    runs = {simp: plan(robot, pm, scene.start, scene.goal, planner="RRTConnect", p_max=p_max, time_limit=2.0,
+                       seed=3, risk_weight=weight, simplify=simp, simplify_limit=0.3, cpu_time=True)
+            for simp in (False, True)}
+    assert all(r.solved for r in runs.values()) and runs[True].simplify_time > 0
+    step = 0.01 * max_extent(robot)
+
+    ss, _, _ = make_setup(robot, pm, scene.start, scene.goal, p_max=p_max, risk_weight=weight)
+    obj = ss.getProblemDefinition().getOptimizationObjective()
+
+    def cost(Q):
+        return path_length(Q) + weight * sum(obj.motion_risk(a, b) for a, b in zip(Q[:-1], Q[1:]))
+
+    raw, opt = runs[False].path, runs[True].path
+    assert path_risk_bound(pm, raw, step=step).bound > 0.01          # precondition: the raw path carries risk
+    assert cost(opt) <= cost(raw) + 1e-9
+    assert np.allclose(opt[0], raw[0]) and np.allclose(opt[-1], raw[-1])
+    assert pm.collision_probability(dense_path(opt, step)).max() <= p_max
+
+
+@pytest.mark.parametrize("planner", ["RRTConnect", "AORRTC", "BITstar"])
+def test_a_solved_path_passes_the_motion_validator(planar, planner):
+    """plan checks the returned path with the adapters after solving and after simplifying (ompl
+    2.0.1's AORRTC smooths internally and can return motions the validator rejects): every state the
+    validator checks on a solved path is under p_max."""
+    scene, robot, _, _, pm = planar
+    step = 0.01 * max_extent(robot)
+    for seed in range(3):
+        res = plan(robot, pm, scene.start, scene.goal, planner=planner, p_max=0.2, time_limit=0.5, seed=seed,
+                   cpu_time=True)
+        if res.solved:
+            assert pm.collision_probability(dense_path(res.path, step)).max() <= 0.2
+        else:
+            assert "Exact" not in res.status or "fails the motion validator" in res.status
