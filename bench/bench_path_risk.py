@@ -15,14 +15,16 @@ trackers' prediction at
    ``t = 1.5 s`` for ``t + 0.5 s``, one instance per box with its covariance; the start turned
    ``START_SHIFT`` on joint 1, so start and goal have P = 0 and box_a blocks the straight way; the
    whole horizon's maximum blocks every way at p_max 0.1): plain path length (OMPL's objective;
-   and ``RiskAwareObjective`` at weight 0, the same search as the other weights, since BIT* gets no
-   cost-to-go heuristic from a Python objective) against a few weights, ``--seeds`` seeds each,
+   and ``RiskAwareObjective`` at weight 0: the same heuristics, every motion cost a Python call)
+   against a few weights, ``--seeds`` seeds each,
    per-state p_max 0.1 and 0.3: path length, the bounds and the Monte-Carlo path risk (10 000
    samples).
 3. ``chance``: ``plan(..., path_risk=Delta)`` with RRTConnect on the same model: solved, bound, rounds.
 5. ``shelf`` (``--parts shelf``): the objective on ``panda_shelf`` with its shelf and cabinet tracked
-   (stationary, observed and followed by the UKF): BITstar, plain length against a few weights,
-   ``--shelf-seeds`` seeds, CPU-time limits, bound and Monte-Carlo path risk.
+   (stationary, observed and followed by the UKF): ``--shelf-planners`` (AORRTC, RRTConnect, BITstar),
+   plain length against a few weights at equal CPU budgets (``--shelf-time`` to solve, then
+   ``--shelf-optimise`` optimising the path under the objective; OMPL's length objective gets both
+   to solve), ``--shelf-seeds`` seeds, bound and Monte-Carlo path risk.
 4. ``loop`` (``--parts loop``, not by default: the machine is shared): real-time episodes on
    ``panda_moving`` with ``risk_rule`` 'state' and 'path', ``--loop-seeds`` seeds each.
 
@@ -162,9 +164,11 @@ def bench_objective(scene, robot, field, weights, seeds, time_limit, n_samples, 
     out = []
     for w in weights:
         for seed in seeds:
+            c0 = time.thread_time()
             res = plan(robot, pm, start, goal, planner=planner, p_max=p_max, time_limit=time_limit,
                        seed=seed, simplify=False, risk_weight=None if w is None else float(w), cpu_time=True)
-            row = {"weight": w, "seed": seed, "p_max": p_max, "solved": res.solved, "status": res.status}
+            row = {"weight": w, "seed": seed, "p_max": p_max, "solved": res.solved, "status": res.status,
+                   "cpu": time.thread_time() - c0}
             if res.solved:
                 r = path_risk_bound(pm, res.path, step=step)
                 k, n = path_monte_carlo(field, ins, res.path if len(res.path) < 2 else
@@ -179,8 +183,7 @@ def bench_objective(scene, robot, field, weights, seeds, time_limit, n_samples, 
         summary.append({"weight": w, "solved": len(rs), "of": len(seeds),
                         **{f"mean_{k}": float(np.mean([r[k] for r in rs])) if rs else None
                            for k in ("length", "bound", "max_state", "mc", "cpu")}})
-    # the base: weight 0 (the same Python objective, length only: BIT* searches the same way; OMPL's
-    # own path-length objective, weight None, also gives BIT* a cost-to-go heuristic)
+    # the base: weight 0 (the same Python objective, length only: the planner's speed is the same)
     base = next((s for s in summary if s["weight"] == 0), summary[0])
     for s in summary:
         if s is not base and s["weight"] and s["solved"] and base["solved"]:

@@ -40,6 +40,7 @@ COMMANDS = [
     ["bench_cloud_checker.py", "--table", R + "cloud_checker.json"],
     ["fuzz.py", "--table", R + "fuzz.json"],
     ["bench_path_risk.py", "--table", R + "path_risk.json"],
+    ["bench_path_risk.py", "--table", R + "path_risk_shelf.json"],
     ["bench_arms.py", "--table", R + "arms.json", R + "arms_self.json"],
     ["bench_arms.py", "--table", R + "arms_tight_ur5_bins.json", R + "arms_tight_xarm7_bins.json",
      R + "arms_tight_z1_bins.json"],

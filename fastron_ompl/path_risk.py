@@ -328,12 +328,13 @@ class RiskAwareObjective(ob.PathLengthOptimizationObjective):
     start-to-goal distance through them is at most the current cost.
 
     Not a ``StateCostIntegralObjective`` (ompl 2.0.1 ignores those Python subclasses). Like the
-    adapters it stores the state space, not ``si``. Counters: ``n_calls`` (motionCost calls), ``n_states`` (states evaluated).
+    adapters it stores the state space, not ``si``. Counters: ``n_calls`` (motionCost calls),
+    ``n_states`` (states evaluated).
 
     :meth:`optimise` lowers a found path's cost with OMPL's cost-aware path steps; ``plan`` uses it
-    in place of OMPL's simplification when a ``risk_weight`` is given, so every planner (RRTConnect
-    and AORRTC too, which do not optimise this objective) returns a risk-aware path.
-    ``perturb_step``: the perturbation's step, a fraction of the space's maximum extent.
+    in place of OMPL's simplification when a ``risk_weight`` is given, so the planners that do not
+    search with this objective (RRTConnect, AORRTC) return risk-aware paths too. ``perturb_step``:
+    the step of its perturbations, a fraction of the space's maximum extent.
     """
 
     def __init__(self, si, model, weight: float = 1.0, resolution: float = 0.01, perturb_step: float = 0.05):
@@ -387,18 +388,18 @@ class RiskAwareObjective(ob.PathLengthOptimizationObjective):
     def optimise(self, si, goal, path, ptc) -> int:
         """Lower this objective's cost of the OMPL ``path`` in place until ``ptc``; returns the rounds.
 
-        A round is OMPL's ``PathSimplifier.ropeShortcutPath`` (subdivides the path every
-        ``perturb_step`` and joins each state to the furthest one a cheaper direct motion reaches),
-        ``perturbPath`` (moves a point of the costliest motions by up to ``perturb_step``) and
-        ``partialShortcutPath``; each keeps a change only when its motions are valid and the path's
-        cost falls. Not OMPL's ``simplify``: its B-spline smoothing
-        and vertex reduction look at validity only, so they pull a path back against the
-        obstacles and raise its risk. ``si`` and ``goal`` are passed in, not stored (leaks at exit).
+        A round is OMPL's ``PathSimplifier.perturbPath`` (moves a point of the costliest motions by
+        up to ``perturb_step``, at most 20 tries) then ``partialShortcutPath`` (at most 10); each
+        keeps a change only when its motions are valid and the path's cost falls. Not OMPL's
+        ``simplify``: its B-spline smoothing and vertex reduction look at validity only, so they
+        pull a path back against the obstacles and raise its risk. Not ``ropeShortcutPath``: it
+        ignores the termination condition and restarts after every shortcut, and with a cost that
+        adds up only to within its discretization it can cycle (measured: it hung on the shelf at
+        weight 10). ``si`` and ``goal`` are passed in, not stored (leaks at exit).
         """
         ps = og.PathSimplifier(si, goal, self)
         rounds = 0
         while not ptc.eval():
-            ps.ropeShortcutPath(path, self.perturb_step)
             ps.perturbPath(path, self.perturb_step, 20, 10)
             ps.partialShortcutPath(path, 10, 5)
             rounds += 1
