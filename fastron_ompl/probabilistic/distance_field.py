@@ -56,7 +56,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import ndtri
 
 from fastron_ompl.errors import InputError
 from fastron_ompl.geometry import kinematics
@@ -71,6 +70,7 @@ SHAPES = ("box", "sphere", "cylinder", "capsule", "points")
 _NO_TIMES = np.zeros(1)
 SIGMA_FLOOR = 1e-4   # m: the spread of a pose known exactly (turns (i) into a step)
 SKIP_SIGMAS = 4.5    # a ball further than this many sigma from an obstacle contributes P < 4e-6
+EXCEEDS_SLACK = 1e-9  # exceeds accepts a row when its bound is this far below p_max (the sums' rounding)
 
 
 # ---------------------------------------------------------------------------- signed distances
@@ -337,42 +337,23 @@ def _to_table(inst_int, inst_f, c, half, off, rej_R, rej_f, i, px, py, pz, reach
     return x, y, z, lb
 
 
-def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offsets, radii,
-                      link_ptr, link_c, link_r, inst_int, inst_f, vals, ptr, lo, shape, h, c, half, off, ttol, margin,
-                      n_groups,
-                      timed, times, stop_above, z_skip, union, path, acc_out, out):
-    """``out[s]`` = P(configuration ``Q[s]`` collides), eqs. (i)-(iii) of the module notes, with FK
-    fused in; ``union``: eq. (ii) as the chain bound over the balls (else the largest ball alone: a
-    lower bound of it, :meth:`PosedDistanceModel.exceeds`'s first pass). Balls are grouped by link (``link_ptr``; they
-    share ``joints``), each group inside the
-    sphere ``link_c`` (link frame), ``link_r``: an instance far from a link's sphere skips its balls.
-    ``timed``: judge row ``s`` at ``times[s]`` (else every instance: the maximum over the
-    horizon); a row stops once its probability exceeds ``stop_above``.
+def _lever2(inst_f, i, x, y, z):
+    """``|a x p|^2`` for the table-frame point ``p`` (``a``: the world z axis in instance ``i``'s
+    table frame): ``|a x p|`` bounds the yaw lever ``g . (a x p)`` of eq. (i) for any unit ``g``."""
+    ax, ay, az = inst_f[i, 21], inst_f[i, 22], inst_f[i, 23]
+    ux, uy, uz = ay * z - az * y, az * x - ax * z, ax * y - ay * x
+    return ux * ux + uy * uy + uz * uz
 
-    Instance ``i``: ``inst_int[i] = (group, table, certain)``; ``inst_f[i]`` = world -> table
-    rotation (9, row-major), origin (3), position covariance in the table frame (9), world z in the
-    table frame (3), yaw variance, time window start and end, rejection radius (1 + 3 + 9 + 3 + 4 =
-    29 values), a rejection radius, the box centre in the world, the box radius, the reach factor and the
-    yaw allowance (1 + 3 + 1 + 1 + 1: see :meth:`TrackedDistanceModel.at`)."""
-    nj = parents.shape[0]
-    R = np.empty((1, nj, 3, 3))
-    t = np.empty((1, nj, 3))
-    grad = np.zeros(3)
-    m = np.empty(n_groups)
-    n_inst = inst_int.shape[0]
-    active = np.empty(n_inst, np.int64)
-    # eq. (ii) per instance: the chain's sum, and its last ball's z, unit gradient + yaw lever, sigma
-    c_acc, c_z, c_s = np.zeros(n_inst), np.zeros((n_inst, 2)), np.zeros((n_inst, 2))   # c_s 0: none yet
-    c_h = np.zeros((n_inst, 2, 4))
-    # path mode: one chain per instance over every (state, ball) it judges; a ball's own last state a parent
-    nb = radii.shape[0] if path else 1
-    b_z, b_s, b_h = np.zeros((n_inst, nb)), np.zeros((n_inst, nb)), np.zeros((n_inst, nb, 4))
-    # rejection radii for this call: a ball-instance pair skipped by any test below has z < -z_skip
-    rej_a, rej_k = np.zeros(n_inst), np.zeros(n_inst)
-    rej_R, rej_f = np.empty(n_inst), np.ones(n_inst)
-    for i in range(n_inst):
+
+def _shells(inst_int, inst_f, z_skip, rej_a, rej_k, rej_R, rej_f):
+    """The rejection tests of one call: a ball-instance pair skipped by them has ``z < -z_skip``
+    (``sigma^2 <= sp^2 + sy^2 |a x p|^2``: the position spread ``sp`` and the yaw's standard deviation
+    ``sy``, the yaw's lever bounded by ``|a x p|``; ``rej_a = z_skip sp``, ``rej_k = z_skip sy``;
+    a world sphere around the instance's box, from the looser ``sigma <= sp + sy |p|``)."""
+    for i in range(inst_int.shape[0]):
         rho = inst_f[i, 32]
         rej_R[i] = rho
+        rej_a[i], rej_k[i], rej_f[i] = 0.0, 0.0, 1.0
         if inst_int[i, 2] == 0:
             rej_a[i] = z_skip * inst_f[i, 27]
             rej_k[i] = z_skip * inst_f[i, 34]
@@ -381,127 +362,302 @@ def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offse
                 rej_f[i] = 1.0 / (1.0 - rej_k[i])
             else:                             # a yaw this uncertain: every ball may matter
                 rej_R[i] = 1e9
+
+
+def _combine(m):
+    """Eq. (iii): ``1 - prod_g (1 - m_g)`` over independent obstacle groups."""
+    free = 1.0
+    for g in range(m.shape[0]):
+        free *= 1.0 - m[g]
+    return 1.0 - free
+
+
+def _state_pairs(R, t, joints, offsets, radii, link_ptr, link_c, link_r, inst_int, inst_f, vals, ptr, lo, shape, h,
+                 c, half, off, ttol, margin, timed, tau, z_skip, rej_a, rej_k, rej_R, rej_f, stop_above, m, active,
+                 grad, pi, pk, pz, ps, ph, pp):
+    """Eq. (i) for every ball-instance pair of one configuration (FK in ``R, t``) with ``z >= -z_skip``,
+    in the chain's order (link, ball, instance): instance ``pi``, ball ``pk``, ``z``, sigma, unit
+    gradient and yaw lever ``ph``, probability ``pp``; a certain instance's hit is a pair with sigma 0
+    and probability 1. ``m``: per group the largest ball (a lower bound of eq. (ii)); a group at 1
+    is skipped from then on. Returns ``(n, above)``: the pairs, and whether eq. (iii) over ``m``
+    passed ``stop_above`` (the enumeration stops there)."""
+    for g in range(m.shape[0]):
+        m[g] = 0.0
+    n_inst = inst_int.shape[0]
+    n = 0
+    for L in range(link_ptr.shape[0] - 1):
+        j = joints[link_ptr[L]]
+        lx = t[0, j, 0] + R[0, j, 0, 0] * link_c[L, 0] + R[0, j, 0, 1] * link_c[L, 1] + R[0, j, 0, 2] * link_c[L, 2]
+        ly = t[0, j, 1] + R[0, j, 1, 0] * link_c[L, 0] + R[0, j, 1, 1] * link_c[L, 1] + R[0, j, 1, 2] * link_c[L, 2]
+        lz = t[0, j, 2] + R[0, j, 2, 0] * link_c[L, 0] + R[0, j, 2, 1] * link_c[L, 1] + R[0, j, 2, 2] * link_c[L, 2]
+        n_act = 0
+        for i in range(n_inst):
+            if timed and (tau < inst_f[i, 25] or tau >= inst_f[i, 26]):
+                continue
+            if m[inst_int[i, 0]] >= 1.0:
+                continue
+            # the link's sphere against the table's box, in the table's frame
+            lr = link_r[L] + margin + ttol[inst_int[i, 1]]
+            x, y, z, lb = _to_table(inst_int, inst_f, c, half, off, rej_R, rej_f, i, lx, ly, lz, lr)
+            if lb == np.inf:
+                continue
+            lever = rej_k[i] * (math.sqrt(_lever2(inst_f, i, x, y, z)) + link_r[L])
+            if lb - lr > math.sqrt(rej_a[i] * rej_a[i] + lever * lever):
+                continue
+            active[n_act] = i
+            n_act += 1
+        if n_act == 0:
+            continue
+        for k in range(link_ptr[L], link_ptr[L + 1]):
+            px = t[0, j, 0] + R[0, j, 0, 0] * offsets[k, 0] + R[0, j, 0, 1] * offsets[k, 1] + R[0, j, 0, 2] * offsets[k, 2]
+            py = t[0, j, 1] + R[0, j, 1, 0] * offsets[k, 0] + R[0, j, 1, 1] * offsets[k, 1] + R[0, j, 1, 2] * offsets[k, 2]
+            pz_ = t[0, j, 2] + R[0, j, 2, 0] * offsets[k, 0] + R[0, j, 2, 1] * offsets[k, 1] + R[0, j, 2, 2] * offsets[k, 2]
+            reach = radii[k] + margin
+            hit = False
+            for a_ in range(n_act):
+                i = active[a_]
+                g = inst_int[i, 0]
+                if m[g] >= 1.0:
+                    continue
+                T = inst_int[i, 1]
+                rr = reach + ttol[T]                      # the ball's reach with this table's tolerance
+                x, y, z, lb = _to_table(inst_int, inst_f, c, half, off, rej_R, rej_f, i, px, py, pz_, rr)
+                if lb == np.inf:
+                    continue
+                if inst_int[i, 2] == 1:                   # certain: a hit or nothing
+                    if lb > rr:
+                        continue
+                    if _sdf_at(vals, ptr, lo, shape, h, c, half, off, T, x, y, z, grad, False) <= rr:
+                        pi[n], pk[n], pz[n], ps[n], pp[n] = i, k, np.inf, 0.0, 1.0
+                        n += 1
+                        m[g] = 1.0
+                        hit = True
+                    continue
+                # rejection against the largest spread the instance can give this ball
+                # (squared: sigma^2 <= sp^2 + sy^2 |a x p|^2, times z_skip^2)
+                bound2 = rej_a[i] * rej_a[i] + rej_k[i] * rej_k[i] * _lever2(inst_f, i, x, y, z)
+                gap = lb - rr
+                if gap > 0.0 and gap * gap > bound2:
+                    continue
+                d = _sdf_at(vals, ptr, lo, shape, h, c, half, off, T, x, y, z, grad, True)
+                gap = d - rr
+                if gap > 0.0 and gap * gap > bound2:
+                    continue                     # beyond z_skip sigma of the largest spread
+                gn = math.sqrt(grad[0] * grad[0] + grad[1] * grad[1] + grad[2] * grad[2])
+                var = SIGMA_FLOOR * SIGMA_FLOOR
+                gx, gy, gz, rot = 0.0, 0.0, 0.0, 0.0
+                if gn > 1e-9:
+                    gx, gy, gz = grad[0] / gn, grad[1] / gn, grad[2] / gn
+                    var += (gx * (inst_f[i, 12] * gx + inst_f[i, 13] * gy + inst_f[i, 14] * gz)
+                            + gy * (inst_f[i, 15] * gx + inst_f[i, 16] * gy + inst_f[i, 17] * gz)
+                            + gz * (inst_f[i, 18] * gx + inst_f[i, 19] * gy + inst_f[i, 20] * gz))
+                    ax, ay, az = inst_f[i, 21], inst_f[i, 22], inst_f[i, 23]
+                    rot = gx * (ay * z - az * y) + gy * (az * x - ax * z) + gz * (ax * y - ay * x)
+                    var += inst_f[i, 24] * rot * rot
+                sd = math.sqrt(var)
+                zz = (rr - d) / sd
+                if zz < -z_skip:
+                    continue
+                p = 0.5 * math.erfc(-zz * 0.7071067811865476)                           # (i)
+                pi[n], pk[n], pz[n], ps[n], pp[n] = i, k, zz, sd, p
+                ph[n, 0], ph[n, 1], ph[n, 2], ph[n, 3] = gx, gy, gz, rot
+                n += 1
+                if p > m[g]:
+                    m[g] = p
+                    hit = True
+            if hit and _combine(m) > stop_above:
+                return n, True
+    return n, False
+
+
+def _chain(n, pi, pk, pz, ps, ph, pp, inst_f, c_acc, c_z, c_s, c_h, c_q, path, b_z, b_s, b_h, lazy, par):
+    """Eq. (ii) over the pairs ``0..n-1`` in order, per instance: ``c_acc[i] += P(A_b \\ A_parent(b))``
+    with the parent the earlier pair (of the previous one and the likeliest so far, and in path mode
+    the same ball at its last state) with the larger joint probability. The chain's state (``c_z``,
+    ``c_s``, ``c_h``, ``c_q``: the two candidates' z, sigma, gradient + lever, pair index; ``c_s = 0``:
+    none yet) carries over between calls. ``lazy``: record each pair's two candidates in ``par``
+    (pair indices, -1: none) instead of adding its term (:func:`field_exceeds` computes the terms
+    that decide)."""
+    for q in range(n):
+        i = pi[q]
+        if ps[q] == 0.0:                    # a certain instance's hit
+            c_acc[i] = 1.0
+            continue
+        zz, sd, p = pz[q], ps[q], pp[q]
+        gx, gy, gz, rot = ph[q, 0], ph[q, 1], ph[q, 2], ph[q, 3]
+        joint = 0.0                         # the largest P(A_b and A_parent) over the parents
+        if lazy:
+            par[q, 0], par[q, 1] = -1, -1
+        if c_s[i, 0] > 0.0:                 # the previous pair and the likeliest so far
+            for e in range(2):
+                if e == 1 and c_z[i, 1] == c_z[i, 0] and c_s[i, 1] == c_s[i, 0]:
+                    break                   # the previous pair is the likeliest
+                if lazy:
+                    par[q, e] = c_q[i, e]
+                elif joint < p:             # (else the term is 0 whatever the other parent gives)
+                    joint = max(joint, _pair_joint(inst_f, i, zz, sd, gx, gy, gz, rot, c_z[i, e], c_s[i, e], c_h[i, e]))
+        k = pk[q]
+        if path and b_s[i, k] > 0.0 and joint < p:                              # this ball, last time
+            joint = max(joint, _pair_joint(inst_f, i, zz, sd, gx, gy, gz, rot, b_z[i, k], b_s[i, k], b_h[i, k]))
+        if not lazy:
+            c_acc[i] += max(0.0, p - joint)                                    # P(A_b \ A_parent)
+        for e in range(2):
+            if e == 0 or c_s[i, 1] == 0.0 or zz > c_z[i, 1]:
+                c_z[i, e], c_s[i, e], c_q[i, e] = zz, sd, q
+                c_h[i, e, 0], c_h[i, e, 1], c_h[i, e, 2], c_h[i, e, 3] = gx, gy, gz, rot
+        if path:
+            b_z[i, k], b_s[i, k] = zz, sd
+            b_h[i, k, 0], b_h[i, k, 1], b_h[i, k, 2], b_h[i, k, 3] = gx, gy, gz, rot
+
+
+def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offsets, radii,
+                      link_ptr, link_c, link_r, inst_int, inst_f, vals, ptr, lo, shape, h, c, half, off, ttol, margin,
+                      n_groups,
+                      timed, times, stop_above, z_skip, union, path, acc_out, out):
+    """``out[s]`` = P(configuration ``Q[s]`` collides), eqs. (i)-(iii) of the module notes, with FK
+    fused in; ``union``: eq. (ii) as the chain bound over the balls (else the largest ball alone: a
+    lower bound of it). Balls are grouped by link (``link_ptr``; they share ``joints``), each group
+    inside the sphere ``link_c`` (link frame), ``link_r``: an instance far from a link's sphere skips
+    its balls. ``timed``: judge row ``s`` at ``times[s]`` (else every instance: the maximum over the
+    horizon); a row stops once its largest ball passes ``stop_above`` (its answer is then above it).
+    ``path``: one chain per instance over every (state, ball) it judges, a ball's own last state a
+    parent, its sums in ``acc_out`` (``out`` is then meaningless).
+
+    Instance ``i``: ``inst_int[i] = (group, table, certain)``; ``inst_f[i]`` = world -> table
+    rotation (9, row-major), origin (3), position covariance in the table frame (9), world z in the
+    table frame (3), yaw variance, time window start and end (1 + 2), the position spread (the root
+    of the covariance's largest eigenvalue and the floor), -, the box centre in the world (3), the box
+    radius, -, the yaw's standard deviation and the lever of the box centre (see
+    :meth:`TrackedDistanceModel.at`)."""
+    nj = parents.shape[0]
+    R = np.empty((1, nj, 3, 3))
+    t = np.empty((1, nj, 3))
+    grad = np.zeros(3)
+    m = np.empty(n_groups)
+    mu = np.empty(n_groups)
+    n_inst = inst_int.shape[0]
+    active = np.empty(n_inst, np.int64)
+    n_max = radii.shape[0] * n_inst
+    pi, pk = np.empty(n_max, np.int64), np.empty(n_max, np.int64)
+    pz, ps, pp, ph = np.empty(n_max), np.empty(n_max), np.empty(n_max), np.empty((n_max, 4))
+    par = np.empty((1, 2), np.int64)
+    c_acc, c_z, c_s = np.zeros(n_inst), np.zeros((n_inst, 2)), np.zeros((n_inst, 2))   # c_s 0: none yet
+    c_h, c_q = np.zeros((n_inst, 2, 4)), np.zeros((n_inst, 2), np.int64)
+    nb = radii.shape[0] if path else 1
+    b_z, b_s, b_h = np.zeros((n_inst, nb)), np.zeros((n_inst, nb)), np.zeros((n_inst, nb, 4))
+    rej_a, rej_k, rej_R, rej_f = np.empty(n_inst), np.empty(n_inst), np.empty(n_inst), np.empty(n_inst)
+    _shells(inst_int, inst_f, z_skip, rej_a, rej_k, rej_R, rej_f)
     for s in range(Q.shape[0]):
         joint_transforms(Q[s:s + 1], parents, revolute, axes, M_R, M_t, idx_q, R, t)
-        for g in range(n_groups):
-            m[g] = 0.0
         if not path or s == 0:
             for i in range(n_inst):
                 c_acc[i] = 0.0
                 c_s[i, 0] = 0.0
                 c_s[i, 1] = 0.0
         tau = times[s] if timed else 0.0
-        prob = 0.0
-        done = False
-        for L in range(link_ptr.shape[0] - 1):
-            j = joints[link_ptr[L]]
-            lx = t[0, j, 0] + R[0, j, 0, 0] * link_c[L, 0] + R[0, j, 0, 1] * link_c[L, 1] + R[0, j, 0, 2] * link_c[L, 2]
-            ly = t[0, j, 1] + R[0, j, 1, 0] * link_c[L, 0] + R[0, j, 1, 1] * link_c[L, 1] + R[0, j, 1, 2] * link_c[L, 2]
-            lz = t[0, j, 2] + R[0, j, 2, 0] * link_c[L, 0] + R[0, j, 2, 1] * link_c[L, 1] + R[0, j, 2, 2] * link_c[L, 2]
-            n_act = 0
+        n, _ = _state_pairs(R, t, joints, offsets, radii, link_ptr, link_c, link_r, inst_int, inst_f, vals, ptr, lo,
+                            shape, h, c, half, off, ttol, margin, timed, tau, z_skip, rej_a,
+                            rej_k, rej_R, rej_f, stop_above, m, active, grad, pi, pk, pz, ps, ph, pp)
+        if union:                                                                     # (ii)
+            _chain(n, pi, pk, pz, ps, ph, pp, inst_f, c_acc, c_z, c_s, c_h, c_q, path, b_z, b_s, b_h, False, par)
+            for g in range(n_groups):
+                mu[g] = m[g]
             for i in range(n_inst):
-                if timed and (tau < inst_f[i, 25] or tau >= inst_f[i, 26]):
-                    continue
-                if m[inst_int[i, 0]] >= 1.0:
-                    continue
-                # the link's sphere against the table's box, in the table's frame
-                lr = link_r[L] + margin + ttol[inst_int[i, 1]]
-                x, y, z, lb = _to_table(inst_int, inst_f, c, half, off, rej_R, rej_f, i, lx, ly, lz, lr)
-                if lb == np.inf:
-                    continue
-                lever = math.sqrt(x * x + y * y + z * z) + link_r[L]
-                if lb - lr > rej_a[i] + rej_k[i] * lever:
-                    continue
-                active[n_act] = i
-                n_act += 1
-            if n_act == 0:
-                continue
-            for k in range(link_ptr[L], link_ptr[L + 1]):
-                px = t[0, j, 0] + R[0, j, 0, 0] * offsets[k, 0] + R[0, j, 0, 1] * offsets[k, 1] + R[0, j, 0, 2] * offsets[k, 2]
-                py = t[0, j, 1] + R[0, j, 1, 0] * offsets[k, 0] + R[0, j, 1, 1] * offsets[k, 1] + R[0, j, 1, 2] * offsets[k, 2]
-                pz = t[0, j, 2] + R[0, j, 2, 0] * offsets[k, 0] + R[0, j, 2, 1] * offsets[k, 1] + R[0, j, 2, 2] * offsets[k, 2]
-                reach = radii[k] + margin
-                hit = False
-                for a_ in range(n_act):
-                    i = active[a_]
-                    g = inst_int[i, 0]
-                    if m[g] >= 1.0:
-                        continue
-                    T = inst_int[i, 1]
-                    rr = reach + ttol[T]                      # the ball's reach with this table's tolerance
-                    x, y, z, lb = _to_table(inst_int, inst_f, c, half, off, rej_R, rej_f, i, px, py, pz, rr)
-                    if lb == np.inf:
-                        continue
-                    certain = inst_int[i, 2] == 1
-                    if certain:
-                        if lb > rr:
-                            continue
-                        if _sdf_at(vals, ptr, lo, shape, h, c, half, off, T, x, y, z, grad, False) <= rr:
-                            m[g] = 1.0
-                            c_acc[i] = 1.0
-                            hit = True
-                        continue
-                    # rejection against the largest spread the instance can give: sigma <= sp + sy |x|
-                    # (position: root of the covariance's trace and the floor; yaw: its lever arm)
-                    lever = math.sqrt(x * x + y * y + z * z)
-                    if lb - rr > rej_a[i] + rej_k[i] * lever:
-                        continue
-                    d = _sdf_at(vals, ptr, lo, shape, h, c, half, off, T, x, y, z, grad, True)
-                    if rr - d < -(rej_a[i] + rej_k[i] * lever):
-                        continue                     # beyond z_skip sigma of the largest spread
-                    gn = math.sqrt(grad[0] * grad[0] + grad[1] * grad[1] + grad[2] * grad[2])
-                    var = SIGMA_FLOOR * SIGMA_FLOOR
-                    gx, gy, gz, rot = 0.0, 0.0, 0.0, 0.0
-                    if gn > 1e-9:
-                        gx, gy, gz = grad[0] / gn, grad[1] / gn, grad[2] / gn
-                        var += (gx * (inst_f[i, 12] * gx + inst_f[i, 13] * gy + inst_f[i, 14] * gz)
-                                + gy * (inst_f[i, 15] * gx + inst_f[i, 16] * gy + inst_f[i, 17] * gz)
-                                + gz * (inst_f[i, 18] * gx + inst_f[i, 19] * gy + inst_f[i, 20] * gz))
-                        ax, ay, az = inst_f[i, 21], inst_f[i, 22], inst_f[i, 23]
-                        rot = gx * (ay * z - az * y) + gy * (az * x - ax * z) + gz * (ax * y - ay * x)
-                        var += inst_f[i, 24] * rot * rot
-                    sd = math.sqrt(var)
-                    zz = (rr - d) / sd
-                    if zz < -z_skip:
-                        continue
-                    p = 0.5 * math.erfc(-zz * 0.7071067811865476)                       # (i)
-                    if union:                                                         # (ii)
-                        joint = 0.0               # the largest P(A_b and A_parent) over the parents
-                        if c_s[i, 0] > 0.0:       # the previous ball and the likeliest so far
-                            for e in range(2):
-                                if e == 1 and c_z[i, 1] == c_z[i, 0] and c_s[i, 1] == c_s[i, 0]:
-                                    break                  # the previous ball is the likeliest
-                                joint = max(joint, _pair_joint(inst_f, i, zz, sd, gx, gy, gz, rot,
-                                                               c_z[i, e], c_s[i, e], c_h[i, e]))
-                        if path and b_s[i, k] > 0.0:                                    # this ball, last time
-                            joint = max(joint, _pair_joint(inst_f, i, zz, sd, gx, gy, gz, rot,
-                                                           b_z[i, k], b_s[i, k], b_h[i, k]))
-                        c_acc[i] += max(0.0, p - joint)                   # P(A_b \ A_parent)
-                        for e in range(2):
-                            if e == 0 or c_s[i, 1] == 0.0 or zz > c_z[i, 1]:
-                                c_z[i, e], c_s[i, e] = zz, sd
-                                c_h[i, e, 0], c_h[i, e, 1], c_h[i, e, 2], c_h[i, e, 3] = gx, gy, gz, rot
-                        if path:
-                            b_z[i, k], b_s[i, k] = zz, sd
-                            b_h[i, k, 0], b_h[i, k, 1], b_h[i, k, 2], b_h[i, k, 3] = gx, gy, gz, rot
-                        p = min(1.0, c_acc[i])
-                    if p > m[g]:
-                        m[g] = p                                                      # (ii)
-                        hit = True
-                if hit:
-                    free = 1.0
-                    for g in range(n_groups):
-                        free *= 1.0 - m[g]
-                    prob = 1.0 - free                                                 # (iii)
-                    if prob > stop_above:
-                        done = True
-                        break
-            if done:
-                break
-        out[s] = prob
+                mu[inst_int[i, 0]] = max(mu[inst_int[i, 0]], min(1.0, c_acc[i]))
+            out[s] = _combine(mu)                                                     # (iii)
+        else:
+            out[s] = _combine(m)
     for i in range(n_inst):
         acc_out[i] = c_acc[i]
     return out
+
+
+def field_exceeds(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offsets, radii,
+                  link_ptr, link_c, link_r, inst_int, inst_f, vals, ptr, lo, shape, h, c, half, off, ttol, margin,
+                  n_groups, p_max, slack, out, how):
+    """``out[s]`` = eq. (iii) of :func:`field_probability`'s answer (union, over the horizon) above
+    ``p_max``, decided with as little of eq. (ii) as the row needs. Per configuration:
+
+    1. the pairs of :func:`_state_pairs`, stopped once the largest balls (a lower bound of the
+       chain) pass ``p_max``: **above**;
+    2. every pair's full probability in place of its chain term (``P(A_b \\ A_parent) <= P(A_b)``),
+       an upper bound of the chain: at most ``p_max - slack`` (or 0): **within**;
+    3. the chain's terms, largest pairs first: each replaces its probability in the upper bound and
+       adds to a lower bound (the terms computed so far); the row is decided as soon as the upper
+       bound is at most ``p_max - slack`` (within) or the lower one above ``p_max`` (above), and
+       above when every term is in and the bound is still above ``p_max - slack``.
+
+    So "within" implies the full answer is at most ``p_max`` (the ``slack`` covers the summation
+    order), and "above" implies it is above ``p_max`` except in the band ``(p_max - slack, p_max]``,
+    where the decision errs on the safe side. ``how[s]``: the step that decided (1, 2; 3 within, 4
+    above)."""
+    nj = parents.shape[0]
+    R = np.empty((1, nj, 3, 3))
+    t = np.empty((1, nj, 3))
+    grad = np.zeros(3)
+    m = np.empty(n_groups)
+    mb = np.empty(n_groups)
+    n_inst = inst_int.shape[0]
+    active = np.empty(n_inst, np.int64)
+    n_max = radii.shape[0] * n_inst
+    pi, pk = np.empty(n_max, np.int64), np.empty(n_max, np.int64)
+    pz, ps, pp, ph = np.empty(n_max), np.empty(n_max), np.empty(n_max), np.empty((n_max, 4))
+    par = np.empty((n_max, 2), np.int64)
+    c_acc, c_z, c_s = np.zeros(n_inst), np.zeros((n_inst, 2)), np.zeros((n_inst, 2))
+    c_h, c_q = np.zeros((n_inst, 2, 4)), np.zeros((n_inst, 2), np.int64)
+    b0 = np.zeros((n_inst, 1))
+    b_h = np.zeros((n_inst, 1, 4))
+    upper, lower = np.empty(n_inst), np.empty(n_inst)
+    rej_a, rej_k, rej_R, rej_f = np.empty(n_inst), np.empty(n_inst), np.empty(n_inst), np.empty(n_inst)
+    _shells(inst_int, inst_f, SKIP_SIGMAS, rej_a, rej_k, rej_R, rej_f)
+    for s in range(Q.shape[0]):
+        joint_transforms(Q[s:s + 1], parents, revolute, axes, M_R, M_t, idx_q, R, t)
+        n, above = _state_pairs(R, t, joints, offsets, radii, link_ptr, link_c, link_r, inst_int, inst_f, vals, ptr,
+                                lo, shape, h, c, half, off, ttol, margin, False, 0.0, SKIP_SIGMAS, rej_a, rej_k,
+                                rej_R, rej_f, p_max, m, active, grad, pi, pk, pz, ps, ph, pp)
+        if above:                                                                     # 1.
+            out[s], how[s] = True, 1
+            continue
+        for i in range(n_inst):
+            upper[i], lower[i] = 0.0, 0.0
+        for q in range(n):
+            upper[pi[q]] += pp[q]
+        pu = _group_bound(inst_int, upper, m, mb)
+        if pu == 0.0 or pu <= p_max - slack:                                          # 2.
+            out[s], how[s] = False, 2
+            continue
+        for i in range(n_inst):
+            c_s[i, 0], c_s[i, 1] = 0.0, 0.0
+        _chain(n, pi, pk, pz, ps, ph, pp, inst_f, c_acc, c_z, c_s, c_h, c_q, False, b0, b0, b_h, True, par)
+        out[s], how[s] = True, 4
+        for q in np.argsort(-pp[:n]):                                                 # 3.
+            i, p = pi[q], pp[q]
+            joint = 0.0
+            for e in range(2):
+                r = par[q, e]
+                if r >= 0 and joint < p:
+                    joint = max(joint, _pair_joint(inst_f, i, pz[q], ps[q], ph[q, 0], ph[q, 1], ph[q, 2], ph[q, 3],
+                                                   pz[r], ps[r], ph[r]))
+            term = max(0.0, p - joint)
+            upper[i] -= p - term
+            lower[i] += term
+            if _group_bound(inst_int, upper, m, mb) <= p_max - slack:
+                out[s], how[s] = False, 3
+                break
+            if _group_bound(inst_int, lower, m, mb) > p_max:
+                break
+    return out
+
+
+def _group_bound(inst_int, acc, m, mb):
+    """Eq. (iii) with each group's largest ``min(1, acc[i])`` over its instances (and ``m``, its
+    largest ball)."""
+    for g in range(m.shape[0]):
+        mb[g] = m[g]
+    for i in range(inst_int.shape[0]):
+        g = inst_int[i, 0]
+        mb[g] = max(mb[g], min(1.0, acc[i]))
+    return _combine(mb)
 
 
 def _pair_joint(inst_f, i, z1, s1, gx, gy, gz, rot, z2, s2, h2):
@@ -527,7 +683,14 @@ if _nb is not None:
     _phid = _nb.njit(fastmath=True, cache=True, nogil=True)(_phid)
     bvn_upper = _nb.njit(fastmath=True, cache=True, nogil=True)(bvn_upper)
     _pair_joint = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_pair_joint)
+    _lever2 = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_lever2)
+    _shells = _nb.njit(fastmath=True, cache=True, nogil=True)(_shells)
+    _combine = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_combine)
+    _group_bound = _nb.njit(fastmath=True, cache=True, nogil=True)(_group_bound)
+    _state_pairs = _nb.njit(fastmath=True, cache=True, nogil=True)(_state_pairs)
+    _chain = _nb.njit(fastmath=True, cache=True, nogil=True)(_chain)
     field_probability = _nb.njit(fastmath=True, cache=True, nogil=True)(field_probability)
+    field_exceeds = _nb.njit(fastmath=True, cache=True, nogil=True)(field_exceeds)
 
 
 # ---------------------------------------------------------------------------- the model
@@ -651,18 +814,20 @@ class TrackedDistanceModel:
             Rt = T[:3, :3].T                          # world -> obstacle frame
             I[i] = (g, tb, 1 if C is None else 0)
             F[i, 0:9], F[i, 9:12], F[i, 21:24] = Rt.reshape(-1), T[:3, 3], Rt[:, 2]
-            trace = 0.0
+            spread = 0.0
             if C is not None:
                 S = Rt @ C[:3, :3] @ Rt.T
-                F[i, 12:21] = (0.5 * (S + S.T)).reshape(-1)
+                S = 0.5 * (S + S.T)
+                F[i, 12:21] = S.reshape(-1)
                 F[i, 24] = max(float(C[3, 3]), 0.0)
-                trace = float(np.trace(S))
+                # a bound on g^T S g for unit g: S's largest eigenvalue <= its largest absolute row sum
+                spread = float(np.max(np.sum(np.abs(S), axis=1)))
             F[i, 25], F[i, 26] = t0, t1
-            # spreads for the kernel's rejection tests: sigma <= sp + sy |x| for a ball at x (the
-            # root of the position covariance's trace and the floor, the yaw's standard deviation
-            # times its lever arm), a ball at distance b from the box centre has lever arm <= b + |c|
+            # spreads for the kernel's rejection tests: sigma <= sp + sy |a x p| for a ball at p (the
+            # root of that bound and the floor; the yaw's standard deviation times its lever arm), a
+            # ball at distance b from the box centre has lever arm <= b + |c|
             tab = self.tables[tb]
-            F[i, 27] = np.sqrt(max(trace, 0.0) + SIGMA_FLOOR ** 2)
+            F[i, 27] = np.sqrt(spread + SIGMA_FLOOR ** 2)
             F[i, 34] = np.sqrt(F[i, 24])
             F[i, 29:32] = T[:3, :3] @ tab.centre + T[:3, 3]
             F[i, 32] = float(np.linalg.norm(tab.half)) + tab.offset
@@ -752,43 +917,27 @@ class PosedDistanceModel:
         return self._int[:, 0].copy(), np.minimum(acc, 1.0)
 
     def exceeds(self, Q, p_max: float) -> np.ndarray:
-        """Boolean (N,): P(collision) above ``p_max``: the OMPL adapters' validity decision.
+        """Boolean (N,): ``collision_probability(Q) > p_max``, the OMPL adapters' validity decision,
+        in one compiled call that computes as little of eq. (ii) as each row needs
+        (:func:`field_exceeds`): the largest balls reject, every ball's probability summed (an upper
+        bound of the chain) accepts, the chain's largest terms decide the rest. Never "within" where
+        the full answer is above ``p_max``; "above" where it is within only in
+        ``(p_max - EXCEEDS_SLACK, p_max]`` (rounding of the sums' order)."""
+        return self.exceeds_steps(Q, p_max)[0]
 
-        Decided in up to three passes, each on the rows the one before left open:
-
-        1. the largest ball alone (a lower bound of eq. (ii)'s chain), skipping every ball-instance
-           pair below ``p_drop = p_max / (2 K)`` (``K`` moving obstacles; ``z < Phi^-1(p_drop)``, a
-           much smaller shell than the full answer's 4.5 sigma), a row stopped once above ``p_max``:
-           above there, above in the full answer -- **exceeds**;
-        2. the chain over the pairs with ``z >= -z_t``, ``z_t^2`` the chi-square (4 dof) quantile
-           of ``tau = p_max / (2 K)``: every skipped ball's event lies in ``|w| > z_t`` of its
-           instance's whitened pose error ``w``, so per obstacle their union is below ``tau`` and
-           ``P <= P_chain + K tau`` (``prod (a_k - tau) >= prod a_k - K tau``); at most ``p_max``
-           there -- **within**;
-        3. the full answer, ``collision_probability(Q) > p_max``.
-
-        So a row decided "within" in pass 2 has an upper bound at most ``p_max`` -- the true
-        probability under the model is -- while its full chain (another upper bound, over more
-        balls) can in rare cases exceed ``p_max`` (measured: none in 20 000 configurations of
-        ``panda_moving``; a test holds it to 1 %)."""
-        from scipy.special import chdtri
-
+    def exceeds_steps(self, Q, p_max: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(exceeds, step)``: :meth:`exceeds` and, per row, the step of :func:`field_exceeds` that
+        decided it (1: the largest balls, above; 2: the sum, within; 3 / 4: the chain, within /
+        above; 0: ``p_max = 1``, nothing is above)."""
         Q = np.ascontiguousarray(self.robot.check_q(Q, "Q", check_limits=False), dtype=np.float64)
         p_max = float(p_max)
-        K = max(1, self._n_groups - 1)
-        p_drop = p_max / (2 * K)
-        if p_drop <= 0:
-            return self._run(Q, None, p_max, checked=True) > p_max
-        z = min(SKIP_SIGMAS, -float(ndtri(p_drop)))
-        out = self._run(Q, None, p_max, z, checked=True, union=False) > p_max
-        rest = np.flatnonzero(~out)
-        z_t = math.sqrt(float(chdtri(4, p_drop)))
-        if rest.size and z_t < SKIP_SIGMAS:
-            within = self._run(Q[rest], None, p_max - K * p_drop, z_t, checked=True) + K * p_drop <= p_max
-            rest = rest[~within]
-        if rest.size:
-            out[rest] = self._run(Q[rest], None, p_max, checked=True) > p_max
-        return out
+        if not 0.0 <= p_max <= 1.0:
+            raise InputError(f"p_max: expected a probability in [0, 1], got {p_max!r}")
+        out, how = np.zeros(len(Q), dtype=np.bool_), np.zeros(len(Q), dtype=np.int8)
+        if p_max < 1.0 and len(Q):
+            # (ignore: mypy lets an unpacked tuple of unknown length fill every parameter)
+            field_exceeds(Q, *self._args, p_max, EXCEEDS_SLACK, out, how)  # type: ignore[call-arg]
+        return out, how
 
     def collides(self, Q) -> np.ndarray:
         return self.exceeds(Q, 0.5)
