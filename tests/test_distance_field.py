@@ -8,7 +8,13 @@ import pytest
 from fastron_ompl.errors import InputError
 from fastron_ompl.geometry.collision import GroundTruthChecker, coal_shape
 from fastron_ompl.geometry.transforms import make_pose
-from fastron_ompl.probabilistic.distance_field import Instance, TrackedDistanceModel, shape_sdf
+from fastron_ompl.probabilistic.distance_field import (
+    EXCEEDS_SLACK,
+    Instance,
+    PosedDistanceModel,
+    TrackedDistanceModel,
+    shape_sdf,
+)
 from fastron_ompl.world.motion import Motion
 from fastron_ompl.world.scene import Obstacle, load_scene, scenes_dir
 
@@ -144,6 +150,69 @@ def test_horizon_windows_and_the_current_model(moving):
     assert 0.02 < np.mean((p > 1e-3) & (p < 0.999))
     for p_max in (0.01, 0.05, 0.3):                     # the early-exit decision the adapters use
         assert np.array_equal(soft.exceeds(Q, p_max), p > p_max)
+
+
+def _uncertain_horizon(scene, field, t0=1.0, steps=4, dt=0.25):
+    """The moving obstacles over a horizon, with a covariance that grows along it (yaw included)."""
+    cov = np.diag([0.02 ** 2, 0.015 ** 2, 0.01 ** 2, 0.06 ** 2])
+    return field.at([Instance(k, scene.obstacle_poses(t0 + dt * j)[k], cov * (1 + j),
+                              -np.inf if j == 0 else t0 + dt * (j - 0.5), np.inf if j == steps - 1 else t0 + dt * (j + 0.5))
+                     for j in range(steps) for k in field.moving], t0)
+
+
+def _near(robot, model, n, rng):
+    """Configurations of which about half have 1e-6 < P < 1 - 1e-6 (a uniform draw, then small
+    steps from the uncertain ones): the rows where the decision is not trivial."""
+    Q = robot.sample_uniform(4 * n, rng)
+    p = model.collision_probability(Q)
+    mid = Q[(p > 1e-6) & (p < 1 - 1e-6)]
+    steps = mid[rng.integers(0, len(mid), n)] + rng.normal(0.0, 0.05, (n, robot.nq))
+    return np.vstack([Q[:n], np.clip(steps, robot.lower, robot.upper)])
+
+
+def test_exceeds_matches_the_full_answer_at_every_step(moving):
+    """``exceeds`` (one compiled call: the largest balls reject, the balls' summed probabilities
+    accept, the chain's largest terms decide the rest) against ``collision_probability > p_max``:
+    never within where the full answer is above; above where it is within only in the slack band
+    below ``p_max``; each of the four steps decides rows."""
+    scene, robot, field = moving
+    rng = np.random.default_rng(11)
+    soft = _uncertain_horizon(scene, field)
+    Q = _near(robot, soft, 1500, rng)
+    p = soft.collision_probability(Q)
+    assert np.mean((p > 1e-3) & (p < 0.999)) > 0.2
+    steps = np.zeros(5, int)
+    for p_max in (0.0, 1e-4, 0.002, 0.01, 0.05, 0.1, 0.3, 0.6, 0.95, 1.0):
+        e, how = soft.exceeds_steps(Q, p_max)
+        assert np.array_equal(e, soft.exceeds(Q, p_max))
+        assert not np.any(~e & (p > p_max)), p_max                  # never within where the bound is above
+        assert not np.any(e & (p <= p_max - EXCEEDS_SLACK)), p_max  # above only in the slack band
+        assert np.all(e[how == 1]) and not np.any(e[how == 2]) and not np.any(e[how == 3]) and np.all(e[how == 4])
+        steps += np.bincount(how, minlength=5)
+        # single rows (the validity checker's calls) decide as the batch does
+        for j in rng.choice(len(Q), 20, replace=False):
+            assert soft.exceeds(Q[j:j + 1], p_max)[0] == e[j]
+    assert np.all(steps[1:] >= 50), steps                          # every step is exercised
+    assert steps[0] == len(Q)                                      # p_max = 1: nothing is above
+    with pytest.raises(InputError, match="p_max"):
+        soft.exceeds(Q[:1], 1.5)
+    with pytest.raises(InputError, match="p_max"):
+        soft.exceeds(Q[:1], float("nan"))
+
+
+def test_the_rejection_tests_skip_only_pairs_beyond_the_shell(moving):
+    """The spreads that only the rejection tests read (position: the largest-eigenvalue bound; yaw:
+    the standard deviation) inflated 3x: more balls reach the distance lookup, none more counts,
+    so every probability is the same."""
+    scene, robot, field = moving
+    soft = _uncertain_horizon(scene, field)
+    F = soft._f.copy()
+    F[:, 27] *= 3.0
+    F[:, 34] *= 3.0
+    loose = PosedDistanceModel(field, soft._int, F, soft._n_groups, soft.t)
+    Q = _near(robot, soft, 1000, np.random.default_rng(12))
+    assert np.array_equal(soft.collision_probability(Q), loose.collision_probability(Q))
+    assert np.array_equal(soft.exceeds(Q, 0.05), loose.exceeds(Q, 0.05))
 
 
 def test_bad_input_names_the_field(moving):

@@ -16,7 +16,7 @@ from fastron_ompl.path_risk import (
     union_bound,
 )
 from fastron_ompl.planners.setup import make_setup, max_extent, path_length, plan, seed_ompl, solve_setup
-from fastron_ompl.probabilistic.distance_field import Instance, TrackedDistanceModel
+from fastron_ompl.probabilistic.distance_field import EXCEEDS_SLACK, Instance, TrackedDistanceModel
 from fastron_ompl.world.scene import load_scene, scenes_dir
 
 COV = np.diag([0.03 ** 2, 0.03 ** 2, 0.01 ** 2, 0.05 ** 2])
@@ -73,8 +73,10 @@ def test_state_probability_is_a_union_over_the_balls(planar):
     for j in near:
         k, n = path_monte_carlo(field, ins, Q[j:j + 1], None, 800, rng)
         assert p[j] >= confidence_limits(k, n, 0.999)[0], (p[j], largest[j], k, n)
-    e = pm.exceeds(Q, 0.1)                                  # the validity decision: as the full answer, but
-    assert not np.any(e & (p <= 0.1)) and np.mean(e == (p > 0.1)) >= 0.99   # a pass-2 bound may admit more
+    for p_max in (0.02, 0.1, 0.5):                          # the validity decision: the full answer's
+        e, how = pm.exceeds_steps(Q, p_max)                  # (above only in the slack band below p_max)
+        assert not np.any(~e & (p > p_max)) and not np.any(e & (p <= p_max - EXCEEDS_SLACK))
+        assert np.any(how == 3)                              # some decided by the chain's terms
 
 
 def test_bounds_are_above_the_path_monte_carlo(planar):
