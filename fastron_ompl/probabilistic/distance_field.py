@@ -364,6 +364,13 @@ def _shells(inst_int, inst_f, z_skip, rej_a, rej_k, rej_R, rej_f):
                 rej_R[i] = 1e9
 
 
+def _longest_link(link_ptr):
+    most = 1
+    for L in range(link_ptr.shape[0] - 1):
+        most = max(most, link_ptr[L + 1] - link_ptr[L])
+    return most
+
+
 def _combine(m):
     """Eq. (iii): ``1 - prod_g (1 - m_g)`` over independent obstacle groups."""
     free = 1.0
@@ -373,14 +380,15 @@ def _combine(m):
 
 
 def _state_pairs(R, t, joints, offsets, radii, link_ptr, link_c, link_r, inst_int, inst_f, vals, ptr, lo, shape, h,
-                 c, half, off, ttol, margin, timed, tau, z_skip, rej_a, rej_k, rej_R, rej_f, stop_above, m, active,
+                 c, half, off, ttol, margin, timed, tau, z_skip, rej_a, rej_k, rej_R, rej_f, stop_above, m, bw,
                  grad, pi, pk, pz, ps, ph, pp):
-    """Eq. (i) for every ball-instance pair of one configuration (FK in ``R, t``) with ``z >= -z_skip``,
-    in the chain's order (link, ball, instance): instance ``pi``, ball ``pk``, ``z``, sigma, unit
-    gradient and yaw lever ``ph``, probability ``pp``; a certain instance's hit is a pair with sigma 0
-    and probability 1. ``m``: per group the largest ball (a lower bound of eq. (ii)); a group at 1
-    is skipped from then on. Returns ``(n, above)``: the pairs, and whether eq. (iii) over ``m``
-    passed ``stop_above`` (the enumeration stops there)."""
+    """Eq. (i) for every ball-instance pair of one configuration (FK in ``R, t``) with ``z >= -z_skip``:
+    instance ``pi``, ball ``pk``, ``z``, sigma, unit gradient and yaw lever ``ph``, probability ``pp``;
+    a certain instance's hit is a pair with sigma 0 and probability 1. Per link, instance by
+    instance, so each instance's pairs come in ball order (the chain's order; the chain is per
+    instance). ``m``: per group the largest ball (a lower bound of eq. (ii)); a group at 1 is
+    skipped from then on. Returns ``(n, above)``: the pairs, and whether eq. (iii) over ``m``
+    passed ``stop_above`` (the enumeration stops there). ``bw``: scratch for a link's ball centres."""
     for g in range(m.shape[0]):
         m[g] = 0.0
     n_inst = inst_int.shape[0]
@@ -390,41 +398,41 @@ def _state_pairs(R, t, joints, offsets, radii, link_ptr, link_c, link_r, inst_in
         lx = t[0, j, 0] + R[0, j, 0, 0] * link_c[L, 0] + R[0, j, 0, 1] * link_c[L, 1] + R[0, j, 0, 2] * link_c[L, 2]
         ly = t[0, j, 1] + R[0, j, 1, 0] * link_c[L, 0] + R[0, j, 1, 1] * link_c[L, 1] + R[0, j, 1, 2] * link_c[L, 2]
         lz = t[0, j, 2] + R[0, j, 2, 0] * link_c[L, 0] + R[0, j, 2, 1] * link_c[L, 1] + R[0, j, 2, 2] * link_c[L, 2]
-        n_act = 0
+        k0, k1 = link_ptr[L], link_ptr[L + 1]
+        world = False                     # the link's ball centres, computed once a test needs them
         for i in range(n_inst):
             if timed and (tau < inst_f[i, 25] or tau >= inst_f[i, 26]):
                 continue
-            if m[inst_int[i, 0]] >= 1.0:
+            g = inst_int[i, 0]
+            if m[g] >= 1.0:
                 continue
+            T = inst_int[i, 1]
             # the link's sphere against the table's box, in the table's frame
-            lr = link_r[L] + margin + ttol[inst_int[i, 1]]
+            lr = link_r[L] + margin + ttol[T]
             x, y, z, lb = _to_table(inst_int, inst_f, c, half, off, rej_R, rej_f, i, lx, ly, lz, lr)
             if lb == np.inf:
                 continue
             lever = rej_k[i] * (math.sqrt(_lever2(inst_f, i, x, y, z)) + link_r[L])
             if lb - lr > math.sqrt(rej_a[i] * rej_a[i] + lever * lever):
                 continue
-            active[n_act] = i
-            n_act += 1
-        if n_act == 0:
-            continue
-        for k in range(link_ptr[L], link_ptr[L + 1]):
-            px = t[0, j, 0] + R[0, j, 0, 0] * offsets[k, 0] + R[0, j, 0, 1] * offsets[k, 1] + R[0, j, 0, 2] * offsets[k, 2]
-            py = t[0, j, 1] + R[0, j, 1, 0] * offsets[k, 0] + R[0, j, 1, 1] * offsets[k, 1] + R[0, j, 1, 2] * offsets[k, 2]
-            pz_ = t[0, j, 2] + R[0, j, 2, 0] * offsets[k, 0] + R[0, j, 2, 1] * offsets[k, 1] + R[0, j, 2, 2] * offsets[k, 2]
-            reach = radii[k] + margin
+            if not world:
+                for k in range(k0, k1):
+                    for d_ in range(3):
+                        bw[k - k0, d_] = (t[0, j, d_] + R[0, j, d_, 0] * offsets[k, 0] + R[0, j, d_, 1] * offsets[k, 1]
+                                          + R[0, j, d_, 2] * offsets[k, 2])
+                world = True
+            certain = inst_int[i, 2] == 1
+            sa2, sk2 = rej_a[i] * rej_a[i], rej_k[i] * rej_k[i]
             hit = False
-            for a_ in range(n_act):
-                i = active[a_]
-                g = inst_int[i, 0]
+            for k in range(k0, k1):
                 if m[g] >= 1.0:
-                    continue
-                T = inst_int[i, 1]
-                rr = reach + ttol[T]                      # the ball's reach with this table's tolerance
-                x, y, z, lb = _to_table(inst_int, inst_f, c, half, off, rej_R, rej_f, i, px, py, pz_, rr)
+                    break
+                rr = radii[k] + margin + ttol[T]          # the ball's reach with this table's tolerance
+                x, y, z, lb = _to_table(inst_int, inst_f, c, half, off, rej_R, rej_f, i,
+                                        bw[k - k0, 0], bw[k - k0, 1], bw[k - k0, 2], rr)
                 if lb == np.inf:
                     continue
-                if inst_int[i, 2] == 1:                   # certain: a hit or nothing
+                if certain:                                # a hit or nothing
                     if lb > rr:
                         continue
                     if _sdf_at(vals, ptr, lo, shape, h, c, half, off, T, x, y, z, grad, False) <= rr:
@@ -433,9 +441,9 @@ def _state_pairs(R, t, joints, offsets, radii, link_ptr, link_c, link_r, inst_in
                         m[g] = 1.0
                         hit = True
                     continue
-                # rejection against the largest spread the instance can give this ball
-                # (squared: sigma^2 <= sp^2 + sy^2 |a x p|^2, times z_skip^2)
-                bound2 = rej_a[i] * rej_a[i] + rej_k[i] * rej_k[i] * _lever2(inst_f, i, x, y, z)
+                # rejection against the largest spread the instance can give this ball (squared:
+                # sigma^2 <= sp^2 + sy^2 |a x p|^2, times z_skip^2)
+                bound2 = sa2 + sk2 * _lever2(inst_f, i, x, y, z)
                 gap = lb - rr
                 if gap > 0.0 and gap * gap > bound2:
                     continue
@@ -536,7 +544,7 @@ def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offse
     m = np.empty(n_groups)
     mu = np.empty(n_groups)
     n_inst = inst_int.shape[0]
-    active = np.empty(n_inst, np.int64)
+    bw = np.empty((_longest_link(link_ptr), 3))
     n_max = radii.shape[0] * n_inst
     pi, pk = np.empty(n_max, np.int64), np.empty(n_max, np.int64)
     pz, ps, pp, ph = np.empty(n_max), np.empty(n_max), np.empty(n_max), np.empty((n_max, 4))
@@ -557,7 +565,7 @@ def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offse
         tau = times[s] if timed else 0.0
         n, _ = _state_pairs(R, t, joints, offsets, radii, link_ptr, link_c, link_r, inst_int, inst_f, vals, ptr, lo,
                             shape, h, c, half, off, ttol, margin, timed, tau, z_skip, rej_a,
-                            rej_k, rej_R, rej_f, stop_above, m, active, grad, pi, pk, pz, ps, ph, pp)
+                            rej_k, rej_R, rej_f, stop_above, m, bw, grad, pi, pk, pz, ps, ph, pp)
         if union:                                                                     # (ii)
             _chain(n, pi, pk, pz, ps, ph, pp, inst_f, c_acc, c_z, c_s, c_h, c_q, path, b_z, b_s, b_h, False, par)
             for g in range(n_groups):
@@ -598,7 +606,7 @@ def field_exceeds(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offsets, 
     m = np.empty(n_groups)
     mb = np.empty(n_groups)
     n_inst = inst_int.shape[0]
-    active = np.empty(n_inst, np.int64)
+    bw = np.empty((_longest_link(link_ptr), 3))
     n_max = radii.shape[0] * n_inst
     pi, pk = np.empty(n_max, np.int64), np.empty(n_max, np.int64)
     pz, ps, pp, ph = np.empty(n_max), np.empty(n_max), np.empty(n_max), np.empty((n_max, 4))
@@ -614,7 +622,7 @@ def field_exceeds(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offsets, 
         joint_transforms(Q[s:s + 1], parents, revolute, axes, M_R, M_t, idx_q, R, t)
         n, above = _state_pairs(R, t, joints, offsets, radii, link_ptr, link_c, link_r, inst_int, inst_f, vals, ptr,
                                 lo, shape, h, c, half, off, ttol, margin, False, 0.0, SKIP_SIGMAS, rej_a, rej_k,
-                                rej_R, rej_f, p_max, m, active, grad, pi, pk, pz, ps, ph, pp)
+                                rej_R, rej_f, p_max, m, bw, grad, pi, pk, pz, ps, ph, pp)
         if above:                                                                     # 1.
             out[s], how[s] = True, 1
             continue
@@ -685,6 +693,7 @@ if _nb is not None:
     _pair_joint = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_pair_joint)
     _lever2 = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_lever2)
     _shells = _nb.njit(fastmath=True, cache=True, nogil=True)(_shells)
+    _longest_link = _nb.njit(cache=True, nogil=True, inline="always")(_longest_link)
     _combine = _nb.njit(fastmath=True, cache=True, nogil=True, inline="always")(_combine)
     _group_bound = _nb.njit(fastmath=True, cache=True, nogil=True)(_group_bound)
     _state_pairs = _nb.njit(fastmath=True, cache=True, nogil=True)(_state_pairs)
