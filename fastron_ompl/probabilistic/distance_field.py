@@ -817,30 +817,28 @@ class TrackedDistanceModel:
                 raise InputError(f"instances[{ins.obstacle}].cov: expected a finite 4x4 covariance of x, y, z, yaw")
             rows.append((group[ins.obstacle], self.table_of[ins.obstacle], T, C, float(ins.t0), float(ins.t1)))
         n = len(rows)
-        I = np.zeros((n, 3), np.int64)
+        I = np.array([(g, tb, 1 if C is None else 0) for g, tb, _, C, _, _ in rows], dtype=np.int64).reshape(n, 3)
+        T = np.array([r[2] for r in rows]).reshape(n, 4, 4)
+        C = np.array([np.zeros((4, 4)) if r[3] is None else r[3] for r in rows]).reshape(n, 4, 4)
+        tb = I[:, 1]
         F = np.zeros((n, 36))
-        for i, (g, tb, T, C, t0, t1) in enumerate(rows):
-            Rt = T[:3, :3].T                          # world -> obstacle frame
-            I[i] = (g, tb, 1 if C is None else 0)
-            F[i, 0:9], F[i, 9:12], F[i, 21:24] = Rt.reshape(-1), T[:3, 3], Rt[:, 2]
-            spread = 0.0
-            if C is not None:
-                S = Rt @ C[:3, :3] @ Rt.T
-                S = 0.5 * (S + S.T)
-                F[i, 12:21] = S.reshape(-1)
-                F[i, 24] = max(float(C[3, 3]), 0.0)
-                # a bound on g^T S g for unit g: S's largest eigenvalue <= its largest absolute row sum
-                spread = float(np.max(np.sum(np.abs(S), axis=1)))
-            F[i, 25], F[i, 26] = t0, t1
-            # spreads for the kernel's rejection tests: sigma <= sp + sy |a x p| for a ball at p (the
-            # root of that bound and the floor; the yaw's standard deviation times its lever arm), a
-            # ball at distance b from the box centre has lever arm <= b + |c|
-            tab = self.tables[tb]
-            F[i, 27] = np.sqrt(spread + SIGMA_FLOOR ** 2)
-            F[i, 34] = np.sqrt(F[i, 24])
-            F[i, 29:32] = T[:3, :3] @ tab.centre + T[:3, 3]
-            F[i, 32] = float(np.linalg.norm(tab.half)) + tab.offset
-            F[i, 35] = float(np.linalg.norm(T[:3, :3] @ tab.centre))
+        Rt = T[:, :3, :3].transpose(0, 2, 1)              # world -> obstacle frame
+        F[:, 0:9], F[:, 9:12], F[:, 21:24] = Rt.reshape(n, 9), T[:, :3, 3], Rt[:, :, 2]
+        S = Rt @ C[:, :3, :3] @ T[:, :3, :3]               # the position covariance in the obstacle frame
+        S = 0.5 * (S + S.transpose(0, 2, 1))
+        F[:, 12:21] = S.reshape(n, 9)
+        F[:, 24] = np.maximum(C[:, 3, 3], 0.0)
+        F[:, 25], F[:, 26] = [r[4] for r in rows], [r[5] for r in rows]
+        # spreads for the kernel's rejection tests: sigma^2 <= sp^2 + sy^2 |a x p|^2 for a ball at p
+        # (sp^2: S's largest eigenvalue, at most its largest absolute row sum, plus the floor; sy: the
+        # yaw's standard deviation), and sigma <= sp + sy |p|, a ball at distance b from the box
+        # centre having |p| <= b + |c| (the world rejection sphere)
+        F[:, 27] = np.sqrt(np.max(np.sum(np.abs(S), axis=2), axis=1) + SIGMA_FLOOR ** 2)
+        F[:, 34] = np.sqrt(F[:, 24])
+        centre = np.einsum("nij,nj->ni", T[:, :3, :3], self._c[tb])
+        F[:, 29:32] = centre + T[:, :3, 3]
+        F[:, 32] = np.linalg.norm(self._half[tb], axis=1) + self._off[tb]
+        F[:, 35] = np.linalg.norm(centre, axis=1)
         return PosedDistanceModel(self, I, F, 1 + len(self.moving), float(t))
 
     def exact_at(self, poses, t: float = 0.0) -> PosedDistanceModel:
