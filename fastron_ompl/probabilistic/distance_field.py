@@ -478,18 +478,24 @@ def _state_pairs(R, t, joints, offsets, radii, link_ptr, link_c, link_r, inst_in
     return n, False
 
 
-def _chain(n, pi, pk, pz, ps, ph, pp, inst_f, c_acc, c_z, c_s, c_h, c_q, path, b_z, b_s, b_h, lazy, par):
+def _chain(n, pi, pk, pz, ps, ph, pp, inst_int, inst_f, c_acc, c_z, c_s, c_h, c_q, path, b_z, b_s, b_h, lazy, par, sat):
     """Eq. (ii) over the pairs ``0..n-1`` in order, per instance: ``c_acc[i] += P(A_b \\ A_parent(b))``
     with the parent the earlier pair (of the previous one and the likeliest so far, and in path mode
     the same ball at its last state) with the larger joint probability. The chain's state (``c_z``,
     ``c_s``, ``c_h``, ``c_q``: the two candidates' z, sigma, gradient + lever, pair index; ``c_s = 0``:
     none yet) carries over between calls. ``lazy``: record each pair's two candidates in ``par``
     (pair indices, -1: none) instead of adding its term (:func:`field_exceeds` computes the terms
-    that decide)."""
+    that decide). Else an instance whose sum has reached 1 adds nothing more (its answer is
+    ``min(1, sum)``), nor, outside path mode, any instance of its group once ``sat[group]`` is
+    set (eq. iii is then 1)."""
     for q in range(n):
         i = pi[q]
+        g = inst_int[i, 0]
+        if not lazy and (c_acc[i] >= 1.0 or (not path and sat[g] > 0.0)):
+            continue
         if ps[q] == 0.0:                    # a certain instance's hit
             c_acc[i] = 1.0
+            sat[g] = 1.0
             continue
         zz, sd, p = pz[q], ps[q], pp[q]
         gx, gy, gz, rot = ph[q, 0], ph[q, 1], ph[q, 2], ph[q, 3]
@@ -509,6 +515,8 @@ def _chain(n, pi, pk, pz, ps, ph, pp, inst_f, c_acc, c_z, c_s, c_h, c_q, path, b
             joint = max(joint, _pair_joint(inst_f, i, zz, sd, gx, gy, gz, rot, b_z[i, k], b_s[i, k], b_h[i, k]))
         if not lazy:
             c_acc[i] += max(0.0, p - joint)                                    # P(A_b \ A_parent)
+            if c_acc[i] >= 1.0:
+                sat[g] = 1.0
         for e in range(2):
             if e == 0 or c_s[i, 1] == 0.0 or zz > c_z[i, 1]:
                 c_z[i, e], c_s[i, e], c_q[i, e] = zz, sd, q
@@ -543,6 +551,7 @@ def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offse
     grad = np.zeros(3)
     m = np.empty(n_groups)
     mu = np.empty(n_groups)
+    sat = np.zeros(n_groups)
     n_inst = inst_int.shape[0]
     bw = np.empty((_longest_link(link_ptr), 3))
     n_max = radii.shape[0] * n_inst
@@ -567,7 +576,11 @@ def field_probability(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offse
                             shape, h, c, half, off, ttol, margin, timed, tau, z_skip, rej_a,
                             rej_k, rej_R, rej_f, stop_above, m, bw, grad, pi, pk, pz, ps, ph, pp)
         if union:                                                                     # (ii)
-            _chain(n, pi, pk, pz, ps, ph, pp, inst_f, c_acc, c_z, c_s, c_h, c_q, path, b_z, b_s, b_h, False, par)
+            if not path or s == 0:
+                for g in range(n_groups):
+                    sat[g] = 0.0
+            _chain(n, pi, pk, pz, ps, ph, pp, inst_int, inst_f, c_acc, c_z, c_s, c_h, c_q, path, b_z, b_s, b_h, False,
+                   par, sat)
             for g in range(n_groups):
                 mu[g] = m[g]
             for i in range(n_inst):
@@ -636,7 +649,7 @@ def field_exceeds(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offsets, 
             continue
         for i in range(n_inst):
             c_s[i, 0], c_s[i, 1] = 0.0, 0.0
-        _chain(n, pi, pk, pz, ps, ph, pp, inst_f, c_acc, c_z, c_s, c_h, c_q, False, b0, b0, b_h, True, par)
+        _chain(n, pi, pk, pz, ps, ph, pp, inst_int, inst_f, c_acc, c_z, c_s, c_h, c_q, False, b0, b0, b_h, True, par, mb)
         out[s], how[s] = True, 4
         for q in np.argsort(-pp[:n]):                                                 # 3.
             i, p = pi[q], pp[q]
