@@ -9,6 +9,7 @@ time held still. Then the model alone: cost per configuration of the published m
 with the trackers' covariances, with the whole horizon) against coal on the same configurations.
 
     .venv/bin/python bench/bench_realtime.py --seeds 5            # writes bench/results/realtime.json
+    .venv/bin/python bench/bench_realtime.py --table A.json B.json  # the episodes of runs side by side
 """
 from __future__ import annotations
 
@@ -77,7 +78,7 @@ def episodes(scene_path, variant, seeds, seconds, p_max):
     }
 
 
-def model_costs(scene_path, n=4000, seed=0):
+def model_costs(scene_path, n=4000, seed=0, p_max=0.05):
     """Per-configuration cost of the published models against coal, same configurations, same run."""
     from fastron_ompl.geometry.collision import GroundTruthChecker
     from fastron_ompl.probabilistic.distance_field import Instance, TrackedDistanceModel
@@ -109,8 +110,11 @@ def model_costs(scene_path, n=4000, seed=0):
             ts.append(time.perf_counter() - w)
         return min(ts)
 
+    out["exceeds_us_per_config"] = {}
     for name, m in models.items():
         out["us_per_config"][name] = best(lambda m=m: m.collision_probability(Q)) / n * 1e6
+        if hasattr(m, "exceeds"):            # the validity decision (also compiled here, not in an episode)
+            out["exceeds_us_per_config"][name] = best(lambda m=m: m.exceeds(Q, p_max)) / n * 1e6
         out["us_per_single_call"][name] = best(lambda m=m: [m.collision_probability(Q[i:i + 1]) for i in range(500)]) \
             / 500 * 1e6
     gt = GroundTruthChecker(robot, scene.obstacles, poses=poses)
@@ -131,6 +135,25 @@ def model_costs(scene_path, n=4000, seed=0):
     return out
 
 
+def table(files) -> str:
+    """The episodes of results files side by side (per scene and variant, one row per file)."""
+    runs = [(Path(f).name, json.loads(Path(f).read_text())) for f in files]
+    out = ["| scene | variant | results | run (UTC) | load | episodes | cycle mean ms | p95 ms | max ms | "
+           "replan p95 ms | deadline misses | reached goal | collisions |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    cells = sorted({(e["scene"], e["variant"]) for _, r in runs for e in r["episodes"]})
+    for scene, variant in cells:
+        for name, r in runs:
+            for e in r["episodes"]:
+                if (e["scene"], e["variant"]) != (scene, variant):
+                    continue
+                c = e["cycle_ms"]
+                out.append(f"| {scene} | {variant} | `{name}` | {r['date']} | {r['load_before'][0]:.1f} -> "
+                           f"{r['load_after'][0]:.1f} | {e['episodes']} | {c['mean']:.1f} | {c['p95']:.1f} | "
+                           f"{c['max']:.1f} | {e['stage_ms_p95']['replan']:.1f} | {e['deadline_misses']}/{e['cycles']} | "
+                           f"{e['reached_goal']} | {e['collisions']} |")
+    return "\n".join(out)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--scenes", default=",".join(PANDA_SCENES),
@@ -142,7 +165,11 @@ def main(argv=None) -> int:
     p.add_argument("--seconds", type=float, default=10.0)
     p.add_argument("--p-max", type=float, default=0.05)
     p.add_argument("--out", default=str(ROOT / "bench" / "results" / "realtime.json"))
+    p.add_argument("--table", nargs="+", metavar="FILE", help="print the episodes of these results files and stop")
     a = p.parse_args(argv)
+    if a.table:
+        print(table(a.table))
+        return 0
     scenes = []
     for name in a.scenes.split(","):
         path = Path(name) if Path(name).is_file() else ROOT / "scenes" / f"{name}.yaml"
@@ -156,7 +183,7 @@ def main(argv=None) -> int:
            "mode": "realtime", "episodes": [], "models": []}
     seeds = list(range(a.first_seed, a.first_seed + a.seeds))
     for sc in scenes:
-        res["models"].append(model_costs(sc))
+        res["models"].append(model_costs(sc, p_max=a.p_max))
         for v in a.variants.split(","):
             res["episodes"].append(episodes(sc, v.strip(), seeds, a.seconds, a.p_max))
     res["load_after"] = os.getloadavg()
