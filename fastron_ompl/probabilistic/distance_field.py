@@ -70,6 +70,7 @@ SHAPES = ("box", "sphere", "cylinder", "capsule", "points")
 _NO_TIMES = np.zeros(1)
 SIGMA_FLOOR = 1e-4   # m: the spread of a pose known exactly (turns (i) into a step)
 SKIP_SIGMAS = 4.5    # a ball further than this many sigma from an obstacle contributes P < 4e-6
+RISE_EPS = 1e-13      # a chain term known to be below this is bounded by it, not computed (_pair_joint)
 EXCEEDS_SLACK = 1e-9  # exceeds accepts a row when its bound is this far below p_max (the sums' rounding)
 
 
@@ -509,10 +510,10 @@ def _chain(n, pi, pk, pz, ps, ph, pp, inst_int, inst_f, c_acc, c_z, c_s, c_h, c_
                 if lazy:
                     par[q, e] = c_q[i, e]
                 elif joint < p:             # (else the term is 0 whatever the other parent gives)
-                    joint = max(joint, _pair_joint(inst_f, i, zz, sd, gx, gy, gz, rot, c_z[i, e], c_s[i, e], c_h[i, e]))
+                    joint = max(joint, _pair_joint(inst_f, i, zz, sd, gx, gy, gz, rot, p, c_z[i, e], c_s[i, e], c_h[i, e]))
         k = pk[q]
         if path and b_s[i, k] > 0.0 and joint < p:                              # this ball, last time
-            joint = max(joint, _pair_joint(inst_f, i, zz, sd, gx, gy, gz, rot, b_z[i, k], b_s[i, k], b_h[i, k]))
+            joint = max(joint, _pair_joint(inst_f, i, zz, sd, gx, gy, gz, rot, p, b_z[i, k], b_s[i, k], b_h[i, k]))
         if not lazy:
             c_acc[i] += max(0.0, p - joint)                                    # P(A_b \ A_parent)
             if c_acc[i] >= 1.0:
@@ -658,7 +659,7 @@ def field_exceeds(Q, parents, revolute, axes, M_R, M_t, idx_q, joints, offsets, 
                 r = par[q, e]
                 if r >= 0 and joint < p:
                     joint = max(joint, _pair_joint(inst_f, i, pz[q], ps[q], ph[q, 0], ph[q, 1], ph[q, 2], ph[q, 3],
-                                                   pz[r], ps[r], ph[r]))
+                                                   p, pz[r], ps[r], ph[r]))
             term = max(0.0, p - joint)
             upper[i] -= p - term
             lower[i] += term
@@ -681,17 +682,31 @@ def _group_bound(inst_int, acc, m, mb):
     return _combine(mb)
 
 
-def _pair_joint(inst_f, i, z1, s1, gx, gy, gz, rot, z2, s2, h2):
+def _pair_joint(inst_f, i, z1, s1, gx, gy, gz, rot, p1, z2, s2, h2):
     """P(A_1 and A_2) of two linearised ball events of instance ``i`` (eq. i: ``z``, sigma, unit
-    gradient and yaw lever of each): the bivariate normal of their distances, correlation
-    ``h_1^T Sigma h_2 / (s_1 s_2)`` (the sigma floor left out of the numerator: a smaller correlation,
-    a smaller joint, a larger rise -- the safe side)."""
+    gradient and yaw lever of each; ``p1 = Phi(z_1)``) as eq. (ii)'s chain uses it: the bivariate
+    normal of their distances, correlation ``rho = h_1^T Sigma h_2 / (s_1 s_2)`` (the sigma floor
+    left out of the numerator: a smaller correlation, a smaller joint, a larger rise -- the safe
+    side) -- or, when the rise is certainly below ``RISE_EPS``, ``p1`` minus a bound of it and no
+    bivariate normal: for ``rho >= 0``, with ``X = rho Y + sqrt(1 - rho^2) W``,
+    ``P(A_1 \\ A_2) = P(X > h, Y <= k) <= Phi(-(h - rho k) / sqrt(1 - rho^2))`` (``h = -z_1``,
+    ``k = -z_2``; nested, ``rho = 1``: 0 for ``h >= k``). Neighbouring balls on one face
+    (``rho ~ 1``, the likelier parent) mostly end there; the chain is then larger by at most
+    ``RISE_EPS`` per ball (the safe side)."""
     qx, qy, qz = h2[0], h2[1], h2[2]
     cv = (gx * (inst_f[i, 12] * qx + inst_f[i, 13] * qy + inst_f[i, 14] * qz)
           + gy * (inst_f[i, 15] * qx + inst_f[i, 16] * qy + inst_f[i, 17] * qz)
           + gz * (inst_f[i, 18] * qx + inst_f[i, 19] * qy + inst_f[i, 20] * qz)
           + inst_f[i, 24] * rot * h2[3])
     rho = min(1.0, max(-1.0, cv / (s1 * s2)))
+    if rho >= 0.0:
+        h, k = -z1, -z2
+        if rho >= 1.0:
+            rise = 0.0 if h >= k else 1.0
+        else:
+            rise = 0.5 * math.erfc((h - rho * k) / math.sqrt((1.0 - rho) * (1.0 + rho)) * 0.7071067811865476)
+        if rise <= RISE_EPS:
+            return max(0.0, p1 - rise)
     return bvn_upper(-z1, -z2, rho)
 
 
