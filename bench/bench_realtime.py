@@ -139,7 +139,7 @@ def table(files) -> str:
     """The episodes of results files side by side (per scene and variant, one row per file)."""
     runs = [(Path(f).name, json.loads(Path(f).read_text())) for f in files]
     out = ["| scene | variant | results | run (UTC) | load | episodes | cycle mean ms | p95 ms | max ms | "
-           "replan p95 ms | deadline misses | reached goal | collisions |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+           "replan p95 ms | deadline misses | reached goal | collisions |", "|---" * 13 + "|"]
     cells = sorted({(e["scene"], e["variant"]) for _, r in runs for e in r["episodes"]})
     for scene, variant in cells:
         for name, r in runs:
