@@ -44,7 +44,7 @@ COMMANDS = [
     ["bench_exceeds.py", "--table", R + "exceeds.json"],
     ["bench_realtime.py", "--table"] + [R + f"realtime_rt_{b}_{r}.json" for r in (1, 2, 3) for b in ("before", "after")]
     + [R + f"realtime_rt_maxball_{r}.json" for r in (1, 2)],
-    ["bench_realtime.py", "--table"] + [R + f"realtime_rt_hand_{b}.json" for b in ("before", "after", "maxball")],
+    ["bench_realtime.py", "--table"] + [R + f"realtime_rt_hand_{b}.json" for b in ("before", "after", "maxball", "evade")],
     ["bench_arms.py", "--table", R + "arms.json", R + "arms_self.json"],
     ["bench_arms.py", "--table", R + "arms_tight_ur5_bins.json", R + "arms_tight_xarm7_bins.json",
      R + "arms_tight_z1_bins.json"],

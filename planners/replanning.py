@@ -720,18 +720,27 @@ class ReplanningLoop:
         n = max(2, int(np.ceil(np.max(np.linalg.norm(C - q, axis=1)) / self.step_len)))
         n = min(n, max(2, EVADE_MAX_STATES // len(C)))      # bounded cost (the shipped scenes need <= 1600)
         # coarse to fine: rank every move on a few states, judge the best few at the full count
-        risk, p_end = self._move_risks(model, q, C, min(n, EVADE_COARSE_STATES), t, v)
+        risk, p_end = self._move_risks(model, q, C, min(n, EVADE_COARSE_STATES), t, v, rank=True)
         best = C[np.lexsort((p_end, risk))[:EVADE_REFINE]]
         risk, p_end = self._move_risks(model, q, best, n, t, v)
         k = int(np.lexsort((p_end, risk))[0])          # lowest risk along the move, then at its end
         return np.vstack([q, best[k]]) if risk[k] <= p_here and p_end[k] < p_here else None
 
-    def _move_risks(self, model, q, C, n, t, v):
-        """Largest and final P(collision) of straight moves ``q -> C[k]`` judged on ``n`` states each."""
+    def _move_risks(self, model, q, C, n, t, v, rank=False):
+        """Largest and final P(collision) of straight moves ``q -> C[k]`` judged on ``n`` states each.
+        ``rank``: only to order the candidates, so a model's cheap lower bound
+        (``largest_ball_probability``: the likeliest ball, not the union over the balls) serves; the
+        refined moves, which decide, are judged in full."""
         frac = np.arange(1, n + 1) / n
-        D = q[None, None, :] + frac[None, :, None] * (C - q)[:, None, :]                 # (K, n, nq)
+        D = (q[None, None, :] + frac[None, :, None] * (C - q)[:, None, :]).reshape(-1, len(q))   # (K n, nq)
         dur = np.max(np.abs(C - q) / v, axis=1)                                             # s per move
-        p = self._judge(model, D.reshape(-1, len(q)), (t + frac[None, :] * dur[:, None]).reshape(-1)).reshape(len(C), n)
+        times = (t + frac[None, :] * dur[:, None]).reshape(-1)
+        lower = getattr(model, "largest_ball_probability", None) if rank else None
+        if lower is None:
+            p = self._judge(model, D, times)
+        else:
+            p = np.asarray(lower(D, times if self.s.spacetime == "timed" else None), dtype=float)
+        p = p.reshape(len(C), n)
         return p.max(axis=1), p[:, -1]
 
     def _adopt(self, path, t, reason):

@@ -200,6 +200,23 @@ def test_exceeds_matches_the_full_answer_at_every_step(moving):
         soft.exceeds(Q[:1], float("nan"))
 
 
+def test_the_largest_ball_is_a_lower_bound_of_the_union(moving):
+    """``largest_ball_probability`` (the evasion's ranking key) never exceeds the union over the
+    balls, over the horizon and at given times, and falls strictly below it on some uncertain rows
+    (arms touching with more than one ball)."""
+    scene, robot, field = moving
+    rng = np.random.default_rng(5)
+    soft = _uncertain_horizon(scene, field)
+    Q = _near(robot, soft, 800, rng)
+    times = rng.uniform(0.8, 2.0, len(Q))
+    for lo, full in ((soft.largest_ball_probability(Q), soft.collision_probability(Q)),
+                     (soft.largest_ball_probability(Q, times), soft.probability_at(Q, times))):
+        assert np.all(lo <= full + 1e-12)
+        assert np.mean(lo < full - 1e-3) > 0.01
+    with pytest.raises(InputError, match="times"):
+        soft.largest_ball_probability(Q[:2], [0.0, np.nan])
+
+
 def test_the_rejection_tests_skip_only_pairs_beyond_the_shell(moving):
     """The spreads that only the rejection tests read (position: the largest-eigenvalue bound; yaw:
     the standard deviation) inflated 3x: more balls reach the distance lookup, none more counts,

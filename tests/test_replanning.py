@@ -305,6 +305,33 @@ def test_evasion_leaves_a_collision_by_a_free_reachable_move(crossing):
     assert hold.evasion(GroundTruthModel(gt), q, t, p_here=1.0) is None
 
 
+def test_evasion_ranks_by_the_largest_ball_and_decides_by_the_union(crossing):
+    """With a tracked distance field the evasion ranks its candidates by the cheap lower bound
+    (the likeliest ball) but accepts a move only on the full union: the move returned stays at or
+    below ``p_here`` along its states and ends below it, judged by ``collision_probability``."""
+    from fastron_ompl.probabilistic.distance_field import Instance, TrackedDistanceModel
+
+    scene, robot = crossing
+    t = 2.0
+    field = TrackedDistanceModel(robot, scene.obstacles)
+    cov = np.diag([0.05 ** 2, 0.05 ** 2, 0.01 ** 2, 0.1 ** 2])
+    model = field.at([Instance(k, scene.obstacle_poses(t)[k], cov) for k in field.moving])
+    Q = robot.sample_uniform(4000, np.random.default_rng(8))
+    p = model.collision_probability(Q)
+    loop = ReplanningLoop(scene, robot, LoopSettings(evade_time=0.3), seed=0, world=TruthWorld.from_scene(scene))
+    found = 0
+    for q, p_here in zip(Q[(p > 0.2) & (p < 0.9)][:10], p[(p > 0.2) & (p < 0.9)][:10]):
+        E = loop.evasion(model, q, t, p_here=float(p_here))
+        if E is None:
+            continue
+        found += 1
+        n = 64
+        D = E[0] + np.linspace(0, 1, n + 1)[1:, None] * (E[1] - E[0])
+        P = model.collision_probability(D)
+        assert P[-1] < p_here and P.max() <= p_here + 0.05      # the refined count is finer than the ranking's
+    assert found >= 3
+
+
 class GreyModel:
     """P = ``p`` on the ground truth's colliding states, 0 elsewhere: a soft model."""
 

@@ -931,6 +931,19 @@ class PosedDistanceModel:
             raise InputError("times: expected finite query times")
         return self._run(Q, times, np.inf)
 
+    def largest_ball_probability(self, Q, times=None) -> np.ndarray:
+        """A lower bound (N,) of :meth:`collision_probability` (with ``times``: of
+        :meth:`probability_at`): the likeliest single ball, eq. (ii) without the union over the
+        balls. Several times cheaper where many balls are uncertain: a key to rank candidates by,
+        never a validity decision."""
+        Q = np.ascontiguousarray(self.robot.check_q(Q, "Q", check_limits=False), dtype=np.float64)
+        if times is None:
+            return self._run(Q, None, np.inf, checked=True, union=False)
+        times = np.ascontiguousarray(np.broadcast_to(np.asarray(times, dtype=float), (len(Q),)))
+        if not np.all(np.isfinite(times)):
+            raise InputError("times: expected finite query times")
+        return self._run(Q, times, np.inf, checked=True, union=False)
+
     def path_chain(self, Q, times=None) -> tuple[np.ndarray, np.ndarray]:
         """``(group, bound)`` per instance: an upper bound on P(some state of the path ``Q`` (N, nq)
         collides with the instance's obstacle while the instance judges it) -- eq. (ii)'s chain run
