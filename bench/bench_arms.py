@@ -33,7 +33,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
 from bench_model import per_config_us  # noqa: E402
-from bench_planning import make_pairs, stats  # noqa: E402
+from bench_planning import make_pairs, paired_median, plan_runs, summarize_runs  # noqa: E402
 from ompl import util as ou  # noqa: E402
 
 from fastron_ompl.geometry.balls import ball_chain, ball_tree, mesh_ball_cover, mesh_tight_cover  # noqa: E402
@@ -41,28 +41,25 @@ from fastron_ompl.geometry.collision import GroundTruthChecker  # noqa: E402
 from fastron_ompl.geometry.exact_balls import ExactBallChecker  # noqa: E402
 from fastron_ompl.models.training import train_model  # noqa: E402
 from fastron_ompl.ompl_adapters import GroundTruthModel  # noqa: E402
-from fastron_ompl.planners.setup import plan  # noqa: E402
 from fastron_ompl.world.scene import load_scene, scenes_dir  # noqa: E402
 
 
-def cover_report(robot, gt, settings, Q, y):
-    """Balls of the robot's cover and the cover's own labels against coal (``y``) on ``Q``. With
+def cover_report(robot, exact, settings, Q, y):
+    """Balls of the robot's cover and the cover's own labels against coal (``y``) on ``Q``: the exact
+    ball checker ``exact`` of the workspace model's cover (the base's status from coal). With
     ``settings.mesh_tolerance > 0`` the cover is the two-level tree (:func:`ball_tree`): its leaves
     (primitive chains and the meshes' tight covers) decide, the parents only prune."""
     spacing, tol = settings.ball_spacing, settings.mesh_tolerance
     meshes = [p for p in robot.primitives if p.shape == "mesh" and p.joint > 0]
     if tol > 0:
-        j, o, r, par = ball_tree(robot, spacing, tol)
-        leaf = ~np.isin(np.arange(len(r)), par)
+        r, par = ball_tree(robot, spacing, tol)[2:]
         covers = [mesh_tight_cover(p, tol) for p in meshes]
     else:
-        j, o, r = ball_chain(robot, spacing)
-        par, leaf = np.full(len(r), -1), np.ones(len(r), dtype=bool)
+        r, par = ball_chain(robot, spacing)[2], np.full(len(exact.cover_[2]), -1)
         covers = [mesh_ball_cover(p, spacing) for p in meshes]
-    base = gt.prim_joint == 0
-    base_hit = bool(gt.pair_collisions(Q[:1])[:, base].any()) if base.any() else False
-    exact = ExactBallChecker(robot, gt.obstacles, poses=gt.poses, cover=(j[leaf], o[leaf], r[leaf]))
-    hit = exact.ball_hits(Q).any(axis=1) | base_hit       # exact ball questions; the base from coal
+    leaf = ~np.isin(np.arange(len(r)), par)
+    assert exact.n_balls == int(leaf.sum()), "the exact checker's cover is the model's leaves"
+    hit = exact.collides(Q)
     coll = y == 1
     return {"balls": int(len(r)), "leaf_balls": int(leaf.sum()), "parents": int(np.sum(np.isin(np.arange(len(r)), par))),
             "radii": int(len(np.unique(r))), "mesh_links": len(meshes), "mesh_tolerance_mm": 1e3 * tol,
@@ -132,11 +129,15 @@ def bench_scene(name, n_test, n_pairs, time_limit, seed, budget=None):
     Qt = robot.sample_uniform(n_test, np.random.default_rng(seed + 1))
     yt = gt.labels(Qt)
     t = time.perf_counter()
-    cover = cover_report(robot, gt, scene.model, Qt, yt)
+    # the strongest baseline: the exact check of the model's own cover, the base's status from coal
+    exact = ExactBallChecker.from_scene(scene, robot, base=gt)
+    exact_build_s = time.perf_counter() - t
+    cover = cover_report(robot, exact, scene.model, Qt, yt)
     cover["seconds"] = time.perf_counter() - t
+    cover["exact_build_s"] = exact_build_s
     print(f"{name}: cover {cover['balls']} balls ({cover['leaf_balls']} leaves, {cover['radii']} radii), "
           f"bound {cover['max_bound_mm']:.1f} mm, "
-          f"measured {cover['max_overapprox_mm']:.1f} mm; cover labels acc {cover['accuracy']:.4f} "
+          f"measured {cover['max_overapprox_mm']:.1f} mm; exact ball checker acc {cover['accuracy']:.4f} "
           f"recall {cover['recall']:.4f}", flush=True)
     t = time.perf_counter()
     model = train_model(scene.model, robot, gt, np.random.default_rng(seed),
@@ -149,51 +150,44 @@ def bench_scene(name, n_test, n_pairs, time_limit, seed, budget=None):
            "specificity": float(np.mean(p[~coll] == -1)), "support": int(model.n_support_),
            "train_s": train_s, "labels": int(model.n_labels_), "label_source": model.label_source_,
            "n_balls": int(model.n_balls), "cover": cover}
+    # query cost, same configurations, same run: the model, the exact ball checker, coal
     Qs = Qt[:2000]
     model.collides(Qs[:10])
-    row["model_us"] = per_config_us(model.collides, Qs)
-    row["coal_us"] = per_config_us(gt.collides, Qs, repeat=2)
-    row["model_single_us"] = per_config_us(lambda Z: [model.collides(z[None]) for z in Z], Qs[:300])
-    row["coal_single_us"] = per_config_us(lambda Z: [gt.collides(z[None]) for z in Z], Qs[:300])
-    row["speedup"] = row["coal_us"] / row["model_us"]
-    row["speedup_single"] = row["coal_single_us"] / row["model_single_us"]
+    exact.collides(Qs[:10])
+    for key, f, rep in (("model", model.collides, 3), ("exact", exact.collides, 3), ("coal", gt.collides, 2)):
+        row[f"{key}_us"] = per_config_us(f, Qs, repeat=rep)
+        row[f"{key}_single_us"] = per_config_us(lambda Z, f=f: [f(z[None]) for z in Z], Qs[:300])
+    for key in ("", "_single"):
+        row[f"speedup{key}"] = row[f"coal{key}_us"] / row[f"model{key}_us"]
+        row[f"exact_speedup{key}"] = row[f"coal{key}_us"] / row[f"exact{key}_us"]
     print(f"{name}: model acc {row['accuracy']:.4f} recall {row['recall']:.4f} ({row['support']} support, "
-          f"{train_s:.0f} s); batched {row['model_us']:.1f} vs coal {row['coal_us']:.1f} us ({row['speedup']:.1f}x), "
-          f"single {row['model_single_us']:.1f} vs {row['coal_single_us']:.1f} us ({row['speedup_single']:.1f}x)",
-          flush=True)
-    # RRTConnect with the model (verified on the meshes, repaired where needed) and on coal
+          f"{train_s:.0f} s); batched model {row['model_us']:.1f}, exact balls {row['exact_us']:.1f}, coal "
+          f"{row['coal_us']:.1f} us ({row['speedup']:.1f}x, {row['exact_speedup']:.1f}x); single "
+          f"{row['model_single_us']:.1f}, {row['exact_single_us']:.1f}, {row['coal_single_us']:.1f} us "
+          f"({row['speedup_single']:.1f}x, {row['exact_speedup_single']:.1f}x)", flush=True)
+    # RRTConnect with the model and with the exact ball checker (batched motion validator; every path
+    # verified on the meshes, repaired where needed) and on coal (OMPL's discrete motion validator)
     p_max = 0.05
-    pairs, rejected = make_pairs(scene, robot, gt, [model], p_max, n_pairs, np.random.default_rng(seed))
-    runs = []
-    for i, (qa, qb) in enumerate(pairs):
-        for variant, m, batched in (("fastron", model, True), ("coal", GroundTruthModel(gt), False)):
-            t0 = time.perf_counter()
-            r = plan(robot, m, qa, qb, planner="RRTConnect", p_max=p_max, time_limit=time_limit,
-                     seed=seed * 100003 + i, gt_checker=gt, batched_motion=batched)
-            end_to_end = time.perf_counter() - t0      # what a user waits for: solve, simplify, verify, repair
-            fv = r.first_verification
-            runs.append({"pair": i, "variant": variant, "solved": r.solved,
-                         "time": r.solve_time if r.solved else time_limit, "verified": r.verified,
-                         "verified_before_repair": bool(fv and fv.valid), "repaired": r.repaired,
-                         "end_to_end": end_to_end})
-    plan_summary = {}
-    for v in ("fastron", "coal"):
-        rs = [x for x in runs if x["variant"] == v]
-        solved = [x for x in rs if x["solved"]]
-        plan_summary[v] = {"runs": len(rs), "solved": len(solved), "verified": sum(x["verified"] for x in solved),
-                           "verified_before_repair": sum(x["verified_before_repair"] for x in solved),
-                           "repaired": sum(x["repaired"] for x in solved), "time": stats([x["time"] for x in rs]),
-                           "end_to_end": stats([x["end_to_end"] for x in rs])}
+    pairs, rejected = make_pairs(scene, robot, gt, [model, exact], p_max, n_pairs, np.random.default_rng(seed))
+    variants = {"fastron": (model, True), "exact_balls": (exact, True), "coal": (GroundTruthModel(gt), False)}
+    runs = plan_runs(robot, gt, pairs, variants, planner="RRTConnect", time_limit=time_limit, seed=seed,
+                     p_max=p_max, label=name)
+    plan_summary = {v: summarize_runs([x for x in runs if x["variant"] == v]) for v in variants}
+    for v in ("fastron", "exact_balls"):
+        plan_summary[v]["coal_over_it_solve_median_paired"] = paired_median(runs, "RRTConnect", "time", "coal", v)
+        plan_summary[v]["coal_over_it_end_to_end_median_paired"] = paired_median(runs, "RRTConnect", "end_to_end",
+                                                                                 "coal", v)
     f, c = plan_summary["fastron"]["time"], plan_summary["coal"]["time"]
     plan_summary["speedup_median"] = c["median"] / f["median"]
     plan_summary["speedup_end_to_end_median"] = (plan_summary["coal"]["end_to_end"]["median"]
                                                  / plan_summary["fastron"]["end_to_end"]["median"])
     plan_summary["model_rejected_free_states"] = rejected
     row["planning"] = plan_summary
-    print(f"{name}: RRTConnect fastron {plan_summary['fastron']['solved']}/{len(pairs)} solved, "
-          f"{plan_summary['fastron']['verified']} verified ({plan_summary['fastron']['verified_before_repair']} "
-          f"before repair), median {f['median'] * 1e3:.0f} ms; coal {plan_summary['coal']['solved']} solved, "
-          f"median {c['median'] * 1e3:.0f} ms ({plan_summary['speedup_median']:.1f}x)", flush=True)
+    print(f"{name}: RRTConnect " + "; ".join(
+        f"{v} {plan_summary[v]['solved']}/{len(pairs)} solved, {plan_summary[v]['verified']} verified "
+        f"({plan_summary[v]['verified_before_repair']} before repair), median solve "
+        f"{plan_summary[v]['time']['median'] * 1e3:.0f} ms, end to end {plan_summary[v]['end_to_end']['median'] * 1e3:.0f} ms"
+        for v in variants), flush=True)
     row["runs"] = runs
     return row
 
@@ -204,26 +198,54 @@ def _source(out, path, paths) -> str:
 
 
 def print_tight_table(outs, paths) -> None:
-    """One table of the scenes' runs with tight covers (``mesh_tolerance > 0``), one file or several."""
+    """The tables of the scenes' runs with tight covers (``mesh_tolerance > 0``), one file or several:
+    the checkers (cover, accuracy and cost of the model and of the exact ball checker against coal),
+    then RRTConnect with each (solve and end to end)."""
     print()
     for out, path in zip(outs, paths):
         print(_source(out, path, paths))
     print()
-    print(f"| scene | DOF | colliding | balls: leaves + parents (radii) | tolerance / measured over-approx. | "
-          f"cover labels acc / recall | model acc / recall | batched model vs coal | single | "
-          f"RRTConnect ({outs[0]['pairs']} pairs): solved, verified before repair | coal / model, solve | "
-          f"coal / model, end to end |")
-    print("|---" * 12 + "|")
-    for out in outs:
-        for r in out["scenes"]:
-            c, pl = r["cover"], r["planning"]
-            e2e = f"{pl['speedup_end_to_end_median']:.1f}x" if "speedup_end_to_end_median" in pl else "not recorded"
-            print(f"| `{r['scene']}` | {r['dof']} | {100 * r['colliding']:.1f} % | {c['leaf_balls']} + {c['parents']} "
-                  f"({c['radii']}) | {c['mesh_tolerance_mm']:.0f} / {c['max_overapprox_mm']:.1f} mm | "
-                  f"{100 * c['accuracy']:.2f} % / {100 * c['recall']:.0f} % | {100 * r['accuracy']:.2f} % / "
-                  f"{100 * r['recall']:.2f} % | {r['model_us']:.1f} vs {r['coal_us']:.1f} us ({r['speedup']:.1f}x) | "
-                  f"{r['speedup_single']:.1f}x | {pl['fastron']['solved']}/{pl['fastron']['runs']}, "
-                  f"{pl['fastron']['verified_before_repair']} | {pl['speedup_median']:.1f}x | {e2e} |")
+    print("| scene | DOF | colliding | balls: leaves + parents (radii) | tolerance / measured over-approx. | "
+          "exact balls acc / recall | model acc / recall | batched us: model / exact balls / coal | "
+          "coal / model, coal / exact balls | one state per call us: model / exact balls / coal | "
+          "coal / model, coal / exact balls |")
+    print("|---" * 11 + "|")
+    rows = [r for out in outs for r in out["scenes"]]
+    for r in rows:
+        c = r["cover"]
+        timing = []
+        for key in ("", "_single"):
+            if f"exact{key}_us" in r:
+                timing += [f"{r[f'model{key}_us']:.1f} / {r[f'exact{key}_us']:.1f} / {r[f'coal{key}_us']:.1f}",
+                           f"{r[f'speedup{key}']:.1f}x, {r[f'exact_speedup{key}']:.1f}x"]
+            else:                                   # runs before the exact checker was timed
+                timing += [f"{r[f'model{key}_us']:.1f} / not recorded / {r[f'coal{key}_us']:.1f}"
+                           if f"model{key}_us" in r else "not recorded", f"{r[f'speedup{key}']:.1f}x, not recorded"]
+        print(f"| `{r['scene']}` | {r['dof']} | {100 * r['colliding']:.1f} % | {c['leaf_balls']} + {c['parents']} "
+              f"({c['radii']}) | {c['mesh_tolerance_mm']:.0f} / {c['max_overapprox_mm']:.1f} mm | "
+              f"{100 * c['accuracy']:.2f} % / {100 * c['recall']:.0f} % | {100 * r['accuracy']:.2f} % / "
+              f"{100 * r['recall']:.2f} % | " + " | ".join(timing) + " |")
+    print()
+    print(f"RRTConnect on {outs[0]['pairs']} seeded start/goal pairs per scene ({outs[0]['time_limit']:.0f} s per solve; "
+          f"an unsolved run counts as that): solve is OMPL's planner only, end to end the whole `plan` call "
+          f"(set-up, solve, simplify, verification on the meshes at 5x the resolution, repair); coal / variant "
+          f"are medians over the pairs of the paired ratios.")
+    print()
+    print("| scene | variant | solved | verified before / after repair | solve median ms | end to end median ms | "
+          "coal / variant, solve | coal / variant, end to end |")
+    print("|---" * 8 + "|")
+    for r in rows:
+        pl = r["planning"]
+        for v in ("fastron", "exact_balls", "coal"):
+            if v not in pl:
+                continue
+            x = pl[v]
+            e2e = f"{x['end_to_end']['median'] * 1e3:.0f}" if "end_to_end" in x else "not recorded"
+            ratios = (f"{x['coal_over_it_solve_median_paired']:.1f}x | {x['coal_over_it_end_to_end_median_paired']:.1f}x"
+                      if "coal_over_it_solve_median_paired" in x else ("- | -" if v == "coal" else
+                                                                      f"{pl['speedup_median']:.1f}x (medians) | not recorded"))
+            print(f"| `{r['scene']}` | {v.replace('_', ' ')} | {x['solved']}/{x['runs']} | "
+                  f"{x['verified_before_repair']} / {x['verified']} | {x['time']['median'] * 1e3:.0f} | {e2e} | {ratios} |")
 
 
 def print_tables(out, path) -> None:

@@ -74,6 +74,52 @@ def make_pairs(scene, robot, gt, models, p_max, n: int, rng: np.random.Generator
     return pairs, rejected
 
 
+def plan_runs(robot, gt, pairs, variants, *, planner, time_limit, seed, resolution=DEFAULT_RESOLUTION,
+              p_max=0.05, label=None):
+    """Every pair planned with every variant (``{name: (model, batched motion validator)}``), the
+    OMPL seed per pair shared by the variants. ``time`` is the solve (OMPL's planner only; an unsolved
+    run counts as ``time_limit``), ``end_to_end`` the wall time of the whole ``plan`` call, what a
+    user waits for: set-up, solve, simplify, coal verification at 5x the resolution, repair."""
+    runs = []
+    for i, (qa, qb) in enumerate(pairs):
+        for v, (m, batched) in variants.items():
+            t0 = time.perf_counter()
+            r = plan(robot, m, qa, qb, planner=planner, p_max=p_max, time_limit=time_limit,
+                     seed=seed * 100003 + i, resolution=resolution, gt_checker=gt, batched_motion=batched)
+            end_to_end = time.perf_counter() - t0
+            fv = r.first_verification
+            runs.append({"planner": planner, "pair": i, "variant": v, "solved": r.solved,
+                         "time": r.solve_time if r.solved else time_limit, "raw_time": r.solve_time,
+                         "status": r.status, "verified_before_repair": bool(fv and fv.valid),
+                         "repaired": r.repaired, "verified": r.verified, "model_checks": r.model_checks,
+                         "model_calls": r.model_calls, "gt_checks": r.gt_checks, "length": r.path_length,
+                         "repair_time": r.repair_time, "simplify_time": r.simplify_time,
+                         "end_to_end": end_to_end})
+        done = runs[-len(variants):]
+        print(f"{label or planner:<10} pair {i:>2}: " + "  ".join(
+            f"{x['variant']} {x['time'] * 1e3:7.1f} / {x['end_to_end'] * 1e3:7.1f} ms"
+            f"{'' if x['solved'] else ' (unsolved)'}"
+            f"{' R' if x['repaired'] else ''}{'' if x['verified'] or not x['solved'] else ' X'}" for x in done),
+            flush=True)
+    return runs
+
+
+def summarize_runs(rs) -> dict:
+    """One variant's runs (:func:`plan_runs`): solved, verified (before / after repair), repaired, and
+    the median / p95 / mean of the solve, end-to-end, simplify and repair times and model checks."""
+    solved = [x for x in rs if x["solved"]]
+    return {"runs": len(rs), "solved": len(solved), "time": stats([x["time"] for x in rs]),
+            "end_to_end": stats([x["end_to_end"] for x in rs]),
+            "simplify_time": stats([x["simplify_time"] for x in rs]),
+            "repair_time": stats([x["repair_time"] for x in rs]),
+            "verified": sum(x["verified"] for x in solved),
+            "verified_before_repair": sum(x["verified_before_repair"] for x in solved),
+            "repaired": sum(x["repaired"] for x in solved),
+            "repair_rate": (sum(x["repaired"] for x in solved) / len(solved)) if solved else None,
+            "model_checks": stats([x["model_checks"] for x in rs]),
+            "model_calls": stats([x["model_calls"] for x in rs])}
+
+
 def stats(x) -> dict:
     x = np.asarray(x, dtype=float)
     return {"median": float(np.median(x)), "p95": float(np.percentile(x, 95)), "mean": float(np.mean(x))}
@@ -135,46 +181,14 @@ def main(argv=None) -> int:
 
     runs = []
     for planner in args.planners:
-        for i, (qa, qb) in enumerate(pairs):
-            for v in args.variants:
-                m, batched = models[v]
-                t0 = time.perf_counter()
-                r = plan(robot, m, qa, qb, planner=planner, p_max=args.p_max, time_limit=args.time,
-                         seed=args.seed * 100003 + i, resolution=args.resolution, gt_checker=gt,
-                         batched_motion=batched)
-                end_to_end = time.perf_counter() - t0
-                fv = r.first_verification
-                runs.append({"planner": planner, "pair": i, "variant": v, "solved": r.solved,
-                             "time": r.solve_time if r.solved else args.time, "raw_time": r.solve_time,
-                             "status": r.status, "verified_before_repair": bool(fv and fv.valid),
-                             "repaired": r.repaired, "verified": r.verified, "model_checks": r.model_checks,
-                             "model_calls": r.model_calls, "gt_checks": r.gt_checks, "length": r.path_length,
-                             "repair_time": r.repair_time, "simplify_time": r.simplify_time,
-                             "end_to_end": end_to_end})
-            done = [x for x in runs if x["planner"] == planner and x["pair"] == i]
-            print(f"{planner:<10} pair {i:>2}: " + "  ".join(
-                f"{x['variant']} {x['time'] * 1e3:7.1f} / {x['end_to_end'] * 1e3:7.1f} ms"
-                f"{'' if x['solved'] else ' (unsolved)'}"
-                f"{' R' if x['repaired'] else ''}{'' if x['verified'] or not x['solved'] else ' X'}" for x in done),
-                flush=True)
+        runs += plan_runs(robot, gt, pairs, {v: models[v] for v in args.variants}, planner=planner,
+                          time_limit=args.time, seed=args.seed, resolution=args.resolution, p_max=args.p_max)
 
     summary = {}
     for planner in args.planners:
         summary[planner] = {}
         for v in args.variants:
-            rs = [x for x in runs if x["planner"] == planner and x["variant"] == v]
-            solved = [x for x in rs if x["solved"]]
-            summary[planner][v] = {
-                "runs": len(rs), "solved": len(solved), "time": stats([x["time"] for x in rs]),
-                "end_to_end": stats([x["end_to_end"] for x in rs]),
-                "simplify_time": stats([x["simplify_time"] for x in rs]),
-                "repair_time": stats([x["repair_time"] for x in rs]),
-                "verified": sum(x["verified"] for x in solved),
-                "verified_before_repair": sum(x["verified_before_repair"] for x in solved),
-                "repaired": sum(x["repaired"] for x in solved),
-                "repair_rate": (sum(x["repaired"] for x in solved) / len(solved)) if solved else None,
-                "model_checks": stats([x["model_checks"] for x in rs]),
-                "model_calls": stats([x["model_calls"] for x in rs])}
+            summary[planner][v] = summarize_runs([x for x in runs if x["planner"] == planner and x["variant"] == v])
         if "fastron" in args.variants and "coal" in args.variants:
             f, c = summary[planner]["fastron"]["time"], summary[planner]["coal"]["time"]
             summary[planner]["speedup_median"] = c["median"] / f["median"]

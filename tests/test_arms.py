@@ -9,9 +9,10 @@ import pytest
 import yaml
 from scipy.spatial import cKDTree
 
-from fastron_ompl.errors import SceneError
+from fastron_ompl.errors import InputError, SceneError
 from fastron_ompl.geometry.balls import ball_chain
 from fastron_ompl.geometry.collision import GroundTruthChecker
+from fastron_ompl.geometry.exact_balls import ExactBallChecker
 from fastron_ompl.geometry.robot import ROBOTS, example_robot_data_dir
 from fastron_ompl.models.workspace import SelfCheck
 from fastron_ompl.world.scene import load_scene, scene_from_dict, scenes_dir
@@ -310,11 +311,38 @@ def test_ball_tree_query_and_round_trip(tmp_path):
 def test_mesh_arm_ball_labels_take_the_base_from_coal():
     """The Z1's base cylinder stands on the table: its ball chain touches it, the cylinder does not.
     The tight cover's exact ball labels must not call every configuration a collision for that."""
-    from fastron_ompl.models.training import BallLabels, label_source
+    from fastron_ompl.models.training import label_source
 
     sc = load_scene(scenes_dir() / "z1_bins.yaml")
     robot = sc.build_robot()
     gt = GroundTruthChecker.from_scene(sc, robot)
     name, chk = label_source(sc.model, gt, robot)
-    assert name == "exact-balls" and isinstance(chk, BallLabels)
+    assert name == "exact-balls" and isinstance(chk, ExactBallChecker)
     assert not gt.base_collides() and not chk.base_collides()
+    # the workspace model's cover: the tight cover's leaves, each within its tolerance of the solid
+    assert chk.n_balls > 1000 and chk.cover_tolerance_ == pytest.approx(sc.model.mesh_tolerance)
+    # the base's own balls (a cover reaching past the cylinder) touch the table; coal decides instead
+    own = ExactBallChecker(robot, sc.obstacles, poses=gt.poses, mesh_tolerance=0.0)
+    assert own.base_collides()
+
+
+def test_exact_ball_checker_on_the_tight_cover_is_conservative_against_coal():
+    """The exact check of the workspace model's tight cover (the strongest baseline): never free where
+    coal on the meshes collides, and wrong only where the arm is within the cover's tolerance."""
+    sc = load_scene(scenes_dir() / "z1_bins.yaml")
+    robot = sc.build_robot()
+    gt = GroundTruthChecker.from_scene(sc, robot)
+    ex = ExactBallChecker.from_scene(sc, robot)
+    coarse = ExactBallChecker.from_scene(sc, robot, mesh_tolerance=0.0, base=gt)
+    assert ex.mesh_tolerance == sc.model.mesh_tolerance and not ex.base_collides()
+    Q = robot.sample_uniform(300, np.random.default_rng(3))
+    y, h = gt.collides(Q), ex.collides(Q)
+    assert y.any() and np.all(h[y])                    # conservative
+    fa = h & ~y
+    if fa.any():                                       # false alarms only within the tolerance
+        assert np.all(gt.distances(Q[fa]).distance <= ex.cover_tolerance_ + 1e-6)
+    assert fa.sum() <= (coarse.collides(Q) & ~y).sum()     # tighter than the coarse cover
+    with pytest.raises(InputError, match="mesh_tolerance"):
+        ExactBallChecker(robot, sc.obstacles, mesh_tolerance=-1.0)
+    with pytest.raises(InputError, match="base"):
+        ExactBallChecker(robot, sc.obstacles, base=object())

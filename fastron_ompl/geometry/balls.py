@@ -63,7 +63,41 @@ def mesh_tight_cover(p, tolerance: float):
 
 
 def ball_tree(robot, spacing: float, mesh_tolerance: float, n_parents: int = MESH_MAX_BALLS):
-    """A two-level ball cover of the robot's moving primitives: ``(joints, offsets, radii, parent)``.
+    """A two-level ball cover of the robot's moving primitives: ``(joints, offsets, radii, parent)``
+    (:func:`primitive_tree`; the fixed base, joint 0, is left out)."""
+    return primitive_tree([p for p in robot.primitives if p.joint != 0], spacing, mesh_tolerance, n_parents)
+
+
+def tight_leaves(primitives, spacing: float, mesh_tolerance: float):
+    """The balls of :func:`primitive_tree` that decide, without its parents (which only prune):
+    ``(joints, offsets, radii, tight)``, ``tight`` marking a tight cover's ball (within
+    ``mesh_tolerance`` of its solid by construction; the rest are sphere and capsule chains).
+    The exact ball checker's cover: grouping the parents is the costly part of the tree."""
+    (j, o, r), parts = _tight_parts(primitives, spacing, mesh_tolerance)
+    joints = np.concatenate([j] + [np.full(len(R), jt) for jt, _, R in parts]).astype(np.int64)
+    offsets = np.vstack([o.reshape(-1, 3)] + [C for _, C, _ in parts])
+    radii = np.concatenate([r] + [R for _, _, R in parts])
+    return joints, offsets, radii, np.arange(len(radii)) >= len(r)
+
+
+def _tight_parts(primitives, spacing: float, mesh_tolerance: float):
+    """The chains of the spheres and capsules ``(joints, offsets, radii)``, and per mesh, box and
+    cylinder its tight cover ``(joint, centres in the joint frame, radii)``."""
+    if not (np.isfinite(mesh_tolerance) and mesh_tolerance > 0):
+        raise InputError(f"mesh_tolerance: expected a distance > 0 in metres, got {mesh_tolerance}")
+    # boxes and cylinders too (their chains' end balls reach a radius beyond the end faces):
+    # tight covers of their triangle meshes; spheres and capsules keep their chains
+    tight = [p for p in primitives if p.shape in ("mesh", "box", "cylinder")]
+    j, o, r, _ = _ball_cover([p for p in primitives if p.shape not in ("mesh", "box", "cylinder")], spacing)
+    parts = []
+    for p in tight:
+        cov = mesh_tight_cover(p, mesh_tolerance)
+        parts.append((p.joint, cov.centres @ p.placement[:3, :3].T + p.placement[:3, 3], cov.radii))
+    return (j, o, r), parts
+
+
+def primitive_tree(primitives, spacing: float, mesh_tolerance: float, n_parents: int = MESH_MAX_BALLS):
+    """A two-level ball cover of robot ``primitives``: ``(joints, offsets, radii, parent)``.
 
     Spheres and capsules: their chains (:func:`cover_primitives`), leaves. Meshes, boxes and
     cylinders: their tight cover (:func:`mesh_tight_cover`, every ball within ``mesh_tolerance`` of
@@ -71,23 +105,14 @@ def ball_tree(robot, spacing: float, mesh_tolerance: float, n_parents: int = MES
     (:func:`~fastron_ompl.mesh_cover.group_cover`). Top balls (``parent == -1``) come first, then the
     children, grouped by parent. A query visits a parent's children only where the parent is
     predicted to collide, so the tight cover costs little more than the coarse one far from obstacles."""
-    if not (np.isfinite(mesh_tolerance) and mesh_tolerance > 0):
-        raise InputError(f"mesh_tolerance: expected a distance > 0 in metres, got {mesh_tolerance}")
-    moving = [p for p in robot.primitives if p.joint != 0]
-    # boxes and cylinders too (their chains' end balls reach a radius beyond the end faces):
-    # tight covers of their triangle meshes; spheres and capsules keep their chains
-    tight = [p for p in moving if p.shape in ("mesh", "box", "cylinder")]
-    j, o, r, _ = _ball_cover([p for p in moving if p.shape not in ("mesh", "box", "cylinder")], spacing)
+    (j, o, r), parts = _tight_parts(primitives, spacing, mesh_tolerance)
     top = [(int(a), b, float(c)) for a, b, c in zip(j, o, r)]
     kids = []    # (joint, offset, radius, top index)
-    for p in tight:
-        cov = mesh_tight_cover(p, mesh_tolerance)
-        c, R = p.placement[:3, 3], p.placement[:3, :3]
-        C = cov.centres @ R.T + c
-        pc, pr, grp = group_cover(C, cov.radii, n_parents, MESH_RADIUS_STEP)
+    for joint, C, radii in parts:
+        pc, pr, grp = group_cover(C, radii, n_parents, MESH_RADIUS_STEP)
         base = len(top)
-        top += [(p.joint, pc[k], float(pr[k])) for k in range(len(pr))]
-        kids += [(p.joint, C[i], float(cov.radii[i]), base + int(grp[i])) for i in range(len(C))]
+        top += [(joint, pc[k], float(pr[k])) for k in range(len(pr))]
+        kids += [(joint, C[i], float(radii[i]), base + int(grp[i])) for i in range(len(C))]
     kids.sort(key=lambda b: b[3])
     balls = top + [b[:3] for b in kids]
     joints = np.array([b[0] for b in balls], dtype=np.int64)

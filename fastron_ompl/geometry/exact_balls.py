@@ -48,7 +48,7 @@ import numpy as np
 
 from fastron_ompl.errors import InputError
 from fastron_ompl.geometry import kinematics
-from fastron_ompl.geometry.balls import ball_chain, cover_primitives, reach_box
+from fastron_ompl.geometry.balls import ball_chain, cover_primitives, reach_box, tight_leaves
 from fastron_ompl.validation import check_balls
 
 try:
@@ -831,7 +831,14 @@ class ExactBallChecker:
     ``dims`` (box ``size`` (3,), sphere ``radius``, cylinder / capsule ``radius`` and ``length`` along
     local z; points: ``points`` (K, 3) in the obstacle frame and ``radius`` per point) and ``pose0``
     (used when ``poses`` is None); ``margin`` (m) -- collision when closer than this (eq. 1);
-    ``cover`` -- ``(joints, offsets, radii)``, default ``ball_chain(robot, ball_spacing)``;
+    ``cover`` -- ``(joints, offsets, radii)``, default ``ball_chain(robot, ball_spacing)``, or with
+    ``mesh_tolerance > 0`` on an arm with collision meshes the leaves of the workspace model's ball
+    tree (:func:`~fastron_ompl.geometry.balls.tight_leaves`: every mesh, box and cylinder under its
+    tight cover, every ball within ``mesh_tolerance`` of the solid), the fixed base covered the same way;
+    ``base`` -- None (the fixed base's status from its balls) or a ground-truth checker
+    (:class:`~fastron_ompl.geometry.collision.GroundTruthChecker`) that decides it on the base's own
+    geometry at every :meth:`set_poses` (a mesh arm's base stands on the table: the UR5's is 5 mm above
+    it, so a cover reaching 8 mm beyond it would make every configuration collide);
     ``group_size`` -- balls per culling group; ``workers`` -- threads of the KD-tree (cloud set-up, distances);
     ``cloud_spacing`` -- (distance field, bucket) spacings of the clouds' index (m); ``grid_cell`` (m),
     ``grid_min_obstacles`` -- with at least that many primitives, a uniform grid over the arm's reach
@@ -851,7 +858,7 @@ class ExactBallChecker:
 
     def __init__(self, robot, obstacles, poses=None, margin: float = 0.0, cover=None, ball_spacing: float = 0.02,
                  group_size: int = 8, workers: int = 1, cloud_spacing=(0.015, 0.03), grid_cell: float = 0.1,
-                 grid_min_obstacles: int = 16):
+                 grid_min_obstacles: int = 16, mesh_tolerance: float = 0.0, base=None):
         if not (np.isfinite(margin) and margin >= 0):
             raise InputError(f"margin: expected a finite distance >= 0 (m), got {margin}")
         if isinstance(group_size, bool) or int(group_size) < 1:
@@ -871,6 +878,16 @@ class ExactBallChecker:
         if not (np.isfinite(grid_cell) and grid_cell > 0):
             raise InputError(f"grid_cell: expected a cell size > 0 in metres, got {grid_cell!r}")
         self.grid_cell, self.grid_min_obstacles = float(grid_cell), int(grid_min_obstacles)
+        if not (np.isfinite(mesh_tolerance) and mesh_tolerance >= 0):
+            raise InputError(f"mesh_tolerance: expected a distance >= 0 in metres, got {mesh_tolerance}")
+        self.mesh_tolerance = float(mesh_tolerance)
+        # the workspace model's condition for its ball tree (WorkspaceFastron): the same cover here
+        tight = self.mesh_tolerance > 0 and any(p.shape == "mesh" and p.joint != 0 for p in robot.primitives)
+        if base is not None and not (hasattr(base, "base_collides") and hasattr(base, "with_margin")):
+            raise InputError(f"base: expected None or a ground-truth checker (base_collides, with_margin), "
+                             f"got {type(base).__name__}")
+        # a private copy at this checker's margin: set_poses moves it with this checker, not the caller's
+        self._base_checker = base.with_margin(self.margin) if base is not None else None
         self.n_checks = 0
         self.n_obs = len(self.obstacles)
         self.prim_joint = np.array([p.joint for p in robot.primitives])
@@ -898,7 +915,11 @@ class ExactBallChecker:
         self._obs_br = np.select([self._kind == 0, self._kind == 1, self._kind == 2],
                                  [np.linalg.norm(self._prm, axis=1), p0, np.hypot(p0, p1)], p0 + p1) + 1e-9
         # the cover, grouped for the kernel
-        if cover is None:
+        bounded = None     # balls whose reach beyond the solid is known (a tight cover's: mesh_tolerance)
+        if cover is None and tight:
+            *cover, bounded = tight_leaves([p for p in robot.primitives if p.joint != 0], self.ball_spacing,
+                                           self.mesh_tolerance)
+        elif cover is None:
             cover = ball_chain(robot, self.ball_spacing)
         joints, offsets, radii = check_cover(cover, robot)
         self.cover_ = (joints, offsets, radii)
@@ -907,11 +928,22 @@ class ExactBallChecker:
         self._joints = np.ascontiguousarray(joints[order])
         self._offsets = np.ascontiguousarray(offsets[order])
         self._radii = np.ascontiguousarray(radii[order])
-        self.ball_tolerance_ = cover_tolerance(robot, joints, offsets, radii)
+        if bounded is None:
+            self.ball_tolerance_ = cover_tolerance(robot, joints, offsets, radii)
+        else:   # a mesh's nearest vertex would overstate it by its triangles' size (14 cm on the UR5)
+            self.ball_tolerance_ = np.full(len(radii), self.mesh_tolerance)
+            rest = ~bounded
+            if rest.any():
+                self.ball_tolerance_[rest] = cover_tolerance(robot, joints[rest], offsets[rest], radii[rest])
         self.cover_tolerance_ = float(self.ball_tolerance_.max())
         # the fixed base, covered the same way (world = joint 0 frame)
-        base = [p for p in robot.primitives if p.joint == 0]
-        self._base = cover_primitives(base, self.ball_spacing) if base else None
+        base_prims = [p for p in robot.primitives if p.joint == 0]
+        if not base_prims:
+            self._base = None
+        elif tight:
+            self._base = tight_leaves(base_prims, self.ball_spacing, self.mesh_tolerance)[:3]
+        else:
+            self._base = cover_primitives(base_prims, self.ball_spacing)
         self._lower = np.asarray(robot.lower, dtype=float)
         self._upper = np.asarray(robot.upper, dtype=float)
         self._pack()
@@ -924,8 +956,16 @@ class ExactBallChecker:
 
     @classmethod
     def from_scene(cls, scene, robot=None, t: float = 0.0, margin: float = 0.0, **kw) -> ExactBallChecker:
-        """The scene's obstacles at time ``t``; ``kw`` as for the constructor (``cover``, ``ball_spacing``...)."""
+        """The scene's obstacles at time ``t``; ``kw`` as for the constructor (``cover``, ``ball_spacing``...),
+        ``ball_spacing`` and ``mesh_tolerance`` by default the scene's (``model``: the workspace model's
+        cover). With a tight mesh cover the fixed base's status comes from coal (``base``)."""
         robot = robot if robot is not None else scene.build_robot()
+        kw.setdefault("ball_spacing", scene.model.ball_spacing)
+        kw.setdefault("mesh_tolerance", scene.model.mesh_tolerance)
+        if kw["mesh_tolerance"] > 0 and any(p.joint == 0 for p in robot.primitives) and "base" not in kw:
+            from fastron_ompl.geometry.collision import GroundTruthChecker
+
+            kw["base"] = GroundTruthChecker.from_scene(scene, robot, t=t)
         return cls(robot, scene.obstacles, poses=scene.obstacle_poses(t), margin=margin, **kw)
 
     def with_margin(self, margin: float) -> ExactBallChecker:
@@ -935,6 +975,8 @@ class ExactBallChecker:
         other = copy.copy(self)
         other.margin = float(margin)
         other.n_checks = 0
+        if self._base_checker is not None:
+            other._base_checker = self._base_checker.with_margin(margin)
         other.set_poses(self.poses)          # the obstacle grid and the base depend on the margin
         return other
 
@@ -943,7 +985,7 @@ class ExactBallChecker:
         predicted instant of the replanning loop's horizon."""
         other = copy.copy(self)
         other.n_checks = 0
-        other.set_poses(poses)
+        other.set_poses(poses)          # (a shared base checker moves too; each copy keeps its verdict)
         return other
 
     def _pack(self):
@@ -997,7 +1039,10 @@ class ExactBallChecker:
 
     def _set_base(self):
         self.base_collides_ = False
-        if self._base is not None and self.n_obs:
+        if self._base_checker is not None:
+            self._base_checker.set_poses(self.poses)
+            self.base_collides_ = bool(self._base_checker.base_collides())
+        elif self._base is not None and self.n_obs:
             _, off, rad = self._base
             self.base_collides_ = bool(self._world_hits(off[None], rad).any())
 

@@ -78,35 +78,17 @@ def label_source(settings, checker, robot, source=None):
         raise InputError("labels: a per-link model trains on primitive-obstacle pair labels, which only coal / fcl "
                          "give; use labels 'coal' (or the workspace model)")
     if source == "exact-balls" and not isinstance(checker, ExactBallChecker):
+        # the model's own cover (a mesh arm's tight one with mesh_tolerance > 0). A mesh arm's fixed
+        # base: its status from coal (the Z1's base cylinder and the UR5's base mesh stand on the
+        # table: their ball covers touch it, the solids do not)
+        base = checker if meshes and any(p.joint == 0 for p in robot.primitives) else None
         exact = ExactBallChecker(robot, checker.obstacles, poses=checker.poses, margin=settings.label_margin,
-                                 ball_spacing=settings.ball_spacing)
-        if meshes and any(p.joint == 0 for p in robot.primitives):
-            # a mesh arm's fixed base: its status from coal (the Z1's base cylinder and the UR5's base
-            # mesh stand on the table: their ball covers touch it, the solids do not)
-            base = checker.with_margin(settings.label_margin) if settings.label_margin > 0 else checker
-            return source, BallLabels(exact, base)
+                                 ball_spacing=settings.ball_spacing,
+                                 mesh_tolerance=getattr(settings, "mesh_tolerance", 0.0), base=base)
         return source, exact
     if settings.label_margin > 0:
         return source, checker.with_margin(settings.label_margin)
     return source, checker
-
-
-class BallLabels:
-    """The workspace model's label questions split between two checkers: the balls' from
-    ``balls`` (the exact ball checker), the fixed base's from ``base`` (coal on the base's meshes)."""
-
-    def __init__(self, balls, base):
-        self.balls, self.base = balls, base
-
-    @property
-    def n_checks(self) -> int:
-        return self.balls.n_checks
-
-    def ball_collisions(self, P, radii) -> np.ndarray:
-        return self.balls.ball_collisions(P, radii)
-
-    def base_collides(self) -> bool:
-        return self.base.base_collides()
 
 
 def train_model(settings, robot, checker, rng: np.random.Generator, progress=None, focus=None,
