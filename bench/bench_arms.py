@@ -154,9 +154,16 @@ def bench_scene(name, n_test, n_pairs, time_limit, seed, budget=None):
     Qs = Qt[:2000]
     model.collides(Qs[:10])
     exact.collides(Qs[:10])
-    for key, f, rep in (("model", model.collides, 3), ("exact", exact.collides, 3), ("coal", gt.collides, 2)):
-        row[f"{key}_us"] = per_config_us(f, Qs, repeat=rep)
-        row[f"{key}_single_us"] = per_config_us(lambda Z, f=f: [f(z[None]) for z in Z], Qs[:300])
+    # passes interleaved, the best of each kept: a burst of load on the shared machine then hits
+    # every checker alike instead of one of them
+    checkers = (("model", model.collides), ("exact", exact.collides), ("coal", gt.collides))
+    for key, _ in checkers:
+        row[f"{key}_us"] = row[f"{key}_single_us"] = np.inf
+    for _ in range(3):
+        for key, f in checkers:
+            row[f"{key}_us"] = min(row[f"{key}_us"], per_config_us(f, Qs, repeat=1))
+            row[f"{key}_single_us"] = min(row[f"{key}_single_us"],
+                                          per_config_us(lambda Z, f=f: [f(z[None]) for z in Z], Qs[:300], repeat=1))
     for key in ("", "_single"):
         row[f"speedup{key}"] = row[f"coal{key}_us"] / row[f"model{key}_us"]
         row[f"exact_speedup{key}"] = row[f"coal{key}_us"] / row[f"exact{key}_us"]
