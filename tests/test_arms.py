@@ -346,3 +346,20 @@ def test_exact_ball_checker_on_the_tight_cover_is_conservative_against_coal():
         ExactBallChecker(robot, sc.obstacles, mesh_tolerance=-1.0)
     with pytest.raises(InputError, match="base"):
         ExactBallChecker(robot, sc.obstacles, base=object())
+
+
+def test_ball_tree_fits_radii_whose_parents_never_collide():
+    """A radius whose balls are all children of parents that never collide in the training set (no
+    obstacle near: every label free) is fitted on its own labels, not left an empty fit (the UR10's
+    first fit stopped there)."""
+    from fastron_ompl.models.workspace import WorkspaceFastron
+
+    robot = load_scene(scenes_dir() / "z1_bins.yaml").build_robot()
+    Q = robot.sample_uniform(40, np.random.default_rng(5))
+    model = WorkspaceFastron(robot, max_updates=200, max_support_points=200, max_points=2000, mesh_tolerance=0.008)
+    Y = model.labels_from_checker(GroundTruthChecker(robot, []), Q)
+    assert np.all(Y == -1) and (model.ball_parent >= 0).any()
+    model.fit(Q, Y)
+    assert not model.collides(Q).any()
+    model.update(Q[:10], Y[:10])
+    assert not model.collides(Q).any()

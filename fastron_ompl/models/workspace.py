@@ -134,13 +134,17 @@ class WorkspaceFastron(LearnedModel):
     def _rows(self, Q, Y, g, first=None):
         """(configuration, centre, label) rows of radius ``g``'s balls, at most ``max_points``: every
         ``first`` row (a callable of the candidate rows' centres and labels), then a uniform draw.
-        A child ball's rows are those whose parent collides: elsewhere the parent answers for it."""
+        A child ball's rows are those whose parent collides: elsewhere the parent answers for it. A
+        radius whose balls are all children of parents that never collide in ``Q`` (one of the UR10's
+        23) takes every row instead: its own labels, not an empty fit."""
         cols = np.flatnonzero(self.ball_group == g)
         par = self.ball_parent[cols]
         valid = np.ones((len(Q), len(cols)), dtype=bool)
         kid = par >= 0
         if kid.any():
             valid[:, kid] = Y[:, par[kid]] > 0
+            if not valid.any():
+                valid[:] = True
         i, c = np.nonzero(valid)
         R, t = self.robot.joint_transforms(Q)
         k = cols[c]
