@@ -236,7 +236,10 @@ def print_tight_table(outs, paths) -> None:
     print(f"RRTConnect on {outs[0]['pairs']} seeded start/goal pairs per scene ({outs[0]['time_limit']:.0f} s per solve; "
           f"an unsolved run counts as that): solve is OMPL's planner only, end to end the whole `plan` call "
           f"(set-up, solve, simplify, verification on the meshes at 5x the resolution, repair); coal / variant "
-          f"are medians over the pairs of the paired ratios.")
+          f"are medians over the pairs of the paired ratios. Same runs: " + "; ".join(
+              f"`{path}` ({out['date']}, load {out['load_before'][0]:.1f} -> {out['load_after'][0]:.1f})"
+              for out, path in zip(outs, paths)) + f"; table by `.venv/bin/python bench/bench_arms.py --table "
+          f"{' '.join(paths)}`.")
     print()
     print("| scene | variant | solved | verified before / after repair | solve median ms | end to end median ms | "
           "coal / variant, solve | coal / variant, end to end |")
