@@ -2,7 +2,7 @@
 
 The arm is replaced by a ball cover (default: :func:`~fastron_ompl.models.workspace.ball_chain`, the
 workspace model's 83 balls on the Panda at 2 cm spacing; with ``mesh_tolerance > 0`` on a mesh arm the
-workspace model's tight cover, :func:`~fastron_ompl.geometry.balls.tight_leaves`: 1 000-1 800 balls,
+workspace model's tight cover, :func:`~fastron_ompl.geometry.balls.tight_leaves`: 1 000-3 300 balls,
 each within ``mesh_tolerance`` of the meshes; any ``(joints, offsets, radii)`` cover works). A ball of
 centre ``c`` and radius ``r`` is in collision with an obstacle ``O`` when
 
