@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/bench_arms.py [--scenes ur5_bins xarm7_bins z1_bins] [--test 5000] [--pairs 10]
         [--n-initial N --rounds R --allowance A]   # a smaller training budget than the scenes'
-        [--mesh-tolerance M]                       # the meshes' tight cover (0: the coarse one)
+        [--mesh-tolerance M] [--gamma G]           # the meshes' tight cover (0: the coarse one), the kernel
 
 Per scene, in one run: the robot's ball cover (balls, radii, the largest per-ball bound and the
 measured over-approximation of its mesh covers, and the cover's own labels against coal on the
@@ -307,6 +307,7 @@ def main(argv=None) -> int:
     ap.add_argument("--n-initial", type=int, dest="n_initial", help="override the scenes' model.n_initial")
     ap.add_argument("--rounds", type=int, help="override the scenes' model.rounds")
     ap.add_argument("--allowance", type=int, help="override the scenes' model.allowance")
+    ap.add_argument("--gamma", type=float, help="override the scenes' model.gamma (1/m^2)")
     ap.add_argument("--mesh-tolerance", type=float, dest="mesh_tolerance",
                     help="override the scenes' model.mesh_tolerance (m; 0: the coarse cover of 24 balls per mesh)")
     ap.add_argument("--self-collision", nargs="*", dest="self_robots",
@@ -347,7 +348,7 @@ def main(argv=None) -> int:
         f.write_text(json.dumps(out, indent=1))
         print(f"wrote {f}")
         return 0
-    budget = {k: getattr(args, k) for k in ("n_initial", "rounds", "allowance", "mesh_tolerance")
+    budget = {k: getattr(args, k) for k in ("n_initial", "rounds", "allowance", "mesh_tolerance", "gamma")
               if getattr(args, k) is not None}
     t0 = time.time()
     load0 = os.getloadavg()
