@@ -217,8 +217,12 @@ def print_tight_table(outs, paths) -> None:
           "coal / model, coal / exact balls | one state per call us: model / exact balls / coal | "
           "coal / model, coal / exact balls |")
     print("|---" * 11 + "|")
-    rows = [r for out in outs for r in out["scenes"]]
-    for r in rows:
+    def label(out, r):          # a kernel override names itself beside the scene
+        g = out.get("budget_override", {}).get("gamma")
+        return f"`{r['scene']}`" + (f" (gamma {g:g})" if g is not None else "")
+
+    rows = [(label(out, r), r) for out in outs for r in out["scenes"]]
+    for name, r in rows:
         c = r["cover"]
         timing = []
         for key in ("", "_single"):
@@ -228,7 +232,7 @@ def print_tight_table(outs, paths) -> None:
             else:                                   # runs before the exact checker was timed
                 timing += [f"{r[f'model{key}_us']:.1f} / not recorded / {r[f'coal{key}_us']:.1f}"
                            if f"model{key}_us" in r else "not recorded", f"{r[f'speedup{key}']:.1f}x, not recorded"]
-        print(f"| `{r['scene']}` | {r['dof']} | {100 * r['colliding']:.1f} % | {c['leaf_balls']} + {c['parents']} "
+        print(f"| {name} | {r['dof']} | {100 * r['colliding']:.1f} % | {c['leaf_balls']} + {c['parents']} "
               f"({c['radii']}) | {c['mesh_tolerance_mm']:.0f} / {c['max_overapprox_mm']:.1f} mm | "
               f"{100 * c['accuracy']:.2f} % / {100 * c['recall']:.0f} % | {100 * r['accuracy']:.2f} % / "
               f"{100 * r['recall']:.2f} % | " + " | ".join(timing) + " |")
@@ -244,7 +248,7 @@ def print_tight_table(outs, paths) -> None:
     print("| scene | variant | solved | verified before / after repair | solve median ms | end to end median ms | "
           "coal / variant, solve | coal / variant, end to end |")
     print("|---" * 8 + "|")
-    for r in rows:
+    for name, r in rows:
         pl = r["planning"]
         for v in ("fastron", "exact_balls", "coal"):
             if v not in pl:
@@ -254,7 +258,7 @@ def print_tight_table(outs, paths) -> None:
             ratios = (f"{x['coal_over_it_solve_median_paired']:.1f}x | {x['coal_over_it_end_to_end_median_paired']:.1f}x"
                       if "coal_over_it_solve_median_paired" in x else ("- | -" if v == "coal" else
                                                                       f"{pl['speedup_median']:.1f}x (medians) | not recorded"))
-            print(f"| `{r['scene']}` | {v.replace('_', ' ')} | {x['solved']}/{x['runs']} | "
+            print(f"| {name} | {v.replace('_', ' ')} | {x['solved']}/{x['runs']} | "
                   f"{x['verified_before_repair']} / {x['verified']} | {x['time']['median'] * 1e3:.0f} | {e2e} | {ratios} |")
 
 

@@ -46,6 +46,7 @@ COMMANDS = [
     ["bench_arms.py", "--table", R + "arms_tight_ur5_bins_run1.json", R + "arms_tight_xarm7_bins_run1.json",
      R + "arms_tight_z1_bins_5mm.json"],
     ["bench_arms.py", "--table", R + "arms_tight_ur10_bins_full.json"],
+    ["bench_arms.py", "--table", R + "arms_tight_ur10_bins_gamma150.json", R + "arms_tight_ur10_bins_gamma600.json"],
     ["bench_arms.py", "--table", R + "arms_inflation.json"],
 ] + [["sweep_report.py", "--csv", R + f"{name}.csv"]
      for name in ("sweep_4dof_ps1500", "sweep_4dof", "sweep_nomargin", "sweep", "sweep_2026-12-15")] + [
