@@ -6,12 +6,14 @@
 
 Per scene, in one run: the robot's ball cover (balls, radii, the largest per-ball bound and the
 measured over-approximation of its mesh covers, and the cover's own labels against coal on the
-meshes); the scene's workspace model trained with its own settings (seeded) and scored on held-out
-uniform configurations against coal on the meshes (accuracy, collision recall); batched and
-single-state query cost of the model and of coal on the same configurations (the ratio is what
-counts; the machine is shared); RRTConnect on seeded start/goal pairs with the model behind the
-OMPL adapters, every returned path verified on the meshes (and repaired where needed), against
-RRTConnect on coal. Writes bench/results/arms.json (``--out``). ``--inflation``: the ceiling of any
+meshes, which are the labels of the exact ball checker on that cover, the strongest baseline); the
+scene's workspace model trained with its own settings (seeded) and scored on held-out uniform
+configurations against coal on the meshes (accuracy, collision recall); batched and single-state
+query cost of the model, the exact ball checker and coal on the same configurations, in interleaved
+passes (the ratio is what counts; the machine is shared); RRTConnect on seeded start/goal pairs with
+the model and with the exact ball checker behind the OMPL adapters and on coal, solve and end-to-end
+times (``bench_planning.plan_runs``), every returned path verified on the meshes (and repaired where
+needed). Writes bench/results/arms.json (``--out``). ``--inflation``: the ceiling of any
 cover that reaches ``delta`` beyond the meshes (coal distances), ``--self-collision``: the covers'
 self-collision check against coal.
 """
