@@ -3,6 +3,7 @@
     .venv/bin/python bench/bench_arms.py [--scenes ur5_bins xarm7_bins z1_bins] [--test 5000] [--pairs 10]
         [--n-initial N --rounds R --allowance A]   # a smaller training budget than the scenes'
         [--mesh-tolerance M] [--gamma G]           # the meshes' tight cover (0: the coarse one), the kernel
+        [--hybrid [TARGET]]                        # also the hybrid exact mode, band answered by the exact balls
 
 Per scene, in one run: the robot's ball cover (balls, radii, the largest per-ball bound and the
 measured over-approximation of its mesh covers, and the cover's own labels against coal on the
@@ -15,7 +16,9 @@ the model and with the exact ball checker behind the OMPL adapters and on coal, 
 times (``bench_planning.plan_runs``), every returned path verified on the meshes (and repaired where
 needed). Writes bench/results/arms.json (``--out``). ``--inflation``: the ceiling of any
 cover that reaches ``delta`` beyond the meshes (coal distances), ``--self-collision``: the covers'
-self-collision check against coal.
+self-collision check against coal. ``--hybrid``: also the model in its hybrid exact mode
+(:class:`~fastron_ompl.models.hybrid.HybridChecker`, the band answered by ``band_checker(...,
+"exact-balls")``, calibrated on separate held-out configurations), scored and timed beside the others.
 """
 from __future__ import annotations
 
@@ -41,6 +44,7 @@ from ompl import util as ou  # noqa: E402
 from fastron_ompl.geometry.balls import ball_chain, ball_tree, mesh_ball_cover, mesh_tight_cover  # noqa: E402
 from fastron_ompl.geometry.collision import GroundTruthChecker  # noqa: E402
 from fastron_ompl.geometry.exact_balls import ExactBallChecker  # noqa: E402
+from fastron_ompl.models.hybrid import HybridChecker, band_checker  # noqa: E402
 from fastron_ompl.models.training import train_model  # noqa: E402
 from fastron_ompl.ompl_adapters import GroundTruthModel  # noqa: E402
 from fastron_ompl.world.scene import load_scene, scenes_dir  # noqa: E402
@@ -122,7 +126,32 @@ def self_collision_report(names, n, seed, spacing=0.02):
     return rows
 
 
-def bench_scene(name, n_test, n_pairs, time_limit, seed, budget=None):
+def hybrid_report(scene, robot, model, exact, Qt, yt, seed, target, n_calibration=3000):
+    """The model in hybrid exact mode, the band answered by ``band_checker(..., "exact-balls")``: the
+    same tight cover as ``exact`` (the scene's ``mesh_tolerance``, the base from coal), checked here.
+    The band is calibrated on ``n_calibration`` held-out configurations (not the test set) against the
+    band checker's own labels -- the ones the model learns: where the cover itself disagrees with coal
+    (its false alarms within the tolerance) routing cannot help, so coal's labels would only widen
+    the band there. Scored against coal on the meshes on the test set ``Qt``, ``yt``."""
+    checker = band_checker(scene, robot, "exact-balls")
+    same = (isinstance(checker, ExactBallChecker) and checker.n_balls == exact.n_balls
+            and checker.mesh_tolerance == exact.mesh_tolerance and checker.cover_tolerance_ == exact.cover_tolerance_
+            and (checker._base_checker is None) == (exact._base_checker is None))
+    if not same:
+        raise AssertionError("band_checker(..., 'exact-balls') is not the exact ball checker of the model's cover")
+    Qc = robot.sample_uniform(n_calibration, np.random.default_rng(seed + 2))
+    hybrid = HybridChecker(model, checker).calibrate(Qc, checker.labels(Qc), target=target)
+    p = hybrid.predict(Qt)
+    coll = yt == 1
+    out = {"target": target, "n_calibration": n_calibration, "lo": hybrid.lo, "hi": hybrid.hi,
+           "routed_share": hybrid.routed_share, "accuracy": float(np.mean(p == yt)),
+           "recall": float(np.mean(p[coll] == 1)), "specificity": float(np.mean(p[~coll] == -1)),
+           "agreement_with_exact": float(np.mean(p == np.where(exact.collides(Qt), 1, -1)))}
+    hybrid.n_queries = hybrid.n_routed = 0      # the timing passes count again
+    return hybrid, out
+
+
+def bench_scene(name, n_test, n_pairs, time_limit, seed, budget=None, hybrid_target=None):
     scene = load_scene(scenes_dir() / f"{name}.yaml")
     if budget:
         scene.model = dataclasses.replace(scene.model, **budget)
@@ -152,13 +181,19 @@ def bench_scene(name, n_test, n_pairs, time_limit, seed, budget=None):
            "specificity": float(np.mean(p[~coll] == -1)), "support": int(model.n_support_),
            "train_s": train_s, "labels": int(model.n_labels_), "label_source": model.label_source_,
            "n_balls": int(model.n_balls), "cover": cover}
+    checkers = [("model", model.collides), ("exact", exact.collides), ("coal", gt.collides)]
+    if hybrid_target is not None:
+        hybrid, row["hybrid"] = hybrid_report(scene, robot, model, exact, Qt, yt, seed, hybrid_target)
+        checkers.insert(1, ("hybrid", hybrid.collides))
+        h = row["hybrid"]
+        print(f"{name}: hybrid (target {hybrid_target}) acc {h['accuracy']:.4f} recall {h['recall']:.4f}, "
+              f"routed {100 * h['routed_share']:.2f} %", flush=True)
     # query cost, same configurations, same run: the model, the exact ball checker, coal
     Qs = Qt[:2000]
     model.collides(Qs[:10])
     exact.collides(Qs[:10])
     # passes interleaved, the best of each kept: a burst of load on the shared machine then hits
     # every checker alike instead of one of them
-    checkers = (("model", model.collides), ("exact", exact.collides), ("coal", gt.collides))
     for key, _ in checkers:
         row[f"{key}_us"] = row[f"{key}_single_us"] = np.inf
     for _ in range(3):
@@ -169,6 +204,10 @@ def bench_scene(name, n_test, n_pairs, time_limit, seed, budget=None):
     for key in ("", "_single"):
         row[f"speedup{key}"] = row[f"coal{key}_us"] / row[f"model{key}_us"]
         row[f"exact_speedup{key}"] = row[f"coal{key}_us"] / row[f"exact{key}_us"]
+        if "hybrid" in row:
+            row["hybrid"][f"speedup{key}"] = row[f"coal{key}_us"] / row[f"hybrid{key}_us"]
+    if "hybrid" in row:         # the routed share over the timing passes (batched and single-state)
+        row["hybrid"]["routed_share_timed"] = hybrid.routed_share
     print(f"{name}: model acc {row['accuracy']:.4f} recall {row['recall']:.4f} ({row['support']} support, "
           f"{train_s:.0f} s); batched model {row['model_us']:.1f}, exact balls {row['exact_us']:.1f}, coal "
           f"{row['coal_us']:.1f} us ({row['speedup']:.1f}x, {row['exact_speedup']:.1f}x); single "
@@ -238,6 +277,8 @@ def print_tight_table(outs, paths) -> None:
               f"({c['radii']}) | {c['mesh_tolerance_mm']:.0f} / {c['max_overapprox_mm']:.1f} mm | "
               f"{100 * c['accuracy']:.2f} % / {100 * c['recall']:.0f} % | {100 * r['accuracy']:.2f} % / "
               f"{100 * r['recall']:.2f} % | " + " | ".join(timing) + " |")
+    if any("hybrid" in r for _, r in rows):
+        print_hybrid_table(rows)
     print()
     print(f"RRTConnect on {outs[0]['pairs']} seeded start/goal pairs per scene ({outs[0]['time_limit']:.0f} s per solve; "
           f"an unsolved run counts as that): solve is OMPL's planner only, end to end the whole `plan` call "
@@ -262,6 +303,26 @@ def print_tight_table(outs, paths) -> None:
                                                                       f"{pl['speedup_median']:.1f}x (medians) | not recorded"))
             print(f"| {name} | {v.replace('_', ' ')} | {x['solved']}/{x['runs']} | "
                   f"{x['verified_before_repair']} / {x['verified']} | {x['time']['median'] * 1e3:.0f} | {e2e} | {ratios} |")
+
+
+def print_hybrid_table(rows) -> None:
+    """The model in hybrid exact mode (``--hybrid``) beside the model alone and the exact ball checker,
+    all against coal on the meshes on the same test set, timed in the same interleaved passes."""
+    print()
+    print("| scene | band target | routed to the band: test / timed | hybrid acc / recall | model acc / recall | "
+          "exact balls acc / recall | batched us: hybrid / model / coal | coal / hybrid | "
+          "one state per call us: hybrid / model / coal | coal / hybrid, one state per call |")
+    print("|---" * 10 + "|")
+    for name, r in rows:
+        if "hybrid" not in r:
+            continue
+        h, c = r["hybrid"], r["cover"]
+        print(f"| {name} | {h['target']:g} | {100 * h['routed_share']:.2f} % / {100 * h['routed_share_timed']:.2f} % | "
+              f"{100 * h['accuracy']:.2f} % / {100 * h['recall']:.2f} % | {100 * r['accuracy']:.2f} % / "
+              f"{100 * r['recall']:.2f} % | {100 * c['accuracy']:.2f} % / {100 * c['recall']:.2f} % | "
+              f"{r['hybrid_us']:.1f} / {r['model_us']:.1f} / {r['coal_us']:.1f} | {h['speedup']:.1f}x | "
+              f"{r['hybrid_single_us']:.1f} / {r['model_single_us']:.1f} / {r['coal_single_us']:.1f} | "
+              f"{h['speedup_single']:.1f}x |")
 
 
 def print_tables(out, path) -> None:
@@ -316,6 +377,9 @@ def main(argv=None) -> int:
     ap.add_argument("--gamma", type=float, help="override the scenes' model.gamma (1/m^2)")
     ap.add_argument("--mesh-tolerance", type=float, dest="mesh_tolerance",
                     help="override the scenes' model.mesh_tolerance (m; 0: the coarse cover of 24 balls per mesh)")
+    ap.add_argument("--hybrid", nargs="?", type=float, const=0.999, default=None, metavar="TARGET",
+                    help="also the model in hybrid exact mode, its band answered by the exact ball checker "
+                         "and calibrated to TARGET agreement outside it (default 0.999)")
     ap.add_argument("--self-collision", nargs="*", dest="self_robots",
                     help="only the self-collision report for these robots (default ur5 xarm7 z1), to "
                          "bench/results/arms_self.json")
@@ -360,7 +424,7 @@ def main(argv=None) -> int:
     load0 = os.getloadavg()
     rows = []
     for s in args.scenes:
-        rows.append(bench_scene(s, args.test, args.pairs, args.time, args.seed, budget))
+        rows.append(bench_scene(s, args.test, args.pairs, args.time, args.seed, budget, args.hybrid))
         # written after every scene, so a long run leaves what it finished
         out = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime(t0)), "machine": platform.platform(),
                "cpu_count": os.cpu_count(), "load_before": load0, "load_after": os.getloadavg(),

@@ -52,3 +52,23 @@ def test_ball_checker_band_is_conservative_and_routes_the_same(planar4, panda, r
     assert np.sum(pb[band] != pc[band]) > 0                  # ...and the tolerance shows in the band
     with pytest.raises(InputError, match="band"):
         band_checker(scene, robot, "octree")
+
+
+def test_exact_balls_band_on_a_mesh_arm_is_the_tight_cover_with_coal_for_the_base():
+    """On a mesh arm the band's exact ball checker is the one the workspace model learns from
+    (``ExactBallChecker.from_scene``): the scene's tight cover (``mesh_tolerance``), the fixed base's
+    status from coal -- not the coarse cover, and not the base's own balls (which touch the table)."""
+    from fastron_ompl.geometry.exact_balls import ExactBallChecker
+    from fastron_ompl.world.scene import load_scene, scenes_dir
+
+    scene = load_scene(scenes_dir() / "z1_bins.yaml")
+    robot = scene.build_robot()
+    band = band_checker(scene, robot, "exact-balls")
+    ref = ExactBallChecker.from_scene(scene, robot)
+    assert isinstance(band, ExactBallChecker) and scene.model.mesh_tolerance > 0
+    assert band.mesh_tolerance == scene.model.mesh_tolerance and band.n_balls == ref.n_balls
+    assert band._base_checker is not None and not band.base_collides()
+    Q = robot.sample_uniform(300, np.random.default_rng(4))
+    assert np.array_equal(band.collides(Q), ref.collides(Q))
+    coal = GroundTruthChecker.from_scene(scene, robot).collides(Q)
+    assert coal.any() and np.all(band.collides(Q)[coal])     # conservative against coal on the meshes
