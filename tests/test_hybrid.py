@@ -72,3 +72,22 @@ def test_exact_balls_band_on_a_mesh_arm_is_the_tight_cover_with_coal_for_the_bas
     assert np.array_equal(band.collides(Q), ref.collides(Q))
     coal = GroundTruthChecker.from_scene(scene, robot).collides(Q)
     assert coal.any() and np.all(band.collides(Q)[coal])     # conservative against coal on the meshes
+
+
+@pytest.mark.slow
+def test_hybrid_stops_a_row_above_the_band_with_the_same_answers(panda, panda_workspace):
+    """The workspace model's margin may stop a row at the first ball above the band (``stop_above``):
+    the hybrid's answers and routing are those of the full margin, and a stopped row is above it."""
+    scene, robot, _ = panda
+    model = panda_workspace
+    checker = band_checker(scene, robot, "exact-balls")
+    Qc = robot.sample_uniform(2000, np.random.default_rng(5))
+    h = HybridChecker(model, checker).calibrate(Qc, checker.labels(Qc), target=0.999)
+    assert h._stops and h.hi + (model.threshold_ or 0.0) >= 0
+    Q = robot.sample_uniform(2000, np.random.default_rng(6))
+    full = HybridChecker(model, checker, h.lo, h.hi)
+    full._stops = False
+    assert np.array_equal(h.predict(Q), full.predict(Q)) and h.n_routed == full.n_routed > 0
+    F, G = h._centred_margin(Q, stop_above=h.hi), h._centred_margin(Q)
+    stopped = F != G
+    assert stopped.any() and np.all(F[stopped] > h.hi) and np.all(G[stopped] >= F[stopped])

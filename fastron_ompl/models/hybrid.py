@@ -20,6 +20,8 @@ verifier (``fastron_ompl.planners.setup.plan`` verifies every returned path on c
 """
 from __future__ import annotations
 
+import inspect
+
 import numpy as np
 
 from fastron_ompl.errors import InputError
@@ -56,6 +58,9 @@ class HybridChecker:
         self.lo, self.hi = float(lo), float(hi)
         self.n_queries = 0
         self.n_routed = 0
+        # a model whose margin can stop a row once above the band (the workspace model) is asked to:
+        # above ``hi`` the answer is 'collision' whatever the exact max
+        self._stops = "stop_above" in inspect.signature(model.margin).parameters
 
     def calibrate(self, Q, y, target: float = 0.999) -> HybridChecker:
         """Learn the band from held-out configurations ``Q`` with true labels ``y``."""
@@ -80,7 +85,7 @@ class HybridChecker:
 
     def collides(self, Q) -> np.ndarray:
         Q = self.checker.robot.check_q(Q, "Q", check_limits=False)
-        F = self._centred_margin(Q)
+        F = self._centred_margin(Q, stop_above=self.hi)
         out = F > 0
         band = (F > self.lo) & (F < self.hi)
         if band.any():
@@ -89,10 +94,15 @@ class HybridChecker:
         self.n_routed += int(band.sum())
         return out
 
-    def _centred_margin(self, Q):
-        """The model's margin minus its operating point: > 0 is the model's 'collision'."""
+    def _centred_margin(self, Q, stop_above: float = np.inf):
+        """The model's margin minus its operating point: > 0 is the model's 'collision'; a row may stop
+        once above ``stop_above`` (centred) where the model can."""
         t = getattr(self.model, "threshold_", None)
-        return self.model.margin(Q) - (0.0 if t is None else t)
+        t = 0.0 if t is None else float(t)
+        # (only at or above 0: below it the workspace model's parents would answer differently)
+        if self._stops and np.isfinite(stop_above) and stop_above + t >= 0:
+            return self.model.margin(Q, stop_above=stop_above + t) - t
+        return self.model.margin(Q) - t
 
     def predict(self, Q) -> np.ndarray:
         return np.where(self.collides(Q), 1, -1).astype(np.int8)

@@ -324,9 +324,11 @@ class WorkspaceFastron(LearnedModel):
             out[self._self_check.collides(Q)] = 1.0        # self-collision: exact on the ball covers
         return out
 
-    def margin(self, Q) -> np.ndarray:
-        """max over balls of the tabulated normalised margin (> 0: collision); 1 if the base collides."""
-        return self._query(Q, np.inf)
+    def margin(self, Q, stop_above: float = np.inf) -> np.ndarray:
+        """max over balls of the tabulated normalised margin (> 0: collision); 1 if the base collides.
+        A row stops at the first ball above ``stop_above`` (its value then only some margin above it):
+        enough for a caller that only asks whether the max exceeds ``stop_above`` (the hybrid's band)."""
+        return self._query(Q, float(stop_above))
 
     decision_function = margin
 
