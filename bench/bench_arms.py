@@ -3,7 +3,7 @@
     .venv/bin/python bench/bench_arms.py [--scenes ur5_bins xarm7_bins z1_bins] [--test 5000] [--pairs 10]
         [--n-initial N --rounds R --allowance A]   # a smaller training budget than the scenes'
         [--mesh-tolerance M] [--gamma G]           # the meshes' tight cover (0: the coarse one), the kernel
-        [--hybrid [TARGET]]                        # also the hybrid exact mode, band answered by the exact balls
+        [--hybrid [TARGET ...]]                    # also the hybrid exact mode, band answered by the exact balls
 
 Per scene, in one run: the robot's ball cover (balls, radii, the largest per-ball bound and the
 measured over-approximation of its mesh covers, and the cover's own labels against coal on the
@@ -126,13 +126,13 @@ def self_collision_report(names, n, seed, spacing=0.02):
     return rows
 
 
-def hybrid_report(scene, robot, model, exact, Qt, yt, seed, target, n_calibration=3000):
+def hybrid_report(scene, robot, model, exact, Qt, yt, seed, targets, n_calibration=3000):
     """The model in hybrid exact mode, the band answered by ``band_checker(..., "exact-balls")``: the
     same tight cover as ``exact`` (the scene's ``mesh_tolerance``, the base from coal), checked here.
     The band is calibrated on ``n_calibration`` held-out configurations (not the test set) against the
     band checker's own labels -- the ones the model learns: where the cover itself disagrees with coal
     (its false alarms within the tolerance) routing cannot help, so coal's labels would only widen
-    the band there. Scored against coal on the meshes on the test set ``Qt``, ``yt``."""
+    the band there. Scored against coal on the meshes on the test set ``Qt``, ``yt``; one band per target."""
     checker = band_checker(scene, robot, "exact-balls")
     same = (isinstance(checker, ExactBallChecker) and checker.n_balls == exact.n_balls
             and checker.mesh_tolerance == exact.mesh_tolerance and checker.cover_tolerance_ == exact.cover_tolerance_
@@ -140,18 +140,21 @@ def hybrid_report(scene, robot, model, exact, Qt, yt, seed, target, n_calibratio
     if not same:
         raise AssertionError("band_checker(..., 'exact-balls') is not the exact ball checker of the model's cover")
     Qc = robot.sample_uniform(n_calibration, np.random.default_rng(seed + 2))
-    hybrid = HybridChecker(model, checker).calibrate(Qc, checker.labels(Qc), target=target)
-    p = hybrid.predict(Qt)
-    coll = yt == 1
-    out = {"target": target, "n_calibration": n_calibration, "lo": hybrid.lo, "hi": hybrid.hi,
-           "routed_share": hybrid.routed_share, "accuracy": float(np.mean(p == yt)),
-           "recall": float(np.mean(p[coll] == 1)), "specificity": float(np.mean(p[~coll] == -1)),
-           "agreement_with_exact": float(np.mean(p == np.where(exact.collides(Qt), 1, -1)))}
-    hybrid.n_queries = hybrid.n_routed = 0      # the timing passes count again
-    return hybrid, out
+    yc, coll, pe = checker.labels(Qc), yt == 1, np.where(exact.collides(Qt), 1, -1)
+    hybrids, outs = [], []
+    for target in targets:
+        hybrid = HybridChecker(model, checker).calibrate(Qc, yc, target=target)
+        p = hybrid.predict(Qt)
+        outs.append({"target": target, "n_calibration": n_calibration, "lo": hybrid.lo, "hi": hybrid.hi,
+                     "routed_share": hybrid.routed_share, "accuracy": float(np.mean(p == yt)),
+                     "recall": float(np.mean(p[coll] == 1)), "specificity": float(np.mean(p[~coll] == -1)),
+                     "agreement_with_exact": float(np.mean(p == pe))})
+        hybrid.n_queries = hybrid.n_routed = 0      # the timing passes count again
+        hybrids.append(hybrid)
+    return hybrids, outs
 
 
-def bench_scene(name, n_test, n_pairs, time_limit, seed, budget=None, hybrid_target=None):
+def bench_scene(name, n_test, n_pairs, time_limit, seed, budget=None, hybrid_targets=None):
     scene = load_scene(scenes_dir() / f"{name}.yaml")
     if budget:
         scene.model = dataclasses.replace(scene.model, **budget)
@@ -182,12 +185,12 @@ def bench_scene(name, n_test, n_pairs, time_limit, seed, budget=None, hybrid_tar
            "train_s": train_s, "labels": int(model.n_labels_), "label_source": model.label_source_,
            "n_balls": int(model.n_balls), "cover": cover}
     checkers = [("model", model.collides), ("exact", exact.collides), ("coal", gt.collides)]
-    if hybrid_target is not None:
-        hybrid, row["hybrid"] = hybrid_report(scene, robot, model, exact, Qt, yt, seed, hybrid_target)
-        checkers.insert(1, ("hybrid", hybrid.collides))
-        h = row["hybrid"]
-        print(f"{name}: hybrid (target {hybrid_target}) acc {h['accuracy']:.4f} recall {h['recall']:.4f}, "
-              f"routed {100 * h['routed_share']:.2f} %", flush=True)
+    if hybrid_targets:
+        hybrids, row["hybrid"] = hybrid_report(scene, robot, model, exact, Qt, yt, seed, hybrid_targets)
+        for i, (hybrid, h) in enumerate(zip(hybrids, row["hybrid"])):
+            checkers.insert(1 + i, (f"hybrid{i}", hybrid.collides))
+            print(f"{name}: hybrid (target {h['target']}) acc {h['accuracy']:.4f} recall {h['recall']:.4f}, "
+                  f"routed {100 * h['routed_share']:.2f} %", flush=True)
     # query cost, same configurations, same run: the model, the exact ball checker, coal
     Qs = Qt[:2000]
     model.collides(Qs[:10])
@@ -204,10 +207,11 @@ def bench_scene(name, n_test, n_pairs, time_limit, seed, budget=None, hybrid_tar
     for key in ("", "_single"):
         row[f"speedup{key}"] = row[f"coal{key}_us"] / row[f"model{key}_us"]
         row[f"exact_speedup{key}"] = row[f"coal{key}_us"] / row[f"exact{key}_us"]
-        if "hybrid" in row:
-            row["hybrid"][f"speedup{key}"] = row[f"coal{key}_us"] / row[f"hybrid{key}_us"]
-    if "hybrid" in row:         # the routed share over the timing passes (batched and single-state)
-        row["hybrid"]["routed_share_timed"] = hybrid.routed_share
+        for i, h in enumerate(row.get("hybrid", [])):
+            h[f"us{key}"] = row.pop(f"hybrid{i}{key}_us")
+            h[f"speedup{key}"] = row[f"coal{key}_us"] / h[f"us{key}"]
+    for h, hybrid in zip(row.get("hybrid", []), hybrids if hybrid_targets else []):
+        h["routed_share_timed"] = hybrid.routed_share     # over the timing passes (batched and single-state)
     print(f"{name}: model acc {row['accuracy']:.4f} recall {row['recall']:.4f} ({row['support']} support, "
           f"{train_s:.0f} s); batched model {row['model_us']:.1f}, exact balls {row['exact_us']:.1f}, coal "
           f"{row['coal_us']:.1f} us ({row['speedup']:.1f}x, {row['exact_speedup']:.1f}x); single "
@@ -316,13 +320,15 @@ def print_hybrid_table(rows) -> None:
     for name, r in rows:
         if "hybrid" not in r:
             continue
-        h, c = r["hybrid"], r["cover"]
-        print(f"| {name} | {h['target']:g} | {100 * h['routed_share']:.2f} % / {100 * h['routed_share_timed']:.2f} % | "
-              f"{100 * h['accuracy']:.2f} % / {100 * h['recall']:.2f} % | {100 * r['accuracy']:.2f} % / "
-              f"{100 * r['recall']:.2f} % | {100 * c['accuracy']:.2f} % / {100 * c['recall']:.2f} % | "
-              f"{r['hybrid_us']:.1f} / {r['model_us']:.1f} / {r['coal_us']:.1f} | {h['speedup']:.1f}x | "
-              f"{r['hybrid_single_us']:.1f} / {r['model_single_us']:.1f} / {r['coal_single_us']:.1f} | "
-              f"{h['speedup_single']:.1f}x |")
+        c = r["cover"]
+        for h in ([r["hybrid"]] if isinstance(r["hybrid"], dict) else r["hybrid"]):
+            hus, hsingle = h.get("us", r.get("hybrid_us")), h.get("us_single", r.get("hybrid_single_us"))
+            print(f"| {name} | {h['target']:g} | {100 * h['routed_share']:.2f} % / {100 * h['routed_share_timed']:.2f} % | "
+                  f"{100 * h['accuracy']:.2f} % / {100 * h['recall']:.2f} % | {100 * r['accuracy']:.2f} % / "
+                  f"{100 * r['recall']:.2f} % | {100 * c['accuracy']:.2f} % / {100 * c['recall']:.2f} % | "
+                  f"{hus:.1f} / {r['model_us']:.1f} / {r['coal_us']:.1f} | {h['speedup']:.1f}x | "
+                  f"{hsingle:.1f} / {r['model_single_us']:.1f} / {r['coal_single_us']:.1f} | "
+                  f"{h['speedup_single']:.1f}x |")
 
 
 def print_tables(out, path) -> None:
@@ -377,9 +383,9 @@ def main(argv=None) -> int:
     ap.add_argument("--gamma", type=float, help="override the scenes' model.gamma (1/m^2)")
     ap.add_argument("--mesh-tolerance", type=float, dest="mesh_tolerance",
                     help="override the scenes' model.mesh_tolerance (m; 0: the coarse cover of 24 balls per mesh)")
-    ap.add_argument("--hybrid", nargs="?", type=float, const=0.999, default=None, metavar="TARGET",
+    ap.add_argument("--hybrid", nargs="*", type=float, default=None, metavar="TARGET",
                     help="also the model in hybrid exact mode, its band answered by the exact ball checker "
-                         "and calibrated to TARGET agreement outside it (default 0.999)")
+                         "and calibrated to each TARGET agreement outside it (default 0.999)")
     ap.add_argument("--self-collision", nargs="*", dest="self_robots",
                     help="only the self-collision report for these robots (default ur5 xarm7 z1), to "
                          "bench/results/arms_self.json")
@@ -424,7 +430,8 @@ def main(argv=None) -> int:
     load0 = os.getloadavg()
     rows = []
     for s in args.scenes:
-        rows.append(bench_scene(s, args.test, args.pairs, args.time, args.seed, budget, args.hybrid))
+        targets = None if args.hybrid is None else (args.hybrid or [0.999])
+        rows.append(bench_scene(s, args.test, args.pairs, args.time, args.seed, budget, targets))
         # written after every scene, so a long run leaves what it finished
         out = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime(t0)), "machine": platform.platform(),
                "cpu_count": os.cpu_count(), "load_before": load0, "load_after": os.getloadavg(),
