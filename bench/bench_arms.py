@@ -18,7 +18,9 @@ needed). Writes bench/results/arms.json (``--out``). ``--inflation``: the ceilin
 cover that reaches ``delta`` beyond the meshes (coal distances), ``--self-collision``: the covers'
 self-collision check against coal. ``--hybrid``: also the model in its hybrid exact mode
 (:class:`~fastron_ompl.models.hybrid.HybridChecker`, the band answered by ``band_checker(...,
-"exact-balls")``, calibrated on separate held-out configurations), scored and timed beside the others.
+"exact-balls")``, calibrated on separate held-out configurations against the exact ball checker's
+labels, not coal's: where the cover disagrees with coal the band cannot help), scored and timed
+beside the others.
 """
 from __future__ import annotations
 
@@ -385,7 +387,7 @@ def main(argv=None) -> int:
                     help="override the scenes' model.mesh_tolerance (m; 0: the coarse cover of 24 balls per mesh)")
     ap.add_argument("--hybrid", nargs="*", type=float, default=None, metavar="TARGET",
                     help="also the model in hybrid exact mode, its band answered by the exact ball checker "
-                         "and calibrated to each TARGET agreement outside it (default 0.999)")
+                         "and calibrated to each TARGET agreement with that checker outside it (default 0.999)")
     ap.add_argument("--self-collision", nargs="*", dest="self_robots",
                     help="only the self-collision report for these robots (default ur5 xarm7 z1), to "
                          "bench/results/arms_self.json")
