@@ -605,10 +605,16 @@ class ReplanningLoop:
         """What :meth:`path_risk` of the remaining path is held to: ``p_max`` or ``path_risk``."""
         return self.s.path_risk if self.s.risk_rule == "path" else self.s.p_max
 
-    def _judge(self, model, D, times) -> np.ndarray:
+    def _judge(self, model, D, times, rank: bool = False) -> np.ndarray:
         """P(collision) of states ``D`` the robot reaches at ``times``: at those times
-        (``spacetime='timed'``) or the maximum over the horizon."""
-        if self.s.spacetime == "timed" and hasattr(model, "probability_at"):
+        (``spacetime='timed'``) or the maximum over the horizon. ``rank``: only to order candidates,
+        so a model's cheap lower bound serves where it has one (``largest_ball_probability``: the
+        likeliest ball, not the union over the balls)."""
+        timed = self.s.spacetime == "timed" and hasattr(model, "probability_at")
+        lower = getattr(model, "largest_ball_probability", None) if rank else None
+        if lower is not None:
+            return np.asarray(lower(D, times if timed else None), dtype=float)
+        if timed:
             return np.asarray(model.probability_at(D, times), dtype=float)
         return np.asarray(model.collision_probability(D), dtype=float)
 
@@ -727,20 +733,13 @@ class ReplanningLoop:
         return np.vstack([q, best[k]]) if risk[k] <= p_here and p_end[k] < p_here else None
 
     def _move_risks(self, model, q, C, n, t, v, rank=False):
-        """Largest and final P(collision) of straight moves ``q -> C[k]`` judged on ``n`` states each.
-        ``rank``: only to order the candidates, so a model's cheap lower bound
-        (``largest_ball_probability``: the likeliest ball, not the union over the balls) serves; the
-        refined moves, which decide, are judged in full."""
+        """Largest and final P(collision) of straight moves ``q -> C[k]`` judged on ``n`` states each
+        (``rank``: by :meth:`_judge`'s ranking key; the refined moves, which decide, in full)."""
         frac = np.arange(1, n + 1) / n
-        D = (q[None, None, :] + frac[None, :, None] * (C - q)[:, None, :]).reshape(-1, len(q))   # (K n, nq)
+        D = q[None, None, :] + frac[None, :, None] * (C - q)[:, None, :]                 # (K, n, nq)
         dur = np.max(np.abs(C - q) / v, axis=1)                                             # s per move
-        times = (t + frac[None, :] * dur[:, None]).reshape(-1)
-        lower = getattr(model, "largest_ball_probability", None) if rank else None
-        if lower is None:
-            p = self._judge(model, D, times)
-        else:
-            p = np.asarray(lower(D, times if self.s.spacetime == "timed" else None), dtype=float)
-        p = p.reshape(len(C), n)
+        p = self._judge(model, D.reshape(-1, len(q)), (t + frac[None, :] * dur[:, None]).reshape(-1),
+                        rank).reshape(len(C), n)
         return p.max(axis=1), p[:, -1]
 
     def _adopt(self, path, t, reason):

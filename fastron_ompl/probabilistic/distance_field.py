@@ -874,6 +874,14 @@ class TrackedDistanceModel:
         return self.at([Instance(k, poses[k], None) for k in self.moving], t)
 
 
+def _query_times(times, n: int) -> np.ndarray:
+    """``times`` broadcast to (n,) contiguous floats; one clear error for a non-finite one."""
+    times = np.ascontiguousarray(np.broadcast_to(np.asarray(times, dtype=float), (n,)))
+    if not np.all(np.isfinite(times)):
+        raise InputError("times: expected finite query times")
+    return times
+
+
 class PosedDistanceModel:
     """An immutable snapshot of :class:`TrackedDistanceModel` at given obstacle instances; the OMPL
     adapters' protocol (``collision_probability``) plus ``probability_at`` for space-time checks."""
@@ -926,10 +934,7 @@ class PosedDistanceModel:
     def probability_at(self, Q, times) -> np.ndarray:
         """P(collision) of ``Q[s]`` at ``times[s]``: the instances whose window holds that time."""
         Q = self.robot.check_q(Q, "Q", check_limits=False)
-        times = np.ascontiguousarray(np.broadcast_to(np.asarray(times, dtype=float), (len(Q),)))
-        if not np.all(np.isfinite(times)):
-            raise InputError("times: expected finite query times")
-        return self._run(Q, times, np.inf)
+        return self._run(Q, _query_times(times, len(Q)), np.inf)
 
     def largest_ball_probability(self, Q, times=None) -> np.ndarray:
         """A lower bound (N,) of :meth:`collision_probability` (with ``times``: of
@@ -937,12 +942,7 @@ class PosedDistanceModel:
         balls. Several times cheaper where many balls are uncertain: a key to rank candidates by,
         never a validity decision."""
         Q = np.ascontiguousarray(self.robot.check_q(Q, "Q", check_limits=False), dtype=np.float64)
-        if times is None:
-            return self._run(Q, None, np.inf, checked=True, union=False)
-        times = np.ascontiguousarray(np.broadcast_to(np.asarray(times, dtype=float), (len(Q),)))
-        if not np.all(np.isfinite(times)):
-            raise InputError("times: expected finite query times")
-        return self._run(Q, times, np.inf, checked=True, union=False)
+        return self._run(Q, None if times is None else _query_times(times, len(Q)), np.inf, checked=True, union=False)
 
     def path_chain(self, Q, times=None) -> tuple[np.ndarray, np.ndarray]:
         """``(group, bound)`` per instance: an upper bound on P(some state of the path ``Q`` (N, nq)
@@ -955,9 +955,7 @@ class PosedDistanceModel:
         Q = np.ascontiguousarray(self.robot.check_q(Q, "Q", check_limits=False), dtype=np.float64)
         timed = times is not None
         if timed:
-            times = np.ascontiguousarray(np.broadcast_to(np.asarray(times, dtype=float), (len(Q),)))
-            if not np.all(np.isfinite(times)):
-                raise InputError("times: expected finite query times")
+            times = _query_times(times, len(Q))
         acc = np.zeros(len(self._int))
         # (ignore: mypy lets an unpacked tuple of unknown length fill every parameter)
         field_probability(Q, *self._args, timed, times if timed else _NO_TIMES,  # type: ignore[call-arg]
