@@ -21,6 +21,7 @@ verifier (``fastron_ompl.planners.setup.plan`` verifies every returned path on c
 from __future__ import annotations
 
 import inspect
+import math
 
 import numpy as np
 
@@ -61,6 +62,7 @@ class HybridChecker:
         # a model whose margin can stop a row once above the band (the workspace model) is asked to:
         # above ``hi`` the answer is 'collision' whatever the exact max
         self._stops = "stop_above" in inspect.signature(model.margin).parameters
+        self._one = (1, int(checker.robot.nq))     # the shape of an OMPL callback's query
 
     def calibrate(self, Q, y, target: float = 0.999) -> HybridChecker:
         """Learn the band from held-out configurations ``Q`` with true labels ``y``."""
@@ -80,27 +82,58 @@ class HybridChecker:
             if best is None or width < best[0]:
                 best = (width, lo, hi)
         assert best is not None                   # k_fn = 0 always runs
-        _, self.lo, self.hi = best
+        self.lo, self.hi = float(best[1]), float(best[2])
         return self
 
     def collides(self, Q) -> np.ndarray:
+        """Boolean (N,): the model's 'collision' (centred margin > 0) outside the band, the exact
+        checker's answer inside it. One state (an OMPL callback's ``(1, nq)`` float64 array) takes
+        :meth:`_collides_one`: the same answers with scalar tests instead of masks over one row."""
+        if (type(Q) is np.ndarray and Q.shape == self._one and Q.dtype == np.float64 and Q.flags.c_contiguous
+                and math.isfinite(sum(Q.tolist()[0]))):
+            # what check_q would return (it checks no more without limits); an overflowing sum of
+            # finite values only sends the row the long way
+            return self._collides_one(Q)
         Q = self.checker.robot.check_q(Q, "Q", check_limits=False)
         F = self._centred_margin(Q, stop_above=self.hi)
         out = F > 0
-        band = (F > self.lo) & (F < self.hi)
-        if band.any():
-            out[band] = self.checker.collides(Q[band])
         self.n_queries += len(Q)
-        self.n_routed += int(band.sum())
+        if not self.lo < self.hi:                 # an empty band: no mask to build
+            return out
+        band = (F > self.lo) & (F < self.hi)
+        n = int(np.count_nonzero(band))
+        if n:
+            out[band] = self.checker.collides(Q[band])
+            self.n_routed += n
         return out
+
+    def _collides_one(self, Q) -> np.ndarray:
+        """:meth:`collides` of one validated state: the centred margin and the band test on a scalar
+        (the same float operations as the batched path, so the same answers)."""
+        t = self._threshold()
+        lo, hi = self.lo, self.hi
+        if self._stops and math.isfinite(hi) and hi + t >= 0:
+            u = self.model.margin(Q, stop_above=hi + t)[0] - t
+        else:
+            u = self.model.margin(Q)[0] - t
+        self.n_queries += 1
+        if lo < u < hi:
+            self.n_routed += 1
+            return np.asarray(self.checker.collides(Q), dtype=bool)
+        return np.array([u > 0])
+
+    def _threshold(self) -> float:
+        """The model's operating point on its margin (0 without one); read at every query, since a
+        model's ``threshold_`` may be set after the hybrid is built (an attribute read: 0.1 us)."""
+        t = getattr(self.model, "threshold_", None)
+        return 0.0 if t is None else float(t)
 
     def _centred_margin(self, Q, stop_above: float = np.inf):
         """The model's margin minus its operating point: > 0 is the model's 'collision'; a row may stop
         once above ``stop_above`` (centred) where the model can."""
-        t = getattr(self.model, "threshold_", None)
-        t = 0.0 if t is None else float(t)
+        t = self._threshold()
         # (only at or above 0: below it the workspace model's parents would answer differently)
-        if self._stops and np.isfinite(stop_above) and stop_above + t >= 0:
+        if self._stops and math.isfinite(stop_above) and stop_above + t >= 0:
             return self.model.margin(Q, stop_above=stop_above + t) - t
         return self.model.margin(Q) - t
 
@@ -109,6 +142,16 @@ class HybridChecker:
 
     def collision_probability(self, Q) -> np.ndarray:
         return self.collides(Q).astype(float)
+
+    def exceeds(self, Q, p_max: float) -> np.ndarray:
+        """Boolean (N,): ``collision_probability(Q) > p_max``, the OMPL adapters' validity decision,
+        without the float copy: the answers are 0 / 1, so it is :meth:`collides` for ``p_max < 1``
+        and nothing for ``p_max = 1``."""
+        p = float(p_max)
+        if not 0.0 <= p <= 1.0:
+            raise InputError(f"p_max: expected a probability in [0, 1], got {p_max!r}")
+        out = self.collides(Q)
+        return out if p < 1.0 else np.zeros(len(out), dtype=bool)
 
     @property
     def routed_share(self) -> float:
