@@ -88,13 +88,15 @@ def record(scene, robot, seeds, seconds, p_max):
     return models, calls, episodes
 
 
-def reference_module(rev: str):
-    """The distance-field module of git revision ``rev``, imported under another name."""
-    src = subprocess.run(["git", "show", f"{rev}:fastron_ompl/probabilistic/distance_field.py"], cwd=ROOT,
+def reference_module(rev: str, module: str = "fastron_ompl/probabilistic/distance_field.py"):
+    """The module at path ``module`` (default the distance field's) of git revision ``rev``,
+    imported under another name."""
+    src = subprocess.run(["git", "show", f"{rev}:{module}"], cwd=ROOT,
                          capture_output=True, text=True, check=True).stdout
-    path = Path(tempfile.mkdtemp(prefix="fastron_ref_")) / f"distance_field_{rev}.py"
+    name = f"{Path(module).stem}_{rev}"
+    path = Path(tempfile.mkdtemp(prefix="fastron_ref_")) / f"{name}.py"
     path.write_text(src)
-    spec = importlib.util.spec_from_file_location(f"distance_field_{rev}", path)
+    spec = importlib.util.spec_from_file_location(name, path)
     assert spec is not None and spec.loader is not None
     mod = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = mod
