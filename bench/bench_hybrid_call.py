@@ -14,8 +14,8 @@ the same model and checker: :class:`~fastron_ompl.models.hybrid.HybridChecker` o
 show``). Checked: both give the same answers and route the same rows, batched and one state per call,
 on the test configurations. Timed in interleaved passes, best of ``--passes`` (the ratio in one run is
 what counts; the machine is shared): the model alone, each hybrid, the exact ball checker and coal,
-batched on 2000 configurations and one state per call on 300 (``(1, nq)`` float64 arrays, what the
-adapters send), and per state through the OMPL validity checker (``ProbabilisticValidityChecker.
+batched on ``--batched`` configurations and one state per call on ``--single`` (``(1, nq)`` float64
+arrays, what the adapters send), and per state through the OMPL validity checker (``ProbabilisticValidityChecker.
 isValid`` on OMPL states, ``p_max`` 0.05).
 """
 from __future__ import annotations
@@ -80,9 +80,9 @@ def run(a) -> dict:
     out = {"scene": a.scene, "dof": robot.nq, "seed": a.seed, "budget": budget, "test": a.test,
            "train_s": train_s, "accuracy": float(np.mean(p == yt)), "recall": float(np.mean(p[coll] == 1)),
            "before": a.before, "before_commit": _git("rev-parse", a.before),
-           "after_commit": _git("rev-parse", "HEAD"), "after_dirty": bool(_git("status", "--porcelain", "--",
-                                                                                "fastron_ompl", "bench")),
-           "passes": a.passes, "p_max": P_MAX}
+           "after_commit": _git("rev-parse", "HEAD"),
+           "after_dirty": bool(_git("status", "--porcelain", "--", "fastron_ompl", "bench/*.py")),
+           "passes": a.passes, "batched": a.batched, "single": a.single, "p_max": P_MAX}
     print(f"{a.scene}: model acc {out['accuracy']:.4f} recall {out['recall']:.4f} ({train_s:.0f} s)", flush=True)
     hybrids, rows = hybrid_report(scene, robot, model, exact, Qt, yt, a.seed, a.targets)
     # hybrid_report's calibration set, for the reference build's own calibration
@@ -107,8 +107,8 @@ def run(a) -> dict:
     # the checkers behind OMPL's validity checker, on OMPL states (the space's bounds are the limits)
     space = make_space(robot)
     si = ob.SpaceInformation(space)
-    Qs = Qt[:2000]
-    states = [array_to_state(space, q) for q in Qs[:300]]
+    Qs, Q1 = Qt[:a.batched], Qt[:a.single]
+    states = [array_to_state(space, q) for q in Q1]
     checkers = {"model": model, "exact": exact, "coal": GroundTruthModel(gt)}
     for i, (h, b) in enumerate(zip(hybrids, befores)):
         checkers[f"after{i}"], checkers[f"before{i}"] = h, b
@@ -125,7 +125,7 @@ def run(a) -> dict:
         for k, m in checkers.items():
             f, chk = collides(m), validity[k]
             times[k]["us"] = min(times[k]["us"], per_config_us(f, Qs, repeat=1))
-            times[k]["single_us"] = min(times[k]["single_us"], per_config_us(single(f), Qs[:300], repeat=1))
+            times[k]["single_us"] = min(times[k]["single_us"], per_config_us(single(f), Q1, repeat=1))
             times[k]["is_valid_us"] = min(times[k]["is_valid_us"],
                                           per_config_us(lambda S, chk=chk: [chk.isValid(s) for s in S], states, 1))
     for k in ("model", "exact", "coal"):
@@ -175,7 +175,9 @@ def main(argv=None) -> int:
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--allowance", type=int, default=1500)
     ap.add_argument("--before", default="4af9298", help="git revision of the reference hybrid.py")
-    ap.add_argument("--passes", type=int, default=3)
+    ap.add_argument("--passes", type=int, default=5)
+    ap.add_argument("--batched", type=int, default=2000, help="configurations of a batched call")
+    ap.add_argument("--single", type=int, default=1000, help="configurations asked one state per call")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "hybrid_call.json"))
     ap.add_argument("--table", metavar="JSON", help="print the tables of a results file (no run)")
     a = ap.parse_args(argv)
