@@ -16,7 +16,7 @@ on the test configurations. Timed in interleaved passes, best of ``--passes`` (t
 what counts; the machine is shared): the model alone, each hybrid, the exact ball checker and coal,
 batched on ``--batched`` configurations and one state per call on ``--single`` (``(1, nq)`` float64
 arrays, what the adapters send), and per state through the OMPL validity checker (``ProbabilisticValidityChecker.
-isValid`` on OMPL states, ``p_max`` 0.05).
+isValid`` on OMPL states, ``p_max`` 0.05); and the fixed cost of a call with no rows.
 """
 from __future__ import annotations
 
@@ -120,10 +120,13 @@ def run(a) -> dict:
     for m in checkers.values():                   # compiled and warm before timing
         collides(m)(Qs[:10])
         single(collides(m))(Qs[:10])
-    times = {k: {"us": np.inf, "single_us": np.inf, "is_valid_us": np.inf} for k in checkers}
+    times = {k: {"us": np.inf, "single_us": np.inf, "is_valid_us": np.inf, "empty_call_us": np.inf} for k in checkers}
     for _ in range(a.passes):
         for k, m in checkers.items():
             f, chk = collides(m), validity[k]
+            # the fixed cost of a call (no rows: validation, allocation, the compiled call's dispatch)
+            times[k]["empty_call_us"] = min(times[k]["empty_call_us"], per_config_us(
+                lambda Z, f=f: [f(Qs[:0]) for _ in Z], Q1, repeat=1))
             times[k]["us"] = min(times[k]["us"], per_config_us(f, Qs, repeat=1))
             times[k]["single_us"] = min(times[k]["single_us"], per_config_us(single(f), Q1, repeat=1))
             times[k]["is_valid_us"] = min(times[k]["is_valid_us"],
@@ -157,11 +160,12 @@ def table(path) -> str:
                          f"{b['single_us'] / a['single_us']:.2f}x | {b['is_valid_us']:.1f} / {a['is_valid_us']:.1f} | "
                          f"{c['us'] / a['us']:.1f}x, {c['single_us'] / a['single_us']:.1f}x, "
                          f"{c['is_valid_us'] / a['is_valid_us']:.1f}x |")
-    lines += ["", "| scene | checker | batched us | one state per call us | isValid us |", "|---|---|---|---|---|"]
+    lines += ["", "| scene | checker | batched us | one state per call us | isValid us | a call with no rows us |",
+              "|---|---|---|---|---|---|"]
     for s in res["scenes"]:
         for k, name in (("model", "model alone"), ("exact", "exact balls"), ("coal", "coal")):
             lines.append(f"| `{s['scene']}` | {name} | {s[k]['us']:.1f} | {s[k]['single_us']:.1f} | "
-                         f"{s[k]['is_valid_us']:.1f} |")
+                         f"{s[k]['is_valid_us']:.1f} | {s[k]['empty_call_us']:.1f} |")
     return "\n".join(lines)
 
 
