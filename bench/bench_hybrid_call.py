@@ -143,8 +143,9 @@ def run(a) -> dict:
 
 def table(path) -> str:
     res = json.loads(Path(path).read_text())
-    lines = [f"Source: `{path}`, {res['date']}, load {res['load_before'][0]:.1f} -> {res['load_after'][0]:.1f}; "
-             f"table by `.venv/bin/python bench/bench_hybrid_call.py --table {path}`.", "",
+    source = (f"Source: `{path}`, {res['date']}, load {res['load_before'][0]:.1f} -> {res['load_after'][0]:.1f}; "
+              f"table by `.venv/bin/python bench/bench_hybrid_call.py --table {path}`.")
+    lines = [source, "",
              "| scene | band target | routed (test) | same band and answers before / after | batched us: before / after "
              "| one state per call us: before / after | before / after, one state | isValid us: before / after "
              "| coal / hybrid after: batched, one state, isValid |",
@@ -160,7 +161,8 @@ def table(path) -> str:
                          f"{b['single_us'] / a['single_us']:.2f}x | {b['is_valid_us']:.1f} / {a['is_valid_us']:.1f} | "
                          f"{c['us'] / a['us']:.1f}x, {c['single_us'] / a['single_us']:.1f}x, "
                          f"{c['is_valid_us'] / a['is_valid_us']:.1f}x |")
-    lines += ["", "| scene | checker | batched us | one state per call us | isValid us | a call with no rows us |",
+    lines += ["", "The checkers alone, same run. " + source, "",
+              "| scene | checker | batched us | one state per call us | isValid us | a call with no rows us |",
               "|---|---|---|---|---|---|"]
     for s in res["scenes"]:
         for k, name in (("model", "model alone"), ("exact", "exact balls"), ("coal", "coal")):

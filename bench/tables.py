@@ -50,6 +50,7 @@ COMMANDS = [
      R + "arms_tight_z1_bins.json", R + "arms_tight_ur10_bins.json"],
     ["bench_arms.py", "--table", R + "arms_hybrid_ur10_bins.json", R + "arms_hybrid_z1_bins.json"],
     ["bench_arms.py", "--table", R + "arms_hybrid_ur10_bins_targets.json"],
+    ["bench_hybrid_call.py", "--table", R + "hybrid_call_ur10_bins.json"],
     ["bench_arms.py", "--table", R + "arms_tight_ur5_bins_run1.json", R + "arms_tight_xarm7_bins_run1.json",
      R + "arms_tight_z1_bins_5mm.json"],
     ["bench_arms.py", "--table", R + "arms_tight_ur10_bins_full.json"],
