@@ -187,8 +187,9 @@ def test_one_state_path_refuses_bad_input(planar4, planar_models):
                     h.collides(np.zeros(shape))
             with pytest.raises(InputError, match=r"^Q: expected"):
                 h.collides("0 0 0 0")
-            with pytest.raises(InputError, match="p_max"):
-                h.exceeds(q[:1], 1.5)
+            for p in (1.5, -0.1, np.nan, "high", None):
+                with pytest.raises(InputError, match="p_max"):
+                    h.exceeds(q[:1], p)
         finally:
             model.base_collides_ = False
     assert h.n_queries == 0                          # nothing was answered

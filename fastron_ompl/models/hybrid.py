@@ -112,10 +112,7 @@ class HybridChecker:
         (the same float operations as the batched path, so the same answers)."""
         t = self._threshold()
         lo, hi = self.lo, self.hi
-        if self._stops and math.isfinite(hi) and hi + t >= 0:
-            u = self.model.margin(Q, stop_above=hi + t)[0] - t
-        else:
-            u = self.model.margin(Q)[0] - t
+        u = self._margin(Q, hi, t)[0] - t
         self.n_queries += 1
         if lo < u < hi:
             self.n_routed += 1
@@ -132,10 +129,15 @@ class HybridChecker:
         """The model's margin minus its operating point: > 0 is the model's 'collision'; a row may stop
         once above ``stop_above`` (centred) where the model can."""
         t = self._threshold()
+        return self._margin(Q, stop_above, t) - t
+
+    def _margin(self, Q, stop_above: float, t: float) -> np.ndarray:
+        """The model's margin, not centred (operating point ``t``); a row may stop once above
+        ``stop_above`` (centred) where the model can."""
         # (only at or above 0: below it the workspace model's parents would answer differently)
         if self._stops and math.isfinite(stop_above) and stop_above + t >= 0:
-            return self.model.margin(Q, stop_above=stop_above + t) - t
-        return self.model.margin(Q) - t
+            return self.model.margin(Q, stop_above=stop_above + t)
+        return self.model.margin(Q)
 
     def predict(self, Q) -> np.ndarray:
         return np.where(self.collides(Q), 1, -1).astype(np.int8)
@@ -147,7 +149,10 @@ class HybridChecker:
         """Boolean (N,): ``collision_probability(Q) > p_max``, the OMPL adapters' validity decision,
         without the float copy: the answers are 0 / 1, so it is :meth:`collides` for ``p_max < 1``
         and nothing for ``p_max = 1``."""
-        p = float(p_max)
+        try:
+            p = float(p_max)
+        except (TypeError, ValueError):
+            p = math.nan
         if not 0.0 <= p <= 1.0:
             raise InputError(f"p_max: expected a probability in [0, 1], got {p_max!r}")
         out = self.collides(Q)
