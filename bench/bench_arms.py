@@ -264,9 +264,10 @@ def print_tight_table(outs, paths) -> None:
           "coal / model, coal / exact balls | one state per call us: model / exact balls / coal | "
           "coal / model, coal / exact balls |")
     print("|---" * 11 + "|")
-    def label(out, r):          # a kernel override names itself beside the scene
-        g = out.get("budget_override", {}).get("gamma")
-        return f"`{r['scene']}`" + (f" (gamma {g:g})" if g is not None else "")
+    def label(out, r):          # a kernel override or another seed names itself beside the scene
+        g, seed = out.get("budget_override", {}).get("gamma"), out.get("seed", 0)
+        notes = ([f"gamma {g:g}"] if g is not None else []) + ([f"seed {seed}"] if seed else [])
+        return f"`{r['scene']}`" + (f" ({', '.join(notes)})" if notes else "")
 
     rows = [(label(out, r), r) for out in outs for r in out["scenes"]]
     for name, r in rows:
