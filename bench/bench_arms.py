@@ -265,9 +265,11 @@ def print_tight_table(outs, paths) -> None:
           "coal / model, coal / exact balls | one state per call us: model / exact balls / coal | "
           "coal / model, coal / exact balls |")
     print("|---" * 11 + "|")
-    def label(out, r):          # a kernel override or another seed names itself beside the scene
-        g, seed = out.get("budget_override", {}).get("gamma"), out.get("seed", 0)
-        notes = ([f"gamma {g:g}"] if g is not None else []) + ([f"seed {seed}"] if seed else [])
+    def label(out, r):          # a kernel or tolerance override, another seed name themselves beside the scene
+        over, seed = out.get("budget_override", {}), out.get("seed", 0)
+        g, tol = over.get("gamma"), over.get("mesh_tolerance")
+        notes = ([f"gamma {g:g}"] if g is not None else []) + ([f"{1e3 * tol:g} mm"] if tol is not None else []) \
+            + ([f"seed {seed}"] if seed else [])
         return f"`{r['scene']}`" + (f" ({', '.join(notes)})" if notes else "")
 
     rows = [(label(out, r), r) for out in outs for r in out["scenes"]]
