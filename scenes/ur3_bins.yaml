@@ -4,7 +4,8 @@
 # workspace model learns the tight ball cover of the meshes (fastron_ompl/geometry/mesh_cover.py). Start: hand
 # above bin A (ur5_bins' joints, 20 mm from the obstacles on coal); goal: above bin B, ur5_bins' goal with the
 # shoulder lifted by 0.12 rad (ur5_bins' own goal puts the UR3's wrist into bin B's wall; 0.12 is the smallest
-# lift in 0.02 rad steps that clears the obstacles by the start's 2 cm on coal).
+# lift in 0.02 rad steps that clears the obstacles by the start's 2 cm on coal). mesh_tolerance 6 mm, chosen on
+# validation runs (seed 100) against 8 and 5 mm: BENCHMARKS.md, "The UR3".
 name: ur3_bins
 seed: 0
 robot:
@@ -34,7 +35,7 @@ model:
   beta: 100.0
   ball_spacing: 0.02
   grid_spacing: 0.02
-  mesh_tolerance: 0.008        # m: tight cover of the meshes (every ball within 8 mm), a two-level ball tree
+  mesh_tolerance: 0.006        # m: tight cover of the meshes (every ball within 6 mm), a two-level ball tree
   n_initial: 20000
   allowance: 2000
   rounds: 10
