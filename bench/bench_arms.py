@@ -185,7 +185,8 @@ def bench_scene(name, n_test, n_pairs, time_limit, seed, budget=None, hybrid_tar
            "accuracy": float(np.mean(p == yt)), "recall": float(np.mean(p[coll] == 1)),
            "specificity": float(np.mean(p[~coll] == -1)), "support": int(model.n_support_),
            "train_s": train_s, "labels": int(model.n_labels_), "label_source": model.label_source_,
-           "n_balls": int(model.n_balls), "cover": cover}
+           "n_balls": int(model.n_balls), "cover": cover,
+           "model_settings": dataclasses.asdict(scene.model)}     # the scene's, overrides applied
     checkers = [("model", model.collides), ("exact", exact.collides), ("coal", gt.collides)]
     if hybrid_targets:
         hybrids, row["hybrid"] = hybrid_report(scene, robot, model, exact, Qt, yt, seed, hybrid_targets)
@@ -264,9 +265,12 @@ def print_tight_table(outs, paths) -> None:
           "coal / model, coal / exact balls | one state per call us: model / exact balls / coal | "
           "coal / model, coal / exact balls |")
     print("|---" * 11 + "|")
-    def label(out, r):          # a kernel override names itself beside the scene
-        g = out.get("budget_override", {}).get("gamma")
-        return f"`{r['scene']}`" + (f" (gamma {g:g})" if g is not None else "")
+    def label(out, r):          # a kernel or tolerance override, another seed name themselves beside the scene
+        over, seed = out.get("budget_override", {}), out.get("seed", 0)
+        g, tol = over.get("gamma"), over.get("mesh_tolerance")
+        notes = ([f"gamma {g:g}"] if g is not None else []) + ([f"{1e3 * tol:g} mm"] if tol is not None else []) \
+            + ([f"seed {seed}"] if seed else [])
+        return f"`{r['scene']}`" + (f" ({', '.join(notes)})" if notes else "")
 
     rows = [(label(out, r), r) for out in outs for r in out["scenes"]]
     for name, r in rows:
