@@ -92,7 +92,7 @@ def test_ball_labels_are_conservative_and_tight_on_2000_panda_configurations(pan
 
 def _planar_workspace_settings(scene, **kw):
     return dataclasses.replace(scene.model, features="workspace", kernel="rbf", per_link=False, gamma=1000.0,
-                               max_updates=5000, **kw)
+                               **{"max_updates": 5000, **kw})
 
 
 def test_tabulated_margin_matches_the_dense_models(planar2):
@@ -191,3 +191,21 @@ def test_panda_workspace_model_is_accurate_and_faster_than_coal(panda, panda_wor
             out = min(out, time.perf_counter() - t)
         return out
     assert best(coal.collides) / best(model.collides) > 3.0
+
+
+def test_workspace_model_reports_the_radii_that_ran_out_of_training_budget(planar2):
+    # a radius's model at its support cap only re-weights its support points: more labels cannot
+    # help it (the UR10's tight cover at 5 000 per radius); saturation() names those radii
+    scene, robot, coal = planar2
+    free = train_model(_planar_workspace_settings(scene), robot, coal, np.random.default_rng(0))
+    assert free.saturation() == []
+    capped = train_model(_planar_workspace_settings(scene, max_support_points=15), robot, coal,
+                         np.random.default_rng(0))
+    sat = capped.saturation()
+    assert sat and set(sat) <= set(capped.radii_.tolist())
+    assert all(len(capped.models_[g].alpha_) == 15 for g in capped.saturated_)
+    Q = robot.sample_uniform(3000, np.random.default_rng(3))
+    y = coal.collides(Q)
+    assert np.mean(capped.collides(Q) == y) < np.mean(free.collides(Q) == y)
+    short = train_model(_planar_workspace_settings(scene, max_updates=10), robot, coal, np.random.default_rng(0))
+    assert short.saturation() == short.radii_.tolist()      # every model stopped at 10 updates

@@ -44,7 +44,8 @@ class WorkspaceFastron(LearnedModel):
 
     Learned attributes: ``models_`` (radius index -> Fastron), ``radii_``, ``grids_``,
     ``ball_order_`` (query order, set by ``fit``), ``base_collides_``, ``threshold_`` (operating
-    point on the margin, or None).
+    point on the margin, or None), ``saturated_`` (radius indices whose last fit or update ran
+    out of ``max_support_points`` or ``max_updates``, see :meth:`saturation`).
     """
 
     def __init__(self, robot, gamma: float = 300.0, beta: float = 100.0, kernel: str = "rbf",
@@ -177,6 +178,7 @@ class WorkspaceFastron(LearnedModel):
         for g, m in self.models_.items():
             Qg, Xg, yg = self._rows(Q, Y, g)
             m.fit(Qg, yg, X=Xg)
+        self._note_saturation()
         self._tabulate()
         return self
 
@@ -189,8 +191,24 @@ class WorkspaceFastron(LearnedModel):
             Qg, Xg, yg = self._rows(Q, Y, g, first=lambda X, y, g=g: (self._group_margin(g, X) > 0) != (y > 0))
             sl = None if support_labels is None else support_labels[g]
             m.update(Qg, yg, support_labels=sl, X=Xg)
+        self._note_saturation()
         self._tabulate()
         return self
+
+    def _note_saturation(self):
+        # a model at its support cap only re-weights its support points (new wrong rows are ignored),
+        # one at max_updates stopped early: either way more labels do not make it more accurate.
+        # On a tight mesh cover the ladder radii's models each learn every obstacle grown by their
+        # radius over the arm's whole reach (the UR10's: 5 000 support points were not enough)
+        self.saturated_ = [g for g, m in self.models_.items()
+                           if len(m.alpha_) >= m.max_support_points or m.n_updates_ >= m.max_updates]
+
+    def saturation(self) -> list:
+        """The radii (m) whose models ran out of their training budget in the last fit or update
+        (``saturated_``): a model at ``max_support_points`` can only re-weight its support points, one
+        at ``max_updates`` stopped before fitting its rows. The tabulated query does not grow with
+        the support set, so raising both costs training time only."""
+        return [float(self.radii_[g]) for g in getattr(self, "saturated_", [])]
 
     def set_ball_order(self, order) -> None:
         """The order queries visit the balls in (``ball_order_``): a row stops at its first colliding
