@@ -178,9 +178,12 @@ def main(argv=None) -> int:
     out["false_alarms"] = {
         "count": int(fa.sum()), "culprit_balls_per_config_median": float(np.median(n_culprits)) if fa.any() else None,
         "culprit_balls_per_config_max": int(n_culprits.max()) if fa.any() else None,
-        "culprit_clearance_mm_quantiles": {q: 1e3 * float(np.quantile(cl, q)) for q in (0.1, 0.5, 0.9, 0.99)} if cl.size else None,
-        # the clearance of the closest culprit per false alarm: how far outside its grown obstacle the nearest wrong ball is
-        "min_culprit_clearance_mm_per_config": (1e3 * np.array([C[i][culprits[i]].min() for i in np.flatnonzero(fa)])).round(1).tolist(),
+        "culprit_clearance_mm_quantiles": {q: 1e3 * float(np.quantile(cl, q)) for q in (0.1, 0.5, 0.9, 0.99)}
+        if cl.size else None,
+        # the clearance of the closest culprit per false alarm: how far outside its grown obstacle
+        # the nearest wrong ball is
+        "min_culprit_clearance_mm_per_config": (1e3 * np.array([C[i][culprits[i]].min()
+                                                                for i in np.flatnonzero(fa)])).round(1).tolist(),
         "culprit_child_share": float(is_kid.mean()) if cl.size else None,
         "culprits_by_radius_mm": {f"{1e3 * r:.1f}": int(np.sum(rad == r)) for r in np.unique(rad)},
         "culprits_by_joint": {int(j): int(np.sum(joint == j)) for j in np.unique(joint)},
@@ -225,7 +228,8 @@ def main(argv=None) -> int:
         m = model.models_[g]
         a, y, S = m.alpha_, m.support_labels_, m.support_features_
         r["n_updates"] = int(getattr(m, "n_updates_", -1))
-        r["abs_alpha_q50_q99_max"] = [float(np.quantile(np.abs(a), q)) for q in (0.5, 0.99)] + [float(np.abs(a).max())] if len(a) else None
+        r["abs_alpha_q50_q99_max"] = ([float(np.quantile(np.abs(a), q)) for q in (0.5, 0.99)]
+                                      + [float(np.abs(a).max())]) if len(a) else None
         if (y > 0).any() and (y < 0).any():
             d, _ = cKDTree(S[y < 0]).query(S[y > 0])
             r["opposite_pair_mm_q01_q10_q50"] = [1e3 * float(np.quantile(d, q)) for q in (0.01, 0.1, 0.5)]
