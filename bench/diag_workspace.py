@@ -100,6 +100,38 @@ def regrid(model, spacing):
     return m2
 
 
+def print_table(paths) -> None:
+    """BENCHMARKS.md's table of diagnosis files: per file the per-radius budget, the model against
+    the exact ball checker and coal on the validation set, the false alarms' culprit balls, the
+    per-ball false-alarm rate of the busiest radii, and the recall left at a margin threshold of 0.05."""
+    outs = [json.loads(Path(p).read_text()) for p in paths]
+    for out, path in zip(outs, paths):
+        print(f"Source: `{path}`, {out['date']}, load {out['load'][0]:.1f}; table by "
+              f"`.venv/bin/python bench/diag_workspace.py --table {' '.join(paths)}`.")
+    print()
+    print("| scene | support points / updates per radius, at most | support points | model vs coal: acc / recall | "
+          "exact balls vs coal: acc | model vs exact balls: acc / false alarms / misses | radii at their cap | "
+          "false alarms: culprit balls' clearance, median mm / max abs(alpha) within 30 mm, median | "
+          "beta | per-ball false alarms, 8 / 12 / 18 mm balls | recall vs exact balls at threshold 0.05 | "
+          "untabulated margins: acc vs coal / false alarms vs exact balls |")
+    print("|---" * 12 + "|")
+    for out in outs:
+        m, e, fa = out["model"], out["exact_vs_coal"], out["false_alarms"]
+        rows = {f"{r['radius_mm']:.0f}": r for r in out["per_radius"]}
+        capped = sum(1 for r in out["per_radius"] if r["support"] >= out["max_support_points"]
+                     or r.get("n_updates", 0) >= out["max_updates"])
+        t05 = next(t for t in out["thresholds"] if t["threshold"] == 0.05)
+        clear = fa["culprit_clearance_mm_quantiles"]
+        print(f"| `{out['scene']}` | {out['max_support_points']} / {out['max_updates']} | {out['support']} | "
+              f"{100 * m['acc_coal']:.2f} % / {100 * m['recall_coal']:.2f} % | {100 * e['acc_coal']:.2f} % | "
+              f"{100 * m['acc_exact']:.2f} % / {m['false_alarms_vs_exact']} / {m['misses_vs_exact']} | {capped} | "
+              f"{clear['0.5']:.0f} / {fa['culprit_max_abs_alpha_within_30mm_q10_q50_q90'][1]:.0f} | "
+              + f"{out['beta']:g} | " + " / ".join(f"{100 * rows[k]['fa_rate']:.2f} %" for k in ("8", "12", "18"))
+              + f" | {100 * t05['recall_exact']:.1f} % | "
+              + (f"{100 * out['dense']['acc_coal']:.2f} % / {out['dense']['false_alarms_vs_exact']} |" if "dense" in out
+                 else "not run |"))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--scene", default="ur10_bins")
@@ -117,7 +149,11 @@ def main(argv=None) -> int:
     ap.add_argument("--n-val", type=int, default=3000, dest="n_val")
     ap.add_argument("--model-file")
     ap.add_argument("--out")
+    ap.add_argument("--table", nargs="+", metavar="JSON", help="print the table of diagnosis files (no run)")
     args = ap.parse_args(argv)
+    if args.table:
+        print_table(args.table)
+        return 0
 
     scene = load_scene(scenes_dir() / f"{args.scene}.yaml")
     budget = {"n_initial": args.n_initial, "rounds": args.rounds, "allowance": args.allowance}
@@ -157,7 +193,10 @@ def main(argv=None) -> int:
     y_exact = exact.collides(Qv)
     u = model.margin(Qv)
     pred = u > 0
+    m0 = model.models_[0]
     out = {"scene": args.scene, "budget": budget, "max_points": model.max_points, "support": int(model.n_support_),
+           "max_support_points": m0.max_support_points, "max_updates": m0.max_updates, "beta": m0.beta,
+           "gamma": m0.gamma, "model_file": args.model_file,
            "train_s": train_s, "n_val": args.n_val, "val_seed": args.val_seed,
            "exact_vs_coal": scores(y_exact, y_coal, y_exact), "model": scores(pred, y_coal, y_exact)}
     print("exact vs coal", out["exact_vs_coal"], "\nmodel", out["model"], flush=True)
