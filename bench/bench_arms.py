@@ -185,7 +185,9 @@ def bench_scene(name, n_test, n_pairs, time_limit, seed, budget=None, hybrid_tar
            "accuracy": float(np.mean(p == yt)), "recall": float(np.mean(p[coll] == 1)),
            "specificity": float(np.mean(p[~coll] == -1)), "support": int(model.n_support_),
            "train_s": train_s, "labels": int(model.n_labels_), "label_source": model.label_source_,
-           "n_balls": int(model.n_balls), "cover": cover}
+           "n_balls": int(model.n_balls), "cover": cover,
+           "max_support_points": scene.model.max_support_points, "max_updates": scene.model.max_updates,
+           "saturated_radii_mm": [1e3 * r for r in model.saturation()]}
     checkers = [("model", model.collides), ("exact", exact.collides), ("coal", gt.collides)]
     if hybrid_targets:
         hybrids, row["hybrid"] = hybrid_report(scene, robot, model, exact, Qt, yt, seed, hybrid_targets)

@@ -36,5 +36,8 @@ model:
   allowance: 2000
   rounds: 10
   sigma: 0.05
-  max_updates: 20000
-  max_support_points: 5000
+  # per radius model: the tight cover's ladder radii each learn every obstacle grown by their radius
+  # over the UR10's whole reach; at 5 000 support points / 20 000 updates their models saturated
+  # (98.80 %; bench/diag_workspace.py). The tabulated query does not grow with the support set.
+  max_updates: 60000
+  max_support_points: 20000
