@@ -266,9 +266,10 @@ def print_tight_table(outs, paths) -> None:
           "coal / model, coal / exact balls | one state per call us: model / exact balls / coal | "
           "coal / model, coal / exact balls |")
     print("|---" * 11 + "|")
-    def label(out, r):          # a kernel override names itself beside the scene
+    def label(out, r):          # a kernel override and a seed other than 0 name themselves beside the scene
         g = out.get("budget_override", {}).get("gamma")
-        return f"`{r['scene']}`" + (f" (gamma {g:g})" if g is not None else "")
+        extra = ([f"gamma {g:g}"] if g is not None else []) + ([f"seed {out['seed']}"] if out.get("seed", 0) else [])
+        return f"`{r['scene']}`" + (f" ({', '.join(extra)})" if extra else "")
 
     rows = [(label(out, r), r) for out in outs for r in out["scenes"]]
     for name, r in rows:
