@@ -35,5 +35,7 @@ model:
   allowance: 2000
   rounds: 10
   sigma: 0.05
-  max_updates: 20000
-  max_support_points: 5000
+  # per radius model (as ur10_bins): at 5 000 / 20 000 the tight cover's ladder radii saturated and
+  # the model stayed 2 points below its cover (bench/diag_workspace.py)
+  max_updates: 60000
+  max_support_points: 20000
