@@ -266,9 +266,11 @@ def print_tight_table(outs, paths) -> None:
           "coal / model, coal / exact balls | one state per call us: model / exact balls / coal | "
           "coal / model, coal / exact balls |")
     print("|---" * 11 + "|")
-    def label(out, r):          # a kernel override and a seed other than 0 name themselves beside the scene
+    def label(out, r):          # a kernel or tolerance override and a seed other than 0 name themselves
         g = out.get("budget_override", {}).get("gamma")
-        extra = ([f"gamma {g:g}"] if g is not None else []) + ([f"seed {out['seed']}"] if out.get("seed", 0) else [])
+        t = out.get("budget_override", {}).get("mesh_tolerance")
+        extra = ([f"gamma {g:g}"] if g is not None else []) + ([f"{1e3 * t:g} mm"] if t is not None else []) \
+            + ([f"seed {out['seed']}"] if out.get("seed", 0) else [])
         return f"`{r['scene']}`" + (f" ({', '.join(extra)})" if extra else "")
 
     rows = [(label(out, r), r) for out in outs for r in out["scenes"]]

@@ -1,6 +1,6 @@
 # z1 (example-robot-data, collision meshes) beside two bins on a table, a ball in bin A, a can in bin B,
 # a post behind. The ground truth is coal on the meshes; the workspace model learns the conservative
-# ball cover of the meshes (fastron_ompl/mesh_cover.py). Start: hand above bin A; goal: above bin B.
+# ball cover of the meshes (fastron_ompl/geometry/mesh_cover.py). Start: hand above bin A; goal: above bin B.
 name: z1_bins
 seed: 0
 robot:
@@ -30,7 +30,7 @@ model:
   beta: 100.0
   ball_spacing: 0.02
   grid_spacing: 0.02
-  mesh_tolerance: 0.008        # m: tight cover of the meshes (every ball within 8 mm), a two-level ball tree
+  mesh_tolerance: 0.005        # m: tight cover of the meshes (every ball within 5 mm; at 8 mm the cover's own accuracy is 98.77 %), a two-level ball tree
   n_initial: 20000
   allowance: 2000
   rounds: 10
