@@ -59,7 +59,8 @@ COMMANDS = [
     ["diag_workspace.py", "--table", R + "diag_ur10_bins_dense.json", R + "diag_ur10_bins_msp20k.json",
      R + "diag_ur10_bins_msp20k_mu60k.json", R + "diag_ur10_bins_beta10.json"],
     ["diag_workspace.py", "--table", R + "diag_z1_bins_msp20k_mu60k.json"],
-    ["bench_arms.py", "--table", R + "arms_tight_z1_bins_s11.json", R + "arms_tight_z1_bins_s11_5mm.json"],
+    ["bench_arms.py", "--table", R + "arms_tight_z1_bins_s11.json", R + "arms_tight_z1_bins_s11_5mm.json",
+     R + "arms_tight_z1_bins_s11_5mm_seed1.json"],
 ] + [["sweep_report.py", "--csv", R + f"{name}.csv"]
      for name in ("sweep_4dof_ps1500", "sweep_4dof", "sweep_nomargin", "sweep", "sweep_2026-12-15")] + [
     ["sweep_report.py", "--csv", R + "sweep_path_risk_panda.csv", "--when", "2026-12-17 20:17-20:45 UTC, load 6-9"],
