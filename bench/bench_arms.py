@@ -186,7 +186,8 @@ def bench_scene(name, n_test, n_pairs, time_limit, seed, budget=None, hybrid_tar
            "specificity": float(np.mean(p[~coll] == -1)), "support": int(model.n_support_),
            "train_s": train_s, "labels": int(model.n_labels_), "label_source": model.label_source_,
            "n_balls": int(model.n_balls), "cover": cover,
-           "model_settings": dataclasses.asdict(scene.model)}     # the scene's, overrides applied
+           "model_settings": dataclasses.asdict(scene.model),     # the scene's, overrides applied
+           "saturated_radii_mm": [1e3 * r for r in model.saturation()]}
     checkers = [("model", model.collides), ("exact", exact.collides), ("coal", gt.collides)]
     if hybrid_targets:
         hybrids, row["hybrid"] = hybrid_report(scene, robot, model, exact, Qt, yt, seed, hybrid_targets)
