@@ -35,10 +35,11 @@ model:
   beta: 100.0
   ball_spacing: 0.02
   grid_spacing: 0.02
-  mesh_tolerance: 0.006        # m: tight cover of the meshes (every ball within 6 mm), a two-level ball tree
+  mesh_tolerance: 0.005        # m: tight cover of the meshes (every ball within 5 mm), a two-level ball tree
   n_initial: 20000
   allowance: 2000
   rounds: 10
   sigma: 0.05
-  max_updates: 20000
-  max_support_points: 5000
+  # per radius model (as ur10_bins, z1_bins): at 5 000 / 20 000 the tight cover's ladder radii saturate
+  max_updates: 60000
+  max_support_points: 20000
