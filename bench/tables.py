@@ -61,6 +61,7 @@ COMMANDS = [
     ["bench_arms.py", "--table", R + "arms_tight_ur3_bins.json"],
     ["bench_arms.py", "--table", R + "arms_tight_ur3_bins_8mm.json"],
     ["bench_arms.py", "--table", R + "arms_tight_ur3_bins_5mm.json"],
+    ["bench_arms.py", "--table", R + "arms_tight_ur3_bins_s11_seed1.json"],
     ["bench_arms.py", "--table", R + "arms_tight_ur10_bins_s11.json", R + "arms_tight_ur10_bins_s11_seed1.json"],
     ["diag_workspace.py", "--table", R + "diag_ur10_bins_dense.json", R + "diag_ur10_bins_msp20k.json",
      R + "diag_ur10_bins_msp20k_mu60k.json", R + "diag_ur10_bins_beta10.json"],
